@@ -1,0 +1,16 @@
+//! CoordiGraph-rs: subequivariant graph policies for coordinated motion control on MuJoCo agents.
+//!
+//! Layers, each depending only on those before it: [`sim`] (safe MuJoCo) → [`envs`] (agents and their tasks).
+
+pub mod envs;
+pub mod sim;
+
+/// Build facts embedded by `build.rs`.
+pub mod build_info {
+    /// Git commit the binary was built from ("unknown" outside a checkout).
+    pub const GIT_COMMIT: &str = env!("COORDIGRAPH_GIT_COMMIT");
+    /// `mjVERSION_HEADER` of the MuJoCo headers used at build time.
+    pub const MUJOCO_HEADER_VERSION: &str = env!("COORDIGRAPH_MUJOCO_VERSION");
+    /// Directory of the MuJoCo library linked at build time.
+    pub const MUJOCO_LIB_DIR: &str = env!("COORDIGRAPH_MUJOCO_LIB_DIR");
+}
