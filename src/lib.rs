@@ -2,6 +2,7 @@
 //!
 //! Layers, each depending only on those before it: [`sim`] (safe MuJoCo) → [`envs`] (agents and their tasks).
 
+pub mod cli;
 pub mod envs;
 pub mod sim;
 

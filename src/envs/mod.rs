@@ -1,1 +1,17 @@
-//! Environments.
+//! Environments: the paper's agents with their original task definitions, and a parallel vectorised wrapper.
+
+pub mod centipede;
+pub mod config;
+pub mod core;
+mod error;
+pub mod gym;
+pub mod models;
+pub mod registry;
+mod spec;
+pub mod task;
+pub mod vec_env;
+
+pub use error::{EnvError, EnvResult};
+pub use registry::{centipede_legs, make_env, EnvMaker, PAPER_ENVS};
+pub use spec::{env_rng, Env, EnvRng, EnvSpec, RewardTerms, StepInfo, Transition};
+pub use vec_env::{EpisodeStats, VecEnv};

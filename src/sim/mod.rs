@@ -4,11 +4,13 @@
 //! worker and keeps its model alive. Every call checks sizes in Rust first, so MuJoCo's fatal-error path is not
 //! reachable from safe code; if it is reached anyway the process prints MuJoCo's message before aborting.
 
+mod bench;
 mod data;
 mod error;
 mod handlers;
 mod model;
 
+pub use bench::time_raw_steps;
 pub use data::{Data, Warnings};
 pub use error::{SimError, SimResult};
 pub use handlers::{take_last_warning, warnings_reported};
@@ -29,7 +31,9 @@ pub fn library_version() -> i32 {
 /// Version string of the loaded library, e.g. "2.2.2".
 pub fn library_version_string() -> String {
     // SAFETY: mj_versionString returns a pointer to a static NUL-terminated string.
-    unsafe { CStr::from_ptr(mujoco_sys::mj_versionString()) }.to_string_lossy().into_owned()
+    unsafe { CStr::from_ptr(mujoco_sys::mj_versionString()) }
+        .to_string_lossy()
+        .into_owned()
 }
 
 /// Fails when the library on the loader path is not the version the bindings were built against.
@@ -39,6 +43,9 @@ pub fn check_library_version() -> SimResult<()> {
     if library == HEADER_VERSION {
         Ok(())
     } else {
-        Err(SimError::Version { library, header: HEADER_VERSION })
+        Err(SimError::Version {
+            library,
+            header: HEADER_VERSION,
+        })
     }
 }

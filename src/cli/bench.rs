@@ -1,0 +1,120 @@
+use std::time::Instant;
+
+use clap::{Args, Subcommand};
+
+use super::rollout::{simple_actions, SimplePolicy};
+use crate::envs::{env_rng, EnvMaker, VecEnv};
+use crate::sim::time_raw_steps;
+
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Environment stepping against the raw `mj_step` rate of the same model, on 1 and 2 threads.
+    Env(EnvBenchArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct EnvBenchArgs {
+    /// Environments to time.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "hopper,half_cheetah,centipede_four"
+    )]
+    envs: Vec<String>,
+    /// Environment steps per measurement.
+    #[arg(long, default_value_t = 20_000)]
+    steps: usize,
+    /// Environments in the vectorised measurements.
+    #[arg(long, default_value_t = 16)]
+    parallel_envs: usize,
+    /// Repetitions; the best of them is reported (the least disturbed by the rest of the machine).
+    #[arg(long, default_value_t = 3)]
+    repeats: usize,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+/// Environment steps per second of `envs` stepped with random actions for about `steps` steps in total.
+fn vec_rate(envs: &mut VecEnv, steps: usize, seed: u64) -> anyhow::Result<(f64, f64)> {
+    let spec = envs.spec().clone();
+    let mut rng = env_rng(seed, u64::MAX);
+    let mut actions = vec![0.0; envs.len() * spec.action_dim];
+    let rounds = steps.div_ceil(envs.len());
+    let (mut episodes, mut episode_steps) = (0usize, 0usize);
+    let start = Instant::now();
+    for _ in 0..rounds {
+        simple_actions(SimplePolicy::Random, &spec, &mut rng, &mut actions);
+        envs.step(&actions)?;
+        for episode in envs.finished_episodes() {
+            episodes += 1;
+            episode_steps += episode.length;
+        }
+    }
+    let rate = (rounds * envs.len()) as f64 / start.elapsed().as_secs_f64();
+    let mean_length = if episodes == 0 {
+        rounds as f64
+    } else {
+        episode_steps as f64 / episodes as f64
+    };
+    Ok((rate, mean_length))
+}
+
+fn best_of<T>(
+    repeats: usize,
+    mut measure: impl FnMut() -> anyhow::Result<(f64, T)>,
+) -> anyhow::Result<(f64, T)> {
+    let mut best = measure()?;
+    for _ in 1..repeats {
+        let next = measure()?;
+        if next.0 > best.0 {
+            best = next;
+        }
+    }
+    Ok(best)
+}
+
+pub fn run(command: BenchCommand) -> anyhow::Result<()> {
+    let BenchCommand::Env(args) = command;
+    println!(
+        "{:<15} {:>11} {:>11} {:>7} {:>12} {:>12} {:>7}",
+        "env", "raw/skip/s", "env 1t/s", "ratio", "vec 1t/s", "vec 2t/s", "2t/1t"
+    );
+    for name in &args.envs {
+        let maker = EnvMaker::new(name);
+        let mut single = VecEnv::new(&maker, 1, args.seed, 1)?;
+        let spec = single.spec().clone();
+        let (env_rate, mean_length) = best_of(args.repeats, || {
+            vec_rate(&mut single, args.steps, args.seed)
+        })?;
+        let model = single.env(0).data().model().clone();
+        // The raw loop resets as often as the random policy's episodes end, so both visit similar states.
+        let reset_every = (mean_length.round() as usize).max(1) * spec.frame_skip;
+        let (raw_rate, ()) = best_of(args.repeats, || {
+            let raw_steps = args.steps * spec.frame_skip;
+            let elapsed =
+                time_raw_steps(&model, raw_steps, spec.frame_skip, reset_every, args.seed)?;
+            Ok((raw_steps as f64 / elapsed.as_secs_f64(), ()))
+        })?;
+        let raw_env_rate = raw_rate / spec.frame_skip as f64;
+        let mut one = VecEnv::new(&maker, args.parallel_envs, args.seed, 1)?;
+        let (one_rate, _) = best_of(args.repeats, || vec_rate(&mut one, args.steps, args.seed))?;
+        let mut two = VecEnv::new(&maker, args.parallel_envs, args.seed, 2)?;
+        let (two_rate, _) = best_of(args.repeats, || vec_rate(&mut two, args.steps, args.seed))?;
+        println!(
+            "{:<15} {:>11.0} {:>11.0} {:>7.3} {:>12.0} {:>12.0} {:>7.3}",
+            name,
+            raw_env_rate,
+            env_rate,
+            env_rate / raw_env_rate,
+            one_rate,
+            two_rate,
+            two_rate / one_rate
+        );
+    }
+    println!(
+        "raw/skip/s: mj_step calls per second / frame_skip (same model, random controls, resets every mean episode \
+         length); ratio = env 1t / raw; vec: {} envs; best of {} runs of {} steps",
+        args.parallel_envs, args.repeats, args.steps
+    );
+    Ok(())
+}

@@ -1,0 +1,53 @@
+//! The `coordigraph` command line.
+
+mod bench;
+mod envs;
+mod replay;
+mod rollout;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "coordigraph",
+    version,
+    about = "Graph policies for MuJoCo agents: CoordiGraph, NerveNet and MLP"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// List the environments: name, observation and action sizes, control period, model file.
+    Envs(envs::EnvsArgs),
+    /// Replay a trajectory from a state and a list of actions, printing one JSON line per step.
+    Replay(replay::ReplayArgs),
+    /// Run episodes with a simple policy and print their returns and the stepping rate.
+    Rollout(rollout::RolloutArgs),
+    /// Generate a model file.
+    /// Benchmarks that print a ratio against a baseline timed in the same run.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+}
+
+/// Parses the command line and runs the command.
+pub fn run() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Envs(args) => envs::run(args),
+        Command::Replay(args) => replay::run(args),
+        Command::Rollout(args) => rollout::run(args),
+        Command::Bench(command) => bench::run(command),
+    }
+}
+
+/// Parses a `--env-config` JSON object (or none).
+fn parse_env_config(text: Option<&str>) -> anyhow::Result<serde_json::Value> {
+    match text {
+        None => Ok(serde_json::Value::Null),
+        Some(text) => serde_json::from_str(text)
+            .map_err(|e| anyhow::anyhow!("--env-config is not valid JSON: {e}")),
+    }
+}

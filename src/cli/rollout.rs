@@ -1,0 +1,115 @@
+use std::time::Instant;
+
+use anyhow::bail;
+use clap::{Args, ValueEnum};
+use rand::Rng;
+
+use crate::envs::{env_rng, EnvMaker, EnvSpec, VecEnv};
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum SimplePolicy {
+    /// Uniform actions inside the control range.
+    Random,
+    /// All-zero actions.
+    Zero,
+}
+
+#[derive(Debug, Args)]
+pub struct RolloutArgs {
+    /// Environment name (see `coordigraph envs`).
+    #[arg(long)]
+    env: String,
+    #[arg(long, value_enum, default_value = "random")]
+    policy: SimplePolicy,
+    /// Number of episodes to finish.
+    #[arg(long, default_value_t = 10)]
+    episodes: usize,
+    /// Master seed: environment slot i resets from stream i, actions come from a stream of their own.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Environments stepped in parallel.
+    #[arg(long, default_value_t = 1)]
+    num_envs: usize,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Environment settings as a JSON object.
+    #[arg(long)]
+    env_config: Option<String>,
+}
+
+/// Fills `actions` (N × action_dim) for `policy`.
+pub fn simple_actions(
+    policy: SimplePolicy,
+    spec: &EnvSpec,
+    rng: &mut impl Rng,
+    actions: &mut [f64],
+) {
+    let dim = spec.action_dim;
+    for row in actions.chunks_mut(dim) {
+        for (a, value) in row.iter_mut().enumerate() {
+            *value = match policy {
+                SimplePolicy::Random => rng.random_range(spec.action_low[a]..=spec.action_high[a]),
+                SimplePolicy::Zero => 0.0,
+            };
+        }
+    }
+}
+
+pub fn run(args: RolloutArgs) -> anyhow::Result<()> {
+    if args.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let maker = EnvMaker::new(&args.env)
+        .with_overrides(super::parse_env_config(args.env_config.as_deref())?);
+    let threads = args
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let mut envs = VecEnv::new(&maker, args.num_envs, args.seed, threads)?;
+    let spec = envs.spec().clone();
+    // Stream u64::MAX is never an environment slot.
+    let mut rng = env_rng(args.seed, u64::MAX);
+    let mut actions = vec![0.0; envs.len() * spec.action_dim];
+    let mut returns = Vec::with_capacity(args.episodes);
+    let (mut steps, mut warnings) = (0u64, 0u64);
+    let start = Instant::now();
+    while returns.len() < args.episodes {
+        simple_actions(args.policy, &spec, &mut rng, &mut actions);
+        warnings += envs
+            .step(&actions)?
+            .iter()
+            .map(|t| t.info.sim_warnings as u64)
+            .sum::<u64>();
+        steps += envs.len() as u64;
+        for episode in envs.finished_episodes() {
+            if returns.len() < args.episodes {
+                println!(
+                    "episode {:>4}  return {:>10.3}  length {:>5}  {}",
+                    returns.len(),
+                    episode.episode_return,
+                    episode.length,
+                    if episode.terminated {
+                        "terminated"
+                    } else {
+                        "truncated"
+                    }
+                );
+                returns.push(episode.episode_return);
+            }
+        }
+    }
+    let seconds = start.elapsed().as_secs_f64();
+    let mean = returns.iter().sum::<f64>() / returns.len() as f64;
+    let std =
+        (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / returns.len() as f64).sqrt();
+    println!(
+        "{}: {} episodes, return {mean:.3} ± {std:.3}; {steps} steps in {seconds:.3} s = {:.0} steps/s \
+         ({} envs, {} threads); MuJoCo warnings: {warnings}",
+        spec.name,
+        returns.len(),
+        steps as f64 / seconds,
+        envs.len(),
+        envs.threads()
+    );
+    Ok(())
+}

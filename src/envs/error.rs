@@ -1,0 +1,34 @@
+//! Errors of the environment layer.
+
+use crate::sim::SimError;
+
+/// What can go wrong when building or stepping an environment.
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    #[error("unknown environment {name:?}; known: {known}")]
+    UnknownEnv { name: String, known: String },
+    #[error("action has {got} entries, {env} takes {expected}")]
+    ActionLength {
+        env: String,
+        expected: usize,
+        got: usize,
+    },
+    #[error("action entry {index} is {value}: actions must be finite")]
+    NonFiniteAction { index: usize, value: f64 },
+    #[error("observation buffer has {got} entries, {env} writes {expected}")]
+    ObservationLength {
+        env: String,
+        expected: usize,
+        got: usize,
+    },
+    #[error("invalid config for {env}: {message}")]
+    Config { env: String, message: String },
+    #[error("{env}: {message}")]
+    Model { env: String, message: String },
+    #[error("{env}: no healthy initial state after {attempts} draws")]
+    ResetFailed { env: String, attempts: usize },
+}
+
+pub type EnvResult<T> = Result<T, EnvError>;

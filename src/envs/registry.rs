@@ -1,0 +1,102 @@
+//! Environment names → constructors with typed configs.
+
+use serde_json::Value;
+
+use super::config::with_overrides;
+use super::error::{EnvError, EnvResult};
+use super::gym::{
+    half_cheetah, hopper, humanoid, walker2d, HalfCheetahConfig, HumanoidConfig, PlanarConfig,
+};
+use super::spec::Env;
+
+/// The paper's seven agents, in the order of its tables' columns where it has one.
+pub const PAPER_ENVS: [&str; 7] = [
+    "hopper",
+    "walker2d",
+    "half_cheetah",
+    "humanoid",
+    "centipede_four",
+    "centipede_six",
+    "centipede_ten",
+];
+
+const NUMBER_WORDS: [(&str, usize); 6] = [
+    ("four", 4),
+    ("six", 6),
+    ("eight", 8),
+    ("ten", 10),
+    ("twelve", 12),
+    ("fourteen", 14),
+];
+
+/// The leg count named by `centipede_<N>`, where N is a number word (`four`) or digits (`8`).
+pub fn centipede_legs(name: &str) -> Option<usize> {
+    let suffix = name.strip_prefix("centipede_")?;
+    NUMBER_WORDS
+        .iter()
+        .find(|(word, _)| *word == suffix)
+        .map(|(_, legs)| *legs)
+        .or_else(|| suffix.parse().ok())
+}
+
+fn unknown(name: &str) -> EnvError {
+    EnvError::UnknownEnv {
+        name: name.to_string(),
+        known: format!("{}, centipede_<N> for even N", PAPER_ENVS.join(", ")),
+    }
+}
+
+/// Builds environment `name` with the settings in `overrides` (a JSON object of that env's config keys, or null).
+pub fn make_env(name: &str, overrides: &Value) -> EnvResult<Box<dyn Env>> {
+    Ok(match name {
+        "hopper" => Box::new(hopper(with_overrides(
+            name,
+            PlanarConfig::hopper(),
+            overrides,
+        )?)?),
+        "walker2d" => Box::new(walker2d(with_overrides(
+            name,
+            PlanarConfig::walker2d(),
+            overrides,
+        )?)?),
+        "half_cheetah" => Box::new(half_cheetah(with_overrides(
+            name,
+            HalfCheetahConfig::default(),
+            overrides,
+        )?)?),
+        "humanoid" => Box::new(humanoid(with_overrides(
+            name,
+            HumanoidConfig::default(),
+            overrides,
+        )?)?),
+        _ => {
+            let _legs = centipede_legs(name).ok_or_else(|| unknown(name))?;
+            return Err(unknown(name));
+        }
+    })
+}
+
+/// A recipe for identical environments: what a vectorised environment builds one of per slot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvMaker {
+    pub name: String,
+    pub overrides: Value,
+}
+
+impl EnvMaker {
+    pub fn new(name: impl Into<String>) -> EnvMaker {
+        EnvMaker {
+            name: name.into(),
+            overrides: Value::Null,
+        }
+    }
+
+    pub fn with_overrides(mut self, overrides: Value) -> EnvMaker {
+        self.overrides = overrides;
+        self
+    }
+
+    pub fn build(&self) -> EnvResult<Box<dyn Env>> {
+        make_env(&self.name, &self.overrides)
+    }
+}
