@@ -77,7 +77,12 @@ impl Default for CentipedeConfig {
 impl CentipedeConfig {
     /// Rejects settings no episode could run with (the messages name the key).
     fn validate(&self, env: &str) -> EnvResult<()> {
-        let problem = |message: String| Err(EnvError::Config { env: env.to_string(), message });
+        let problem = |message: String| {
+            Err(EnvError::Config {
+                env: env.to_string(),
+                message,
+            })
+        };
         let finite = [
             ("forward_reward_weight", self.forward_reward_weight),
             ("ctrl_cost_weight", self.ctrl_cost_weight),
@@ -88,19 +93,30 @@ impl CentipedeConfig {
         if let Some((key, value)) = finite.iter().find(|(_, v)| !v.is_finite()) {
             return problem(format!("{key} must be finite, got {value}"));
         }
-        let noise = [("reset_qpos_noise", self.reset_qpos_noise), ("reset_qvel_noise", self.reset_qvel_noise)];
+        let noise = [
+            ("reset_qpos_noise", self.reset_qpos_noise),
+            ("reset_qvel_noise", self.reset_qvel_noise),
+        ];
         if let Some((key, value)) = noise.iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
             return problem(format!("{key} must be finite and >= 0, got {value}"));
         }
         let [lo, hi] = self.healthy_z_range;
         if lo.is_nan() || hi.is_nan() || lo >= hi {
-            return problem(format!("healthy_z_range must be [low, high] with low < high, got [{lo}, {hi}]"));
+            return problem(format!(
+                "healthy_z_range must be [low, high] with low < high, got [{lo}, {hi}]"
+            ));
         }
         if self.max_torso_y_offset.is_nan() || self.max_torso_y_offset <= 0.0 {
-            return problem(format!("max_torso_y_offset must be > 0, got {}", self.max_torso_y_offset));
+            return problem(format!(
+                "max_torso_y_offset must be > 0, got {}",
+                self.max_torso_y_offset
+            ));
         }
         if self.contact_force_clip.is_nan() || self.contact_force_clip <= 0.0 {
-            return problem(format!("contact_force_clip must be > 0, got {}", self.contact_force_clip));
+            return problem(format!(
+                "contact_force_clip must be > 0, got {}",
+                self.contact_force_clip
+            ));
         }
         let counts = [
             ("frame_skip", self.frame_skip),
@@ -150,7 +166,10 @@ pub struct CentipedeEnv {
 /// Loads the configured file, or generates the model; returns it with its source description.
 fn load(legs: usize, config: &CentipedeConfig) -> EnvResult<(Arc<Model>, String)> {
     if let Some(path) = &config.model {
-        return Ok((Arc::new(Model::from_xml_path(path)?), path.display().to_string()));
+        return Ok((
+            Arc::new(Model::from_xml_path(path)?),
+            path.display().to_string(),
+        ));
     }
     let xml = centipede_xml(legs)?;
     let source = match committed_model_path(legs) {
@@ -166,7 +185,10 @@ impl CentipedeEnv {
     pub fn new(legs: usize, config: CentipedeConfig) -> EnvResult<CentipedeEnv> {
         let name = env_name(legs);
         if legs == 0 {
-            return Err(EnvError::Config { env: name, message: "a centipede needs at least one leg, got 0".into() });
+            return Err(EnvError::Config {
+                env: name,
+                message: "a centipede needs at least one leg, got 0".into(),
+            });
         }
         config.validate(&name)?;
         let (model, source) = load(legs, &config)?;
@@ -174,7 +196,14 @@ impl CentipedeEnv {
         layout.check_ankle_angle(&name, &model, config.ankle_init_deg)?;
 
         let obs_dim = model.nq() - 2 + model.nv() + 6 * model.nbody();
-        let mut core = MujocoCore::new(&name, model, source, config.frame_skip, obs_dim, config.max_episode_steps)?;
+        let mut core = MujocoCore::new(
+            &name,
+            model,
+            source,
+            config.frame_skip,
+            obs_dim,
+            config.max_episode_steps,
+        )?;
         let ankle = config.ankle_init_deg.to_radians();
         for &adr in &layout.ankle_qpos {
             core.init_qpos[adr] = ankle;
@@ -183,7 +212,11 @@ impl CentipedeEnv {
         let (qpos, qvel) = (core.init_qpos.clone(), core.init_qvel.clone());
         core.set_state(&qpos, &qvel)?;
 
-        let scale = if config.scale_costs_by_legs { 4.0 / legs as f64 } else { 1.0 };
+        let scale = if config.scale_costs_by_legs {
+            4.0 / legs as f64
+        } else {
+            1.0
+        };
         Ok(CentipedeEnv {
             ctrl_weight: config.ctrl_cost_weight * scale,
             contact_weight: config.contact_cost_weight * scale,
@@ -243,7 +276,8 @@ impl CentipedeEnv {
     /// (inside the final step's last stage), as NerveNet read them.
     pub fn is_healthy(&self) -> bool {
         let data = &self.core.data;
-        if !(data.qpos().iter().all(|q| q.is_finite()) && data.qvel().iter().all(|v| v.is_finite())) {
+        if !(data.qpos().iter().all(|q| q.is_finite()) && data.qvel().iter().all(|v| v.is_finite()))
+        {
             return false;
         }
         let xpos = data.geom_xpos();
@@ -253,10 +287,9 @@ impl CentipedeEnv {
             low < z && z < high
         });
         // A NaN offset fails the comparison, so it counts as unhealthy.
-        let heading_ok = self
-            .torso_geoms
-            .windows(2)
-            .all(|pair| (xpos[3 * pair[0] + 1] - xpos[3 * pair[1] + 1]).abs() < self.config.max_torso_y_offset);
+        let heading_ok = self.torso_geoms.windows(2).all(|pair| {
+            (xpos[3 * pair[0] + 1] - xpos[3 * pair[1] + 1]).abs() < self.config.max_torso_y_offset
+        });
         heights_ok && heading_ok
     }
 
@@ -276,7 +309,12 @@ impl CentipedeEnv {
 
     fn contact_sq_sum(&self) -> f64 {
         let clip = self.config.contact_force_clip;
-        self.core.data.cfrc_ext().iter().map(|f| f.clamp(-clip, clip).powi(2)).sum()
+        self.core
+            .data
+            .cfrc_ext()
+            .iter()
+            .map(|f| f.clamp(-clip, clip).powi(2))
+            .sum()
     }
 
     /// Draws one initial state into the scratch buffers: qpos first, then qvel, from the same stream.
@@ -307,14 +345,18 @@ impl Env for CentipedeEnv {
         self.core.check_obs(obs)?;
         for attempt in 1..=self.config.max_reset_attempts {
             self.draw_initial_state(rng);
-            self.core.set_state(&self.scratch_qpos, &self.scratch_qvel)?;
+            self.core
+                .set_state(&self.scratch_qpos, &self.scratch_qvel)?;
             if self.is_healthy() {
                 self.reset_attempts = attempt;
                 self.observe(obs);
                 return Ok(());
             }
         }
-        Err(EnvError::ResetFailed { env: self.core.spec.name.clone(), attempts: self.config.max_reset_attempts })
+        Err(EnvError::ResetFailed {
+            env: self.core.spec.name.clone(),
+            attempts: self.config.max_reset_attempts,
+        })
     }
 
     fn step(&mut self, action: &[f64], obs: &mut [f64]) -> EnvResult<Transition> {
@@ -334,7 +376,11 @@ impl Env for CentipedeEnv {
             reward: terms.total(),
             terminated,
             truncated: self.core.truncated(),
-            info: StepInfo { terms, x_velocity, sim_warnings },
+            info: StepInfo {
+                terms,
+                x_velocity,
+                sim_warnings,
+            },
         })
     }
 
@@ -365,15 +411,22 @@ struct Layout {
 
 impl Layout {
     fn find(env: &str, model: &Model, legs: usize) -> EnvResult<Layout> {
-        let missing = |message: String| EnvError::Model { env: env.to_string(), message };
+        let missing = |message: String| EnvError::Model {
+            env: env.to_string(),
+            message,
+        };
         if model.njnt() == 0 || model.joint_type(0) != JointType::Free {
-            return Err(missing("the first joint must be the free root joint of torso_0".into()));
+            return Err(missing(
+                "the first joint must be the free root joint of torso_0".into(),
+            ));
         }
         let segments = legs.div_ceil(2);
         let lookup = |kind: ObjectKind, label: &str, name: String| {
-            model
-                .id(kind, &name)
-                .map_err(|_| missing(format!("a {legs}-legged centipede needs a {label} named {name:?}")))
+            model.id(kind, &name).map_err(|_| {
+                missing(format!(
+                    "a {legs}-legged centipede needs a {label} named {name:?}"
+                ))
+            })
         };
         let torso_geoms = (0..segments)
             .map(|k| lookup(ObjectKind::Geom, "geom", format!("torsoGeom_{k}")))
@@ -382,12 +435,24 @@ impl Layout {
         let ankle_joints = (0..legs)
             .map(|i| lookup(ObjectKind::Joint, "joint", format!("ankle_{i}")))
             .collect::<EnvResult<Vec<_>>>()?;
-        if let Some(&j) = ankle_joints.iter().find(|&&j| model.joint_type(j) != JointType::Hinge) {
-            return Err(missing(format!("joint {:?} must be a hinge", model.name(ObjectKind::Joint, j))));
+        if let Some(&j) = ankle_joints
+            .iter()
+            .find(|&&j| model.joint_type(j) != JointType::Hinge)
+        {
+            return Err(missing(format!(
+                "joint {:?} must be a hinge",
+                model.name(ObjectKind::Joint, j)
+            )));
         }
         let qposadr = model.jnt_qposadr();
         let ankle_qpos = ankle_joints.iter().map(|&j| qposadr[j] as usize).collect();
-        Ok(Layout { track_body, torso_geoms, ankle_qpos, ankle_joints, root_quat: qposadr[0] as usize + 3 })
+        Ok(Layout {
+            track_body,
+            torso_geoms,
+            ankle_qpos,
+            ankle_joints,
+            root_quat: qposadr[0] as usize + 3,
+        })
     }
 
     /// The configured start angle must lie inside every limited ankle's range, or the limits would kick the legs

@@ -8,5 +8,6 @@ pub mod generator;
 
 pub use env::{CentipedeConfig, CentipedeEnv};
 pub use generator::{
-    centipede_xml, committed_model_path, leg_count_name, write_centipede_xml, CentipedeShape, COMMITTED_MODELS,
+    centipede_xml, committed_model_path, leg_count_name, write_centipede_xml, CentipedeShape,
+    COMMITTED_MODELS,
 };
