@@ -22,8 +22,8 @@ pub struct CentipedeConfig {
     pub ctrl_cost_weight: f64,
     /// Contact cost weight on Σ clip(cfrc_ext)² over all bodies.
     pub contact_cost_weight: f64,
-    /// Multiply both cost weights by 4 / legs, as NerveNet does, so that a longer centipede pays the same per leg
-    /// pair as CentipedeFour.
+    /// Multiply both cost weights by 4 / legs, as NerveNet does: ‖a‖² grows with the number of actuators, and the
+    /// scaling keeps a longer centipede's total cost comparable to CentipedeFour's.
     pub scale_costs_by_legs: bool,
     /// Reward paid on every step (NerveNet's `survive_reward`), also on the one that terminates.
     pub alive_reward: f64,

@@ -6,7 +6,7 @@
 pub mod env;
 pub mod generator;
 
-pub use env::{CentipedeConfig, CentipedeEnv};
+pub use env::{env_name, CentipedeConfig, CentipedeEnv};
 pub use generator::{
     centipede_xml, committed_model_path, leg_count_name, write_centipede_xml, CentipedeShape,
     COMMITTED_MODELS,
