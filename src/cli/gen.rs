@@ -1,9 +1,8 @@
 use std::path::PathBuf;
 
-use anyhow::Context;
 use clap::Subcommand;
 
-use crate::envs::centipede::centipede_xml;
+use crate::envs::centipede::{centipede_xml, write_centipede_xml};
 
 #[derive(Debug, Subcommand)]
 pub enum GenCommand {
@@ -20,15 +19,13 @@ pub enum GenCommand {
 
 pub fn run(command: GenCommand) -> anyhow::Result<()> {
     match command {
-        GenCommand::Centipede { legs, out } => {
-            let xml = centipede_xml(legs)?;
-            match out {
-                Some(path) => std::fs::write(&path, xml).with_context(|| format!("cannot write {}", path.display())),
-                None => {
-                    print!("{xml}");
-                    Ok(())
-                }
-            }
+        GenCommand::Centipede {
+            legs,
+            out: Some(path),
+        } => Ok(write_centipede_xml(legs, &path)?),
+        GenCommand::Centipede { legs, out: None } => {
+            print!("{}", centipede_xml(legs)?);
+            Ok(())
         }
     }
 }

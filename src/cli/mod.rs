@@ -2,6 +2,7 @@
 
 mod bench;
 mod envs;
+mod gen;
 mod replay;
 mod rollout;
 
@@ -27,6 +28,8 @@ enum Command {
     /// Run episodes with a simple policy and print their returns and the stepping rate.
     Rollout(rollout::RolloutArgs),
     /// Generate a model file.
+    #[command(subcommand)]
+    Gen(gen::GenCommand),
     /// Benchmarks that print a ratio against a baseline timed in the same run.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -39,6 +42,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Envs(args) => envs::run(args),
         Command::Replay(args) => replay::run(args),
         Command::Rollout(args) => rollout::run(args),
+        Command::Gen(command) => gen::run(command),
         Command::Bench(command) => bench::run(command),
     }
 }

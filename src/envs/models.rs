@@ -16,6 +16,18 @@ pub const BUILTIN_MODELS: &[(&str, &str)] = &[
         include_str!("../../models/half_cheetah.xml"),
     ),
     ("humanoid.xml", include_str!("../../models/humanoid.xml")),
+    (
+        "centipede_four.xml",
+        include_str!("../../models/centipede_four.xml"),
+    ),
+    (
+        "centipede_six.xml",
+        include_str!("../../models/centipede_six.xml"),
+    ),
+    (
+        "centipede_ten.xml",
+        include_str!("../../models/centipede_ten.xml"),
+    ),
 ];
 
 /// The embedded text of `models/<file>`.

@@ -2,6 +2,7 @@
 
 use serde_json::Value;
 
+use super::centipede::{CentipedeConfig, CentipedeEnv};
 use super::config::with_overrides;
 use super::error::{EnvError, EnvResult};
 use super::gym::{
@@ -70,8 +71,11 @@ pub fn make_env(name: &str, overrides: &Value) -> EnvResult<Box<dyn Env>> {
             overrides,
         )?)?),
         _ => {
-            let _legs = centipede_legs(name).ok_or_else(|| unknown(name))?;
-            return Err(unknown(name));
+            let legs = centipede_legs(name).ok_or_else(|| unknown(name))?;
+            Box::new(CentipedeEnv::new(
+                legs,
+                with_overrides(name, CentipedeConfig::default(), overrides)?,
+            )?)
         }
     })
 }

@@ -1,7 +1,9 @@
 //! N environments stepped in parallel by rayon workers, with automatic resets.
 //!
-//! Each slot owns its environment and its RNG stream (`env_rng(seed, slot)`), and slots never share state, so the
-//! results are bit-identical for any number of threads. Buffers are allocated once; stepping allocates nothing.
+//! Each slot owns its environment, its RNG stream (`env_rng(seed, slot)`) and its buffers, and slots never share
+//! state, so the results are bit-identical for any number of threads. Buffers are allocated once; stepping
+//! allocates nothing. With one thread the slots are stepped on the caller's thread: handing each step to a pool
+//! thread would cost a wake-up per step, a sizeable share of a fast model's step.
 
 use rayon::prelude::*;
 
@@ -19,39 +21,43 @@ pub struct EpisodeStats {
 }
 
 struct Slot {
+    index: usize,
     env: Box<dyn Env>,
     rng: EnvRng,
+    obs: Vec<f64>,
+    final_obs: Vec<f64>,
+    transition: Transition,
     episode_return: f64,
     episode_length: usize,
     finished: Option<EpisodeStats>,
 }
 
 impl Slot {
-    /// Steps; on episode end writes the last observation to `final_obs` and resets into `obs`.
-    fn step(
-        &mut self,
-        index: usize,
-        action: &[f64],
-        obs: &mut [f64],
-        final_obs: &mut [f64],
-    ) -> EnvResult<Transition> {
-        let transition = self.env.step(action, obs)?;
-        self.episode_return += transition.reward;
+    fn reset(&mut self) -> EnvResult<()> {
+        self.episode_return = 0.0;
+        self.episode_length = 0;
+        self.finished = None;
+        self.env.reset(&mut self.rng, &mut self.obs)
+    }
+
+    /// Steps; on episode end keeps the last observation in `final_obs` and resets into `obs`.
+    fn step(&mut self, action: &[f64]) -> EnvResult<()> {
+        self.transition = self.env.step(action, &mut self.obs)?;
+        self.episode_return += self.transition.reward;
         self.episode_length += 1;
         self.finished = None;
-        if transition.done() {
-            final_obs.copy_from_slice(obs);
-            self.finished = Some(EpisodeStats {
-                slot: index,
+        if self.transition.done() {
+            self.final_obs.copy_from_slice(&self.obs);
+            let stats = EpisodeStats {
+                slot: self.index,
                 episode_return: self.episode_return,
                 length: self.episode_length,
-                terminated: transition.terminated,
-            });
-            self.episode_return = 0.0;
-            self.episode_length = 0;
-            self.env.reset(&mut self.rng, obs)?;
+                terminated: self.transition.terminated,
+            };
+            self.reset()?;
+            self.finished = Some(stats);
         }
-        Ok(transition)
+        Ok(())
     }
 }
 
@@ -59,33 +65,43 @@ impl Slot {
 pub struct VecEnv {
     slots: Vec<Slot>,
     spec: EnvSpec,
+    /// All current observations, N × obs_dim row-major, gathered from the slots after each step.
     obs: Vec<f64>,
-    final_obs: Vec<f64>,
     transitions: Vec<Transition>,
-    pool: rayon::ThreadPool,
+    pool: Option<rayon::ThreadPool>,
 }
 
 impl VecEnv {
     /// Builds `count` environments from `maker`, seeded from `seed`, stepped on `threads` worker threads.
     pub fn new(maker: &EnvMaker, count: usize, seed: u64, threads: usize) -> EnvResult<VecEnv> {
+        let config_error = |message: String| EnvError::Config {
+            env: maker.name.clone(),
+            message,
+        };
         if count == 0 {
-            return Err(EnvError::Config {
-                env: maker.name.clone(),
-                message: "need at least one environment".into(),
-            });
+            return Err(config_error("need at least one environment".into()));
         }
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads.max(1))
-            .build()
-            .map_err(|e| EnvError::Config {
-                env: maker.name.clone(),
-                message: format!("cannot start {threads} threads: {e}"),
-            })?;
+        let pool = match threads {
+            0 => return Err(config_error("need at least one thread".into())),
+            1 => None,
+            n => Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n)
+                    .build()
+                    .map_err(|e| config_error(format!("cannot start {n} threads: {e}")))?,
+            ),
+        };
         let slots = (0..count)
-            .map(|i| {
+            .map(|index| {
+                let env = maker.build()?;
+                let dim = env.spec().obs_dim;
                 Ok(Slot {
-                    env: maker.build()?,
-                    rng: env_rng(seed, i as u64),
+                    index,
+                    env,
+                    rng: env_rng(seed, index as u64),
+                    obs: vec![0.0; dim],
+                    final_obs: vec![0.0; dim],
+                    transition: Transition::default(),
                     episode_return: 0.0,
                     episode_length: 0,
                     finished: None,
@@ -93,10 +109,8 @@ impl VecEnv {
             })
             .collect::<EnvResult<Vec<_>>>()?;
         let spec = slots[0].env.spec().clone();
-        let obs = vec![0.0; count * spec.obs_dim];
         let mut vec_env = VecEnv {
-            final_obs: obs.clone(),
-            obs,
+            obs: vec![0.0; count * spec.obs_dim],
             transitions: vec![Transition::default(); count],
             slots,
             spec,
@@ -119,58 +133,62 @@ impl VecEnv {
     }
 
     pub fn threads(&self) -> usize {
-        self.pool.current_num_threads()
+        self.pool
+            .as_ref()
+            .map_or(1, |pool| pool.current_num_threads())
+    }
+
+    /// Runs `work` on every slot, on the pool or on this thread.
+    fn for_each_slot<F>(&mut self, actions: Option<&[f64]>, work: F) -> EnvResult<()>
+    where
+        F: Fn(&mut Slot, &[f64]) -> EnvResult<()> + Sync,
+    {
+        let adim = self.spec.action_dim;
+        let action = |i: usize| actions.map_or(&[][..], |a| &a[i * adim..(i + 1) * adim]);
+        match &self.pool {
+            None => self
+                .slots
+                .iter_mut()
+                .try_for_each(|slot| work(slot, action(slot.index))),
+            Some(pool) => {
+                let slots = &mut self.slots;
+                pool.install(|| {
+                    slots
+                        .par_iter_mut()
+                        .try_for_each(|slot| work(slot, action(slot.index)))
+                })
+            }
+        }?;
+        let dim = self.spec.obs_dim;
+        for (slot, (obs, transition)) in self
+            .slots
+            .iter()
+            .zip(self.obs.chunks_mut(dim).zip(&mut self.transitions))
+        {
+            obs.copy_from_slice(&slot.obs);
+            *transition = slot.transition;
+        }
+        Ok(())
     }
 
     /// Resets every environment (continuing each slot's RNG stream).
     pub fn reset(&mut self) -> EnvResult<()> {
-        let dim = self.spec.obs_dim;
-        let slots = &mut self.slots;
-        let obs = &mut self.obs;
-        self.pool.install(|| {
-            slots
-                .par_iter_mut()
-                .zip(obs.par_chunks_mut(dim))
-                .try_for_each(|(slot, obs)| {
-                    slot.episode_return = 0.0;
-                    slot.episode_length = 0;
-                    slot.finished = None;
-                    slot.env.reset(&mut slot.rng, obs)
-                })
-        })
+        self.for_each_slot(None, |slot, _| slot.reset())
     }
 
     /// Steps every environment with its row of `actions` (N × action_dim, row-major). Finished episodes are reset
     /// automatically: `observations()` then holds the first observation of the new episode and `final_observation`
     /// the last one of the old.
     pub fn step(&mut self, actions: &[f64]) -> EnvResult<&[Transition]> {
-        let (dim, adim) = (self.spec.obs_dim, self.spec.action_dim);
-        if actions.len() != self.slots.len() * adim {
+        let expected = self.slots.len() * self.spec.action_dim;
+        if actions.len() != expected {
             return Err(EnvError::ActionLength {
                 env: format!("{} × {}", self.slots.len(), self.spec.name),
-                expected: self.slots.len() * adim,
+                expected,
                 got: actions.len(),
             });
         }
-        let (slots, obs, final_obs, transitions) = (
-            &mut self.slots,
-            &mut self.obs,
-            &mut self.final_obs,
-            &mut self.transitions,
-        );
-        self.pool.install(|| {
-            slots
-                .par_iter_mut()
-                .zip(obs.par_chunks_mut(dim))
-                .zip(final_obs.par_chunks_mut(dim))
-                .zip(actions.par_chunks(adim))
-                .zip(transitions.par_iter_mut())
-                .enumerate()
-                .try_for_each(|(i, ((((slot, obs), final_obs), action), transition))| {
-                    *transition = slot.step(i, action, obs, final_obs)?;
-                    EnvResult::Ok(())
-                })
-        })?;
+        self.for_each_slot(Some(actions), |slot, action| slot.step(action))?;
         Ok(&self.transitions)
     }
 
@@ -181,10 +199,8 @@ impl VecEnv {
 
     /// The last observation of slot `i`'s episode if it ended on the latest step.
     pub fn final_observation(&self, i: usize) -> Option<&[f64]> {
-        let dim = self.spec.obs_dim;
-        self.slots[i]
-            .finished
-            .map(|_| &self.final_obs[i * dim..(i + 1) * dim])
+        let slot = &self.slots[i];
+        slot.finished.map(|_| &slot.final_obs[..])
     }
 
     /// Episodes that ended on the latest step, in slot order.
