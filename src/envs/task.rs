@@ -28,7 +28,7 @@ pub struct TaskEnv<T: Task> {
 }
 
 impl<T: Task> TaskEnv<T> {
-    pub fn new(core: MujocoCore, task: T) -> TaskEnv<T> {
+    pub fn from_parts(core: MujocoCore, task: T) -> TaskEnv<T> {
         TaskEnv { core, task }
     }
 

@@ -9,7 +9,8 @@ use serde::{Deserialize, Serialize};
 use super::generator::{centipede_xml, committed_model_path};
 use crate::envs::core::{normal, uniform, write_clipped, MujocoCore};
 use crate::envs::error::{EnvError, EnvResult};
-use crate::envs::spec::{Env, EnvRng, EnvSpec, RewardTerms, StepInfo, Transition};
+use crate::envs::spec::{EnvRng, RewardTerms};
+use crate::envs::task::{Task, TaskEnv};
 use crate::sim::{Data, JointType, Model, ObjectKind};
 
 /// Task settings; the defaults are REFERENCE §3's values.
@@ -143,8 +144,10 @@ pub fn env_name(legs: usize) -> String {
 
 /// CentipedeN-v1. Observation: `qpos[2..]`, `qvel`, then `clip(cfrc_ext)` of every body (world included), 6 per
 /// body. Reward: forward velocity of the last torso + alive − control cost − contact cost.
-pub struct CentipedeEnv {
-    core: MujocoCore,
+pub type CentipedeEnv = TaskEnv<CentipedeTask>;
+
+/// The Centipede task: where its parts are in the model, and its settings.
+pub struct CentipedeTask {
     config: CentipedeConfig,
     legs: usize,
     /// Body `torso_{segments − 1}`: its `xpos` x is the progress measure.
@@ -179,7 +182,7 @@ fn load(legs: usize, config: &CentipedeConfig) -> EnvResult<(Arc<Model>, String)
     Ok((Arc::new(Model::from_xml_str(&xml)?), source))
 }
 
-impl CentipedeEnv {
+impl TaskEnv<CentipedeTask> {
     /// Builds CentipedeN with `legs` legs. Without `config.model` the leg count must be even and at least 2 (the
     /// generator's rule); a user's model may have any count ≥ 1, its torso count being ⌈legs / 2⌉ as in NerveNet.
     pub fn new(legs: usize, config: CentipedeConfig) -> EnvResult<CentipedeEnv> {
@@ -217,12 +220,11 @@ impl CentipedeEnv {
         } else {
             1.0
         };
-        Ok(CentipedeEnv {
+        let task = CentipedeTask {
             ctrl_weight: config.ctrl_cost_weight * scale,
             contact_weight: config.contact_cost_weight * scale,
             scratch_qpos: qpos,
             scratch_qvel: qvel,
-            core,
             config,
             legs,
             track_body: layout.track_body,
@@ -230,35 +232,36 @@ impl CentipedeEnv {
             ankle_qpos: layout.ankle_qpos,
             root_quat: layout.root_quat,
             reset_attempts: 0,
-        })
+        };
+        Ok(TaskEnv::from_parts(core, task))
     }
 
     pub fn config(&self) -> &CentipedeConfig {
-        &self.config
+        &self.task.config
     }
 
     pub fn legs(&self) -> usize {
-        self.legs
+        self.task.legs
     }
 
     /// Torso segments: ⌈legs / 2⌉.
     pub fn segments(&self) -> usize {
-        self.torso_geoms.len()
+        self.task.torso_geoms.len()
     }
 
     /// Id of the body whose x position measures progress (`torso_{segments − 1}`).
     pub fn track_body(&self) -> usize {
-        self.track_body
+        self.task.track_body
     }
 
     /// Ids of the torso sphere geoms, front segment first.
     pub fn torso_geoms(&self) -> &[usize] {
-        &self.torso_geoms
+        &self.task.torso_geoms
     }
 
     /// qpos addresses of the ankle joints, leg 0 first.
     pub fn ankle_qpos(&self) -> &[usize] {
-        &self.ankle_qpos
+        &self.task.ankle_qpos
     }
 
     /// The state the reset noise is added to: qpos0 with the ankles at `ankle_init_deg`.
@@ -268,14 +271,20 @@ impl CentipedeEnv {
 
     /// How many draws the last reset needed (0 before the first reset).
     pub fn reset_attempts(&self) -> usize {
-        self.reset_attempts
+        self.task.reset_attempts
     }
 
+    /// Whether the current state is healthy (see [`CentipedeTask::is_healthy`]).
+    pub fn is_healthy(&self) -> bool {
+        self.task.is_healthy(&self.core.data)
+    }
+}
+
+impl CentipedeTask {
     /// Whether the current state is healthy: finite, every torso sphere's height inside `healthy_z_range`, and
     /// consecutive spheres less than `max_torso_y_offset` apart in y. Positions are those MuJoCo computed last
     /// (inside the final step's last stage), as NerveNet read them.
-    pub fn is_healthy(&self) -> bool {
-        let data = &self.core.data;
+    pub fn is_healthy(&self, data: &Data) -> bool {
         if !(data.qpos().iter().all(|q| q.is_finite()) && data.qvel().iter().all(|v| v.is_finite()))
         {
             return false;
@@ -293,12 +302,7 @@ impl CentipedeEnv {
         heights_ok && heading_ok
     }
 
-    fn track_x(&self) -> f64 {
-        self.core.data.xpos()[3 * self.track_body]
-    }
-
-    fn observe(&self, obs: &mut [f64]) {
-        let data = &self.core.data;
+    fn write_observation(&self, data: &Data, obs: &mut [f64]) {
         let (qpos, qvel) = (data.qpos(), data.qvel());
         let (positions, rest) = obs.split_at_mut(qpos.len() - 2);
         let (velocities, forces) = rest.split_at_mut(qvel.len());
@@ -307,20 +311,18 @@ impl CentipedeEnv {
         write_clipped(forces, data.cfrc_ext(), self.config.contact_force_clip);
     }
 
-    fn contact_sq_sum(&self) -> f64 {
+    fn contact_sq_sum(&self, data: &Data) -> f64 {
         let clip = self.config.contact_force_clip;
-        self.core
-            .data
-            .cfrc_ext()
+        data.cfrc_ext()
             .iter()
             .map(|f| f.clamp(-clip, clip).powi(2))
             .sum()
     }
 
     /// Draws one initial state into the scratch buffers: qpos first, then qvel, from the same stream.
-    fn draw_initial_state(&mut self, rng: &mut EnvRng) {
+    fn draw_initial_state(&mut self, core: &MujocoCore, rng: &mut EnvRng) {
         let (qpos_noise, qvel_noise) = (self.config.reset_qpos_noise, self.config.reset_qvel_noise);
-        for (q, init) in self.scratch_qpos.iter_mut().zip(&self.core.init_qpos) {
+        for (q, init) in self.scratch_qpos.iter_mut().zip(&core.init_qpos) {
             *q = init + uniform(rng, qpos_noise);
         }
         // The noise leaves the root quaternion off the unit sphere; MuJoCo would normalise it silently in
@@ -330,73 +332,48 @@ impl CentipedeEnv {
         if norm > 0.0 {
             quat.iter_mut().for_each(|c| *c /= norm);
         }
-        for (v, init) in self.scratch_qvel.iter_mut().zip(&self.core.init_qvel) {
+        for (v, init) in self.scratch_qvel.iter_mut().zip(&core.init_qvel) {
             *v = init + qvel_noise * normal(rng);
         }
     }
 }
 
-impl Env for CentipedeEnv {
-    fn spec(&self) -> &EnvSpec {
-        &self.core.spec
+impl Task for CentipedeTask {
+    fn observe(&self, data: &Data, obs: &mut [f64]) {
+        self.write_observation(data, obs);
     }
 
-    fn reset(&mut self, rng: &mut EnvRng, obs: &mut [f64]) -> EnvResult<()> {
-        self.core.check_obs(obs)?;
+    /// Redraws until the state is healthy, at most `max_reset_attempts` times.
+    fn reset(&mut self, core: &mut MujocoCore, rng: &mut EnvRng) -> EnvResult<()> {
         for attempt in 1..=self.config.max_reset_attempts {
-            self.draw_initial_state(rng);
-            self.core
-                .set_state(&self.scratch_qpos, &self.scratch_qvel)?;
-            if self.is_healthy() {
+            self.draw_initial_state(core, rng);
+            core.set_state(&self.scratch_qpos, &self.scratch_qvel)?;
+            if self.is_healthy(&core.data) {
                 self.reset_attempts = attempt;
-                self.observe(obs);
                 return Ok(());
             }
         }
         Err(EnvError::ResetFailed {
-            env: self.core.spec.name.clone(),
+            env: core.spec.name.clone(),
             attempts: self.config.max_reset_attempts,
         })
     }
 
-    fn step(&mut self, action: &[f64], obs: &mut [f64]) -> EnvResult<Transition> {
-        self.core.check_obs(obs)?;
-        let x_before = self.track_x();
-        let sim_warnings = self.core.simulate(action)?;
-        let x_velocity = (self.track_x() - x_before) / self.core.spec.dt;
+    fn progress_x(&self, data: &Data) -> f64 {
+        data.xpos()[3 * self.track_body]
+    }
+
+    fn outcome(&self, core: &MujocoCore, x_velocity: f64) -> (RewardTerms, bool) {
         let terms = RewardTerms {
             forward: self.config.forward_reward_weight * x_velocity,
             alive: self.config.alive_reward,
-            ctrl_cost: self.ctrl_weight * self.core.action_sq_norm(),
-            contact_cost: self.contact_weight * self.contact_sq_sum(),
+            ctrl_cost: self.ctrl_weight * core.action_sq_norm(),
+            contact_cost: self.contact_weight * self.contact_sq_sum(&core.data),
         };
-        let terminated = self.config.terminate_when_unhealthy && !self.is_healthy();
-        self.observe(obs);
-        Ok(Transition {
-            reward: terms.total(),
-            terminated,
-            truncated: self.core.truncated(),
-            info: StepInfo {
-                terms,
-                x_velocity,
-                sim_warnings,
-            },
-        })
-    }
-
-    fn set_state(&mut self, qpos: &[f64], qvel: &[f64], obs: &mut [f64]) -> EnvResult<()> {
-        self.core.check_obs(obs)?;
-        self.core.set_state(qpos, qvel)?;
-        self.observe(obs);
-        Ok(())
-    }
-
-    fn data(&self) -> &Data {
-        &self.core.data
-    }
-
-    fn elapsed_steps(&self) -> usize {
-        self.core.elapsed()
+        (
+            terms,
+            self.config.terminate_when_unhealthy && !self.is_healthy(&core.data),
+        )
     }
 }
 

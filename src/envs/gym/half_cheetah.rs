@@ -46,7 +46,7 @@ pub fn half_cheetah(config: HalfCheetahConfig) -> EnvResult<HalfCheetah> {
     let (model, source) = load_model(name, "half_cheetah.xml", config.model.as_deref())?;
     let obs_dim = model.nq() - 1 + model.nv();
     let core = MujocoCore::new(name, model, source, 5, obs_dim, config.max_episode_steps)?;
-    Ok(TaskEnv::new(core, HalfCheetahTask { config }))
+    Ok(TaskEnv::from_parts(core, HalfCheetahTask { config }))
 }
 
 impl Task for HalfCheetahTask {

@@ -69,7 +69,7 @@ pub fn humanoid(config: HumanoidConfig) -> EnvResult<Humanoid> {
     let body_mass = model.body_mass().to_vec();
     let total_mass = body_mass.iter().sum();
     let core = MujocoCore::new(name, model, source, 5, obs_dim, config.max_episode_steps)?;
-    Ok(TaskEnv::new(
+    Ok(TaskEnv::from_parts(
         core,
         HumanoidTask {
             config,

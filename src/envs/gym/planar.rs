@@ -86,7 +86,7 @@ fn planar(name: &str, builtin: &str, config: PlanarConfig) -> EnvResult<PlanarWa
     let (model, source) = load_model(name, builtin, config.model.as_deref())?;
     let obs_dim = model.nq() - 1 + model.nv();
     let core = MujocoCore::new(name, model, source, 4, obs_dim, config.max_episode_steps)?;
-    Ok(TaskEnv::new(core, PlanarTask { config }))
+    Ok(TaskEnv::from_parts(core, PlanarTask { config }))
 }
 
 impl PlanarTask {
