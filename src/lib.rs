@@ -4,6 +4,8 @@
 
 pub mod cli;
 pub mod envs;
+pub mod policy;
+pub mod ppo;
 pub mod sim;
 
 /// Build facts embedded by `build.rs`.

@@ -1,0 +1,3 @@
+//! Proximal policy optimisation over the vectorised environments.
+
+pub mod config;
