@@ -37,7 +37,10 @@ fn include_dir() -> PathBuf {
     if let Some(dir) = env::var_os("MUJOCO_INCLUDE_DIR") {
         let dir = PathBuf::from(dir);
         if !dir.join("mujoco/mujoco.h").is_file() {
-            fail(format!("MUJOCO_INCLUDE_DIR={} has no mujoco/mujoco.h; {HELP}", dir.display()));
+            fail(format!(
+                "MUJOCO_INCLUDE_DIR={} has no mujoco/mujoco.h; {HELP}",
+                dir.display()
+            ));
         }
         return dir;
     }
@@ -46,7 +49,9 @@ fn include_dir() -> PathBuf {
             return PathBuf::from(dir);
         }
     }
-    fail(format!("MuJoCo headers (mujoco/mujoco.h) not found; {HELP}"));
+    fail(format!(
+        "MuJoCo headers (mujoco/mujoco.h) not found; {HELP}"
+    ));
 }
 
 /// The directory to link from and whether it holds an unversioned `libmujoco.so`.
@@ -60,7 +65,10 @@ fn lib_dir() -> (PathBuf, bool) {
         if has(&dir, SONAME) {
             return (dir, false);
         }
-        fail(format!("MUJOCO_LIB_DIR={} holds neither libmujoco.so nor {SONAME}; {HELP}", dir.display()));
+        fail(format!(
+            "MUJOCO_LIB_DIR={} holds neither libmujoco.so nor {SONAME}; {HELP}",
+            dir.display()
+        ));
     }
     for dir in multiarch_dirs() {
         if has(&dir, "libmujoco.so") {
@@ -104,7 +112,8 @@ fn main() {
     } else {
         // Only the versioned file exists: give the linker a `libmujoco.so` that points at it.
         let shim = out.join("lib");
-        fs::create_dir_all(&shim).unwrap_or_else(|e| fail(format!("cannot create {}: {e}", shim.display())));
+        fs::create_dir_all(&shim)
+            .unwrap_or_else(|e| fail(format!("cannot create {}: {e}", shim.display())));
         let link = shim.join("libmujoco.so");
         let _ = fs::remove_file(&link);
         std::os::unix::fs::symlink(lib.join(SONAME), &link)

@@ -1,8 +1,10 @@
 //! CoordiGraph-rs: subequivariant graph policies for coordinated motion control on MuJoCo agents.
 //!
 //! Layers, each depending only on those before it: [`sim`] (safe MuJoCo) → [`envs`] (agents and their tasks).
+//! [`nn`] (faer-based layers, hand-written backward passes, Adam) depends on no other module of the crate.
 
 pub mod envs;
+pub mod nn;
 pub mod sim;
 
 /// Build facts embedded by `build.rs`.

@@ -3,7 +3,13 @@
 //! Nothing here is safe to call without reading MuJoCo's documentation; the `coordigraph::sim` module is the safe
 //! layer. [`HEADER_VERSION`] is the `mjVERSION_HEADER` the bindings were generated from; compare it with
 //! [`mj_version`] at run time to catch a different library on the loader path.
-#![allow(non_upper_case_globals, non_camel_case_types, non_snake_case, dead_code, clippy::all)]
+#![allow(
+    non_upper_case_globals,
+    non_camel_case_types,
+    non_snake_case,
+    dead_code,
+    clippy::all
+)]
 
 include!(concat!(env!("OUT_DIR"), "/bindings.rs"));
 

@@ -229,6 +229,10 @@ fn check_len(what: &'static str, expected: usize, got: usize) -> SimResult<()> {
     if expected == got {
         Ok(())
     } else {
-        Err(SimError::Shape { what, expected, got })
+        Err(SimError::Shape {
+            what,
+            expected,
+            got,
+        })
     }
 }

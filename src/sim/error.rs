@@ -20,7 +20,11 @@ pub enum SimError {
     Version { library: i32, header: i32 },
     /// A buffer handed to the simulator has the wrong length.
     #[error("{what} has length {got}, the model needs {expected}")]
-    Shape { what: &'static str, expected: usize, got: usize },
+    Shape {
+        what: &'static str,
+        expected: usize,
+        got: usize,
+    },
     /// A name that the model does not define.
     #[error("model has no {kind} named {name:?}")]
     UnknownName { kind: &'static str, name: String },

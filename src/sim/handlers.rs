@@ -23,7 +23,9 @@ fn message(text: *const c_char) -> String {
         return String::from("(no message)");
     }
     // SAFETY: MuJoCo passes a NUL-terminated string that lives for the duration of the call.
-    unsafe { CStr::from_ptr(text) }.to_string_lossy().into_owned()
+    unsafe { CStr::from_ptr(text) }
+        .to_string_lossy()
+        .into_owned()
 }
 
 unsafe extern "C" fn on_error(text: *const c_char) {

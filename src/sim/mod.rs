@@ -29,7 +29,9 @@ pub fn library_version() -> i32 {
 /// Version string of the loaded library, e.g. "2.2.2".
 pub fn library_version_string() -> String {
     // SAFETY: mj_versionString returns a pointer to a static NUL-terminated string.
-    unsafe { CStr::from_ptr(mujoco_sys::mj_versionString()) }.to_string_lossy().into_owned()
+    unsafe { CStr::from_ptr(mujoco_sys::mj_versionString()) }
+        .to_string_lossy()
+        .into_owned()
 }
 
 /// Fails when the library on the loader path is not the version the bindings were built against.
@@ -39,6 +41,9 @@ pub fn check_library_version() -> SimResult<()> {
     if library == HEADER_VERSION {
         Ok(())
     } else {
-        Err(SimError::Version { library, header: HEADER_VERSION })
+        Err(SimError::Version {
+            library,
+            header: HEADER_VERSION,
+        })
     }
 }

@@ -140,13 +140,18 @@ impl Drop for Model {
 
 impl std::fmt::Debug for Model {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Model").field("sizes", &self.sizes()).finish()
+        f.debug_struct("Model")
+            .field("sizes", &self.sizes())
+            .finish()
     }
 }
 
 fn error_text(buffer: &[c_char]) -> String {
     // SAFETY: the buffer is zero-initialised and MuJoCo writes a NUL-terminated string shorter than its size.
-    let text = unsafe { CStr::from_ptr(buffer.as_ptr()) }.to_string_lossy().trim().to_string();
+    let text = unsafe { CStr::from_ptr(buffer.as_ptr()) }
+        .to_string_lossy()
+        .trim()
+        .to_string();
     if text.is_empty() {
         "unknown error (MuJoCo returned no model and no message)".into()
     } else {
@@ -169,7 +174,8 @@ impl Vfs {
         // new file, into which we copy exactly that many bytes.
         unsafe {
             sys::mj_defaultVFS(vfs.0.as_ptr());
-            let size = i32::try_from(contents.len().max(1)).map_err(|_| SimError::Alloc("an XML string over 2 GB"))?;
+            let size = i32::try_from(contents.len().max(1))
+                .map_err(|_| SimError::Alloc("an XML string over 2 GB"))?;
             if sys::mj_makeEmptyFileVFS(vfs.0.as_ptr(), cname.as_ptr(), size) != 0 {
                 return Err(SimError::Alloc("a file in the virtual file system"));
             }
@@ -186,7 +192,10 @@ impl Drop for Vfs {
         // SAFETY: frees the files mj_makeEmptyFileVFS allocated, then the struct we allocated with this layout.
         unsafe {
             sys::mj_deleteVFS(self.0.as_ptr());
-            std::alloc::dealloc(self.0.as_ptr() as *mut u8, std::alloc::Layout::new::<sys::mjVFS>());
+            std::alloc::dealloc(
+                self.0.as_ptr() as *mut u8,
+                std::alloc::Layout::new::<sys::mjVFS>(),
+            );
         }
     }
 }
@@ -212,24 +221,40 @@ impl Model {
         check_library_version()?;
         handlers::install();
         let mut error = vec![0 as c_char; ERROR_BUFFER];
-        let _guard = LOADER.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let _guard = LOADER
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
         let vfs_ptr = vfs.map_or(std::ptr::null(), |v| v.0.as_ptr() as *const sys::mjVFS);
         // SAFETY: `file` is NUL-terminated, `vfs_ptr` is null or a live mjVFS, and `error` has ERROR_BUFFER bytes.
-        let raw = unsafe { sys::mj_loadXML(file.as_ptr(), vfs_ptr, error.as_mut_ptr(), ERROR_BUFFER as i32) };
+        let raw = unsafe {
+            sys::mj_loadXML(
+                file.as_ptr(),
+                vfs_ptr,
+                error.as_mut_ptr(),
+                ERROR_BUFFER as i32,
+            )
+        };
         match NonNull::new(raw) {
             Some(raw) => Ok(Model { raw }),
-            None => Err(SimError::Load { origin, message: error_text(&error) }),
+            None => Err(SimError::Load {
+                origin,
+                message: error_text(&error),
+            }),
         }
     }
 
     /// Loads and compiles an MJCF file.
     pub fn from_xml_path(path: impl AsRef<Path>) -> SimResult<Model> {
         let path = path.as_ref();
-        std::fs::metadata(path).map_err(|source| SimError::Io { path: path.to_path_buf(), source })?;
-        let file = CString::new(path.as_os_str().as_encoded_bytes()).map_err(|_| SimError::Load {
-            origin: path.display().to_string(),
-            message: "path contains a NUL byte".into(),
+        std::fs::metadata(path).map_err(|source| SimError::Io {
+            path: path.to_path_buf(),
+            source,
         })?;
+        let file =
+            CString::new(path.as_os_str().as_encoded_bytes()).map_err(|_| SimError::Load {
+                origin: path.display().to_string(),
+                message: "path contains a NUL byte".into(),
+            })?;
         Model::load(path.display().to_string(), &file, None)
     }
 
@@ -370,7 +395,10 @@ impl Model {
 
     /// Index of the object of `kind` named `name`.
     pub fn id(&self, kind: ObjectKind, name: &str) -> SimResult<usize> {
-        let unknown = || SimError::UnknownName { kind: kind.label(), name: name.to_string() };
+        let unknown = || SimError::UnknownName {
+            kind: kind.label(),
+            name: name.to_string(),
+        };
         let cname = CString::new(name).map_err(|_| unknown())?;
         // SAFETY: both pointers are valid and `cname` is NUL-terminated.
         let id = unsafe { sys::mj_name2id(self.as_ptr(), kind.raw(), cname.as_ptr()) };
@@ -378,6 +406,9 @@ impl Model {
     }
 
     fn check_index(&self, index: usize, count: usize, what: &str) {
-        assert!(index < count, "{what} index {index} out of range (model has {count})");
+        assert!(
+            index < count,
+            "{what} index {index} out of range (model has {count})"
+        );
     }
 }

@@ -1,0 +1,257 @@
+//! Gated recurrent unit cell in PyTorch's convention, batched in rows.
+//!
+//! ```text
+//! r  = σ(x W_ir + b_ir + h W_hr + b_hr)
+//! z  = σ(x W_iz + b_iz + h W_hz + b_hz)
+//! n  = tanh(x W_in + b_in + r ⊙ (h W_hn + b_hn))
+//! h' = (1 - z) ⊙ n + z ⊙ h
+//! ```
+//!
+//! The three gates are stacked as column blocks `[r | z | n]` of one `input × 3H` and one `H × 3H` weight, so
+//! each step is two GEMMs; PyTorch stacks the same blocks as rows of its transposed weights.
+
+use faer::{Accum, MatRef, Par};
+use rand::Rng;
+
+use super::init::orthogonal_into;
+use super::input_grad::InputGrad;
+use super::linear::Linear;
+use super::params::{ParamBuf, ParamLayout};
+use super::scalar::Scalar;
+use super::scratch::Scratch;
+
+/// A GRU cell: `{prefix}.ih` (input → 3H) and `{prefix}.hh` (hidden → 3H) affine maps.
+///
+/// Holds parameter handles only; caches live in a caller-owned [`GruWorkspace`].
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Gru {
+    ih: Linear,
+    hh: Linear,
+    hidden: usize,
+}
+
+impl Gru {
+    /// Registers `{prefix}.ih.weight` (`input × 3H`), `{prefix}.ih.bias`, `{prefix}.hh.weight` (`H × 3H`) and
+    /// `{prefix}.hh.bias`.
+    pub fn new(layout: &mut ParamLayout, prefix: &str, input: usize, hidden: usize) -> Self {
+        Self {
+            ih: Linear::new(layout, &format!("{prefix}.ih"), input, 3 * hidden),
+            hh: Linear::new(layout, &format!("{prefix}.hh"), hidden, 3 * hidden),
+            hidden,
+        }
+    }
+
+    /// Input width.
+    pub fn input(&self) -> usize {
+        self.ih.input()
+    }
+    /// Hidden width `H`.
+    pub fn hidden(&self) -> usize {
+        self.hidden
+    }
+    /// The input-to-gates map (`input × 3H`, blocks `[r | z | n]`).
+    pub fn input_map(&self) -> &Linear {
+        &self.ih
+    }
+    /// The hidden-to-gates map (`H × 3H`, blocks `[r | z | n]`).
+    pub fn hidden_map(&self) -> &Linear {
+        &self.hh
+    }
+
+    /// Each gate's block of both weights orthogonal with `gain`, biases zero.
+    pub fn init_orthogonal<T: Scalar>(
+        &self,
+        params: &mut ParamBuf<T>,
+        gain: f64,
+        rng: &mut impl Rng,
+    ) {
+        let h = self.hidden;
+        for lin in [&self.ih, &self.hh] {
+            let mut w = params.view_mut(lin.weight());
+            for g in 0..3 {
+                orthogonal_into(w.as_mut().subcols_mut(g * h, h), gain, rng);
+            }
+            if let Some(b) = lin.bias() {
+                params.slice_mut(b).fill(T::ZERO);
+            }
+        }
+    }
+
+    /// One step: returns `h'` (`batch × H`, stored in `ws`) for inputs `x` (`batch × input`) and `h`
+    /// (`batch × H`).
+    #[track_caller]
+    pub fn forward<'w, T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        ws: &'w mut GruWorkspace<T>,
+        x: MatRef<'_, T>,
+        h: MatRef<'_, T>,
+        par: Par,
+    ) -> MatRef<'w, T> {
+        let (b, hd) = (x.nrows(), self.hidden);
+        assert_eq!(h.nrows(), b, "Gru: h rows must equal x rows");
+        assert_eq!(h.ncols(), hd, "Gru: h width");
+        ws.prepare(b, hd);
+        self.ih.forward(params, x, ws.gates.view_mut(), par);
+        self.hh.forward(params, h, ws.gh.view_mut(), par);
+
+        // Columns are contiguous, so each gate block is one slice of length b·H.
+        let bh = b * hd;
+        let (r, rest) = ws.gates.as_mut_slice().split_at_mut(bh);
+        let (z, n) = rest.split_at_mut(bh);
+        let gh = ws.gh.as_slice();
+        let (gh_r, gh_z, gh_n) = (&gh[..bh], &gh[bh..2 * bh], &gh[2 * bh..]);
+        for k in 0..bh {
+            r[k] = (r[k] + gh_r[k]).sigmoid();
+            z[k] = (z[k] + gh_z[k]).sigmoid();
+            n[k] = (n[k] + r[k] * gh_n[k]).tanh();
+        }
+        // h' = n + z ⊙ (h - n); h is copied first because the caller's view may be strided.
+        ws.out.view_mut().copy_from(h);
+        for ((o, &z), &n) in ws.out.as_mut_slice().iter_mut().zip(&*z).zip(&*n) {
+            *o = n + z * (*o - n);
+        }
+        ws.out.view()
+    }
+
+    /// Backward pass for the last forward on `ws`, given `dh_new` = dL/dh'.
+    ///
+    /// Accumulates parameter gradients into `grads`; writes or adds dL/dx into `dx` and dL/dh into `dh` unless
+    /// skipped. `x` and `h` must be the inputs of that forward call.
+    #[allow(clippy::too_many_arguments)]
+    #[track_caller]
+    pub fn backward<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        grads: &mut ParamBuf<T>,
+        ws: &mut GruWorkspace<T>,
+        x: MatRef<'_, T>,
+        h: MatRef<'_, T>,
+        dh_new: MatRef<'_, T>,
+        dx: InputGrad<'_, T>,
+        dh: InputGrad<'_, T>,
+        par: Par,
+    ) {
+        let (b, hd) = (ws.batch, self.hidden);
+        assert_eq!(x.nrows(), b, "Gru: x rows differ from the forward batch");
+        assert_eq!(h.nrows(), b, "Gru: h rows differ from the forward batch");
+        assert_eq!(h.ncols(), hd, "Gru: h width");
+        assert_eq!(
+            dh_new.nrows(),
+            b,
+            "Gru: dh' rows differ from the forward batch"
+        );
+        assert_eq!(dh_new.ncols(), hd, "Gru: dh' width");
+        let bh = b * hd;
+        // Contiguous copies of the caller's (possibly strided) h and dh'.
+        ws.h_copy.view_mut().copy_from(h);
+        ws.direct.view_mut().copy_from(dh_new);
+        {
+            let gates = ws.gates.as_slice();
+            let (r, z, n) = (&gates[..bh], &gates[bh..2 * bh], &gates[2 * bh..]);
+            let gh_n = &ws.gh.as_slice()[2 * bh..];
+            let hv = ws.h_copy.as_slice();
+            let direct = ws.direct.as_mut_slice();
+            let (di_r, rest) = ws.d_gi.as_mut_slice().split_at_mut(bh);
+            let (di_z, di_n) = rest.split_at_mut(bh);
+            let (dh_r, rest) = ws.d_gh.as_mut_slice().split_at_mut(bh);
+            let (dh_z, dh_n) = rest.split_at_mut(bh);
+            for k in 0..bh {
+                let (g, r, z, n) = (direct[k], r[k], z[k], n[k]);
+                let one = T::ONE;
+                let dn_pre = g * (one - z) * (one - n * n);
+                let dz_pre = g * (hv[k] - n) * z * (one - z);
+                let dr_pre = dn_pre * gh_n[k] * r * (one - r);
+                di_r[k] = dr_pre;
+                di_z[k] = dz_pre;
+                di_n[k] = dn_pre;
+                dh_r[k] = dr_pre;
+                dh_z[k] = dz_pre;
+                dh_n[k] = dn_pre * r;
+                // What remains in `direct` is the path h → h' through z ⊙ h.
+                direct[k] = g * z;
+            }
+        }
+        self.ih.backward(params, grads, x, ws.d_gi.view(), dx, par);
+        let dh = match dh.into_parts() {
+            None => InputGrad::Skip,
+            Some((mut dst, accum)) => {
+                assert_eq!(dst.nrows(), b, "Gru: dh rows");
+                assert_eq!(dst.ncols(), hd, "Gru: dh width");
+                match accum {
+                    Accum::Replace => dst.copy_from(ws.direct.view()),
+                    Accum::Add => faer::zip!(dst.as_mut(), ws.direct.view())
+                        .for_each(|faer::unzip!(d, s)| *d += *s),
+                }
+                InputGrad::Add(dst)
+            }
+        };
+        self.hh.backward(params, grads, h, ws.d_gh.view(), dh, par);
+    }
+}
+
+/// Per-call caches of a [`Gru`] step: gate activations, the hidden projection, the output, and backward
+/// scratch.
+///
+/// Sized at construction for `max_batch` rows; a larger batch grows it once, after which calls at or below the
+/// largest batch seen allocate nothing.
+#[derive(Clone, Debug)]
+pub struct GruWorkspace<T> {
+    /// `[r | z | n]` after their nonlinearities (`batch × 3H`); first holds `x W_i + b_i`.
+    gates: Scratch<T>,
+    /// `h W_h + b_h` (`batch × 3H`); its n block is needed for dL/dr.
+    gh: Scratch<T>,
+    /// `h'` (`batch × H`).
+    out: Scratch<T>,
+    /// dL/d(x W_i + b_i).
+    d_gi: Scratch<T>,
+    /// dL/d(h W_h + b_h).
+    d_gh: Scratch<T>,
+    /// Contiguous copy of `h` in backward.
+    h_copy: Scratch<T>,
+    /// dL/dh' in backward, then the direct part `dL/dh' ⊙ z` of dL/dh.
+    direct: Scratch<T>,
+    batch: usize,
+}
+
+impl<T: Scalar> GruWorkspace<T> {
+    /// Buffers for batches of up to `max_batch` rows.
+    pub fn new(gru: &Gru, max_batch: usize) -> Self {
+        let h = gru.hidden;
+        Self {
+            gates: Scratch::new(max_batch, 3 * h),
+            gh: Scratch::new(max_batch, 3 * h),
+            out: Scratch::new(max_batch, h),
+            d_gi: Scratch::new(max_batch, 3 * h),
+            d_gh: Scratch::new(max_batch, 3 * h),
+            h_copy: Scratch::new(max_batch, h),
+            direct: Scratch::new(max_batch, h),
+            batch: 0,
+        }
+    }
+
+    /// Batch size of the last forward pass.
+    pub fn batch(&self) -> usize {
+        self.batch
+    }
+
+    /// `h'` of the last forward pass.
+    pub fn output(&self) -> MatRef<'_, T> {
+        self.out.view()
+    }
+
+    fn prepare(&mut self, b: usize, h: usize) {
+        for s in [
+            &mut self.gates,
+            &mut self.gh,
+            &mut self.d_gi,
+            &mut self.d_gh,
+        ] {
+            s.resize(b, 3 * h);
+        }
+        for s in [&mut self.out, &mut self.h_copy, &mut self.direct] {
+            s.resize(b, h);
+        }
+        self.batch = b;
+    }
+}

@@ -1,0 +1,170 @@
+//! Affine layer `y = x W + b` over a batch in rows.
+
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
+use rand::Rng;
+
+use super::init::orthogonal_into;
+use super::input_grad::InputGrad;
+use super::params::{Param, ParamBuf, ParamLayout};
+use super::scalar::Scalar;
+
+/// `y = x W + b`: `x` is `batch × input`, `W` is `input × output`, `b` is `1 × output`.
+///
+/// Holds only parameter handles (no values, no scalar type), so the same layer runs on `f32` and `f64`
+/// buffers. A minibatch is one GEMM per pass; forward and backward allocate nothing (faer's `matmul` with
+/// [`Par::Seq`] does not allocate either; with `Par::Rayon` rayon's task scheduling may).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Linear {
+    weight: Param,
+    bias: Option<Param>,
+}
+
+impl Linear {
+    /// Registers `{prefix}.weight` (`input × output`) and `{prefix}.bias` (`1 × output`).
+    pub fn new(layout: &mut ParamLayout, prefix: &str, input: usize, output: usize) -> Self {
+        Self {
+            weight: layout.add(format!("{prefix}.weight"), input, output),
+            bias: Some(layout.add(format!("{prefix}.bias"), 1, output)),
+        }
+    }
+
+    /// Registers only `{prefix}.weight`: `y = x W` (e.g. channel mixing that must not add an offset).
+    pub fn new_no_bias(
+        layout: &mut ParamLayout,
+        prefix: &str,
+        input: usize,
+        output: usize,
+    ) -> Self {
+        Self {
+            weight: layout.add(format!("{prefix}.weight"), input, output),
+            bias: None,
+        }
+    }
+
+    /// Input width.
+    pub fn input(&self) -> usize {
+        self.weight.rows()
+    }
+    /// Output width.
+    pub fn output(&self) -> usize {
+        self.weight.cols()
+    }
+    /// The weight handle.
+    pub fn weight(&self) -> Param {
+        self.weight
+    }
+    /// The bias handle, if any.
+    pub fn bias(&self) -> Option<Param> {
+        self.bias
+    }
+
+    /// Orthogonal weight scaled by `gain`, zero bias (CleanRL's `layer_init`).
+    pub fn init_orthogonal<T: Scalar>(
+        &self,
+        params: &mut ParamBuf<T>,
+        gain: f64,
+        rng: &mut impl Rng,
+    ) {
+        orthogonal_into(params.view_mut(self.weight), gain, rng);
+        if let Some(b) = self.bias {
+            params.slice_mut(b).fill(T::ZERO);
+        }
+    }
+
+    /// `y = x W + b` for a `batch × input` `x` into a `batch × output` `y`.
+    #[track_caller]
+    pub fn forward<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        x: MatRef<'_, T>,
+        y: MatMut<'_, T>,
+        par: Par,
+    ) {
+        self.forward_accum(params, x, y, Accum::Replace, par);
+    }
+
+    /// `y (=|+=) x W + b`: with `Accum::Add` the result is added to `y` (e.g. summing two projections).
+    #[track_caller]
+    pub fn forward_accum<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        x: MatRef<'_, T>,
+        mut y: MatMut<'_, T>,
+        accum: Accum,
+        par: Par,
+    ) {
+        assert_eq!(x.ncols(), self.input(), "Linear: input width");
+        assert_eq!(
+            y.nrows(),
+            x.nrows(),
+            "Linear: output rows must equal batch size"
+        );
+        assert_eq!(y.ncols(), self.output(), "Linear: output width");
+        let mut accum = accum;
+        if let Some(b) = self.bias {
+            // Broadcast the bias into y (a zero-row-stride view, no copy of b), then let the GEMM add x W.
+            let b = params.view(b);
+            let rows = MatRef::from_repeated_row(b.row(0), x.nrows());
+            match accum {
+                Accum::Replace => y.copy_from(rows),
+                Accum::Add => faer::zip!(y.as_mut(), rows).for_each(|faer::unzip!(y, b)| *y += *b),
+            }
+            accum = Accum::Add;
+        }
+        matmul(y, accum, x, params.view(self.weight), T::ONE, par);
+    }
+
+    /// Backward pass: `dW += xᵀ dy`, `db += 1ᵀ dy`, and `dx (=|+=) dy Wᵀ` unless skipped.
+    ///
+    /// `x` must be the input of the matching forward call; `dy` is dL/dy (`batch × output`).
+    #[track_caller]
+    pub fn backward<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        grads: &mut ParamBuf<T>,
+        x: MatRef<'_, T>,
+        dy: MatRef<'_, T>,
+        dx: InputGrad<'_, T>,
+        par: Par,
+    ) {
+        assert_eq!(x.ncols(), self.input(), "Linear: input width");
+        assert_eq!(
+            dy.nrows(),
+            x.nrows(),
+            "Linear: dy rows must equal batch size"
+        );
+        assert_eq!(dy.ncols(), self.output(), "Linear: dy width");
+        matmul(
+            grads.view_mut(self.weight),
+            Accum::Add,
+            x.transpose(),
+            dy,
+            T::ONE,
+            par,
+        );
+        if let Some(b) = self.bias {
+            let db = grads.slice_mut(b);
+            for (j, db) in db.iter_mut().enumerate() {
+                let col = dy.col(j);
+                let mut s = T::ZERO;
+                for i in 0..col.nrows() {
+                    s += col[i];
+                }
+                *db += s;
+            }
+        }
+        if let Some((dx, accum)) = dx.into_parts() {
+            assert_eq!(dx.nrows(), x.nrows(), "Linear: dx rows");
+            assert_eq!(dx.ncols(), self.input(), "Linear: dx width");
+            matmul(
+                dx,
+                accum,
+                dy,
+                params.view(self.weight).transpose(),
+                T::ONE,
+                par,
+            );
+        }
+    }
+}
