@@ -1,9 +1,12 @@
 //! CoordiGraph-rs: subequivariant graph policies for coordinated motion control on MuJoCo agents.
 //!
-//! Layers, each depending only on those before it: [`sim`] (safe MuJoCo) → [`envs`] (agents and their tasks).
+//! Layers, each depending only on those before it: [`sim`] (safe MuJoCo) → [`envs`] (agents and their tasks) →
+//! [`nn`] (faer layers with hand-written backward passes, Adam; depends on no other module) → [`policy`] →
+//! [`ppo`] → `experiment` → [`cli`].
 
 pub mod cli;
 pub mod envs;
+pub mod nn;
 pub mod policy;
 pub mod ppo;
 pub mod sim;
