@@ -1,3 +1,15 @@
 //! The policy layer: architectures behind one batched interface, and the Gaussian action head.
 
+pub mod checkpoint;
 pub mod config;
+pub mod error;
+pub mod gaussian;
+pub mod mlp;
+pub mod traits;
+
+pub use checkpoint::{load_policy, read_policy, save_policy, write_policy, PolicySpec};
+pub use config::{ActivationName, MlpPolicyConfig, PolicyConfig};
+pub use error::{PolicyError, PolicyResult};
+pub use gaussian::{DiagGaussian, LogStd};
+pub use mlp::{MlpPolicy, MlpPolicyWorkspace};
+pub use traits::{OutputGrads, Policy, PolicyOutput};

@@ -1,0 +1,156 @@
+//! A policy's self-description and the checkpoint record keyed by it.
+//!
+//! A [`ParamBuf`] record already refuses a different parameter manifest, but two architectures can share one
+//! (e.g. the same MLP widths with tanh or ReLU). The policy record therefore starts with the policy's
+//! [`PolicySpec`] (kind, architecture config, dimensions) and loading compares it first.
+//!
+//! Record layout (integers little-endian, written with [`ByteWriter`]):
+//!
+//! | field | bytes |
+//! |---|---|
+//! | magic `CGPOLICY` | 8 |
+//! | format version (1) | u32 |
+//! | spec as JSON | u32 length + UTF-8 |
+//! | parameters | a [`ParamBuf`] record |
+
+use serde::{Deserialize, Serialize};
+
+use super::error::{PolicyError, PolicyResult};
+use super::traits::Policy;
+use crate::nn::io::{ByteReader, ByteWriter};
+use crate::nn::{NnError, ParamBuf, Scalar};
+
+const POLICY_MAGIC: &[u8; 8] = b"CGPOLICY";
+const POLICY_VERSION: u32 = 1;
+
+/// Everything needed to rebuild a policy of the same architecture: its kind, its architecture config and its
+/// input and action dimensions, plus the log σ it was initialised with.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PolicySpec {
+    /// Short name of the architecture ("mlp", ...), as in [`PolicyConfig::kind`](super::PolicyConfig::kind).
+    pub kind: String,
+    /// The architecture's own config, serialised.
+    pub config: serde_json::Value,
+    /// Width of the per-sample input features.
+    pub input_dim: usize,
+    /// Action dimension.
+    pub action_dim: usize,
+    /// Initial log σ. Not part of the architecture: a checkpoint loads into a policy initialised differently.
+    pub init_log_std: f64,
+}
+
+impl PolicySpec {
+    /// True when parameters of `other` mean the same thing in `self`: same kind, config and dimensions.
+    pub fn same_architecture(&self, other: &PolicySpec) -> bool {
+        self.kind == other.kind
+            && self.config == other.config
+            && self.input_dim == other.input_dim
+            && self.action_dim == other.action_dim
+    }
+
+    /// One line for messages: `mlp (input 11, actions 3) {"activation":"tanh",...}`.
+    pub fn describe(&self) -> String {
+        format!(
+            "{} (input {}, actions {}) {}",
+            self.kind, self.input_dim, self.action_dim, self.config
+        )
+    }
+
+    /// Errors with [`PolicyError::ArchitectureMismatch`] unless `found` (from a checkpoint) fits `self`.
+    pub fn check_compatible(&self, found: &PolicySpec) -> PolicyResult<()> {
+        if self.same_architecture(found) {
+            Ok(())
+        } else {
+            Err(PolicyError::ArchitectureMismatch {
+                expected: self.describe(),
+                found: found.describe(),
+            })
+        }
+    }
+
+    /// Reads the spec at the start of a policy record, leaving `r` at the parameter record.
+    pub fn read_record(r: &mut ByteReader<'_>) -> PolicyResult<PolicySpec> {
+        r.magic(POLICY_MAGIC, "policy")?;
+        let version = r.u32("policy format version")?;
+        if version != POLICY_VERSION {
+            return Err(NnError::UnsupportedVersion {
+                what: "policy",
+                found: version,
+                supported: POLICY_VERSION,
+            }
+            .into());
+        }
+        let json = r.str("policy spec")?;
+        serde_json::from_str(&json).map_err(|e| PolicyError::BadSpec(e.to_string()))
+    }
+
+    /// The spec of a checkpoint made by [`save_policy`], e.g. to build the matching policy before loading it.
+    pub fn from_checkpoint(bytes: &[u8]) -> PolicyResult<PolicySpec> {
+        Self::read_record(&mut ByteReader::new(bytes))
+    }
+}
+
+/// Appends a policy record (spec, then parameters) to `w`, for embedding in a larger checkpoint.
+///
+/// # Panics
+/// If `params` does not have the policy's layout.
+#[track_caller]
+pub fn write_policy<P: Policy, T: Scalar>(policy: &P, params: &ParamBuf<T>, w: &mut ByteWriter) {
+    assert_layout(policy, params);
+    let json = serde_json::to_string(&policy.spec()).expect("a policy spec serialises to JSON");
+    w.bytes(POLICY_MAGIC);
+    w.u32(POLICY_VERSION);
+    w.str(&json);
+    params.write_record(w);
+}
+
+/// Reads a record written by [`write_policy`] into `params`, after checking that the checkpoint's architecture
+/// is the policy's. On error `params` is unchanged.
+///
+/// # Panics
+/// If `params` does not have the policy's layout.
+#[track_caller]
+pub fn read_policy<P: Policy, T: Scalar>(
+    policy: &P,
+    params: &mut ParamBuf<T>,
+    r: &mut ByteReader<'_>,
+) -> PolicyResult<()> {
+    assert_layout(policy, params);
+    let found = PolicySpec::read_record(r)?;
+    policy.spec().check_compatible(&found)?;
+    // `read_record` decodes into a temporary before copying, so a failure leaves `params` intact.
+    params.read_record(r)?;
+    Ok(())
+}
+
+/// A standalone checkpoint of the policy's parameters.
+#[track_caller]
+pub fn save_policy<P: Policy, T: Scalar>(policy: &P, params: &ParamBuf<T>) -> Vec<u8> {
+    let mut w = ByteWriter::new();
+    write_policy(policy, params, &mut w);
+    w.into_bytes()
+}
+
+/// Loads a checkpoint made by [`save_policy`]; errors on another architecture, precision or trailing bytes.
+/// On error `params` is unchanged.
+#[track_caller]
+pub fn load_policy<P: Policy, T: Scalar>(
+    policy: &P,
+    params: &mut ParamBuf<T>,
+    bytes: &[u8],
+) -> PolicyResult<()> {
+    let mut tmp = params.clone();
+    let mut r = ByteReader::new(bytes);
+    read_policy(policy, &mut tmp, &mut r)?;
+    r.finish()?;
+    params.copy_from(&tmp);
+    Ok(())
+}
+
+#[track_caller]
+fn assert_layout<P: Policy, T: Scalar>(policy: &P, params: &ParamBuf<T>) {
+    assert!(
+        **params.layout() == **policy.layout(),
+        "parameter buffer does not have the policy's layout"
+    );
+}
