@@ -86,13 +86,22 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
         let (env_rate, mean_length) = best_of(args.repeats, || {
             vec_rate(&mut single, args.steps, args.seed)
         })?;
-        let model = single.env(0).data().model().clone();
+        let data = single.env(0).data();
+        let model = data.model().clone();
+        // A state the environment's reset produced: the raw loop starts its "episodes" there.
+        let (qpos, qvel) = (data.qpos().to_vec(), data.qvel().to_vec());
         // The raw loop resets as often as the random policy's episodes end, so both visit similar states.
         let reset_every = (mean_length.round() as usize).max(1) * spec.frame_skip;
         let (raw_rate, ()) = best_of(args.repeats, || {
             let raw_steps = args.steps * spec.frame_skip;
-            let elapsed =
-                time_raw_steps(&model, raw_steps, spec.frame_skip, reset_every, args.seed)?;
+            let elapsed = time_raw_steps(
+                &model,
+                (&qpos, &qvel),
+                raw_steps,
+                spec.frame_skip,
+                reset_every,
+                args.seed,
+            )?;
             Ok((raw_steps as f64 / elapsed.as_secs_f64(), ()))
         })?;
         let raw_env_rate = raw_rate / spec.frame_skip as f64;

@@ -6,7 +6,7 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 
 use super::error::{EnvError, EnvResult};
-use super::spec::{EnvRng, EnvSpec};
+use super::spec::{EnvRng, EnvSnapshot, EnvSpec};
 use crate::sim::{Data, Model};
 
 /// Owns one simulator instance and the bookkeeping around it; tasks add observation, reward and termination.
@@ -124,6 +124,13 @@ impl MujocoCore {
         self.data.rne_post_constraint();
         self.elapsed += 1;
         Ok(self.data.warnings().total().saturating_sub(before))
+    }
+
+    /// Puts back the simulator state and step counter of a snapshot.
+    pub fn restore(&mut self, snapshot: &EnvSnapshot) -> EnvResult<()> {
+        self.data.restore(&snapshot.data)?;
+        self.elapsed = snapshot.elapsed_steps;
+        Ok(())
     }
 
     /// Whether the time limit has been reached.

@@ -13,5 +13,5 @@ pub mod vec_env;
 
 pub use error::{EnvError, EnvResult};
 pub use registry::{centipede_legs, make_env, EnvMaker, PAPER_ENVS};
-pub use spec::{env_rng, Env, EnvRng, EnvSpec, RewardTerms, StepInfo, Transition};
-pub use vec_env::{EpisodeStats, VecEnv};
+pub use spec::{env_rng, Env, EnvRng, EnvSnapshot, EnvSpec, RewardTerms, StepInfo, Transition};
+pub use vec_env::{EpisodeStats, SlotSnapshot, VecEnv, VecEnvSnapshot};

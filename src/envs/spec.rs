@@ -2,8 +2,10 @@
 
 use rand::SeedableRng;
 
+use serde::{Deserialize, Serialize};
+
 use super::error::EnvResult;
-use crate::sim::Data;
+use crate::sim::{Data, DataSnapshot};
 
 /// The random stream an environment draws its reset noise from. One per environment, derived from a master seed.
 pub type EnvRng = rand_chacha::ChaCha8Rng;
@@ -79,6 +81,13 @@ impl Transition {
     }
 }
 
+/// The complete state of an environment, restorable bit for bit (for checkpoints).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EnvSnapshot {
+    pub data: DataSnapshot,
+    pub elapsed_steps: usize,
+}
+
 /// An agent and its task. Observations are written into caller-owned buffers so stepping allocates nothing.
 ///
 /// Stepping after `terminated` without a reset is allowed, as in gym: the dynamics continue and the flags are
@@ -101,6 +110,12 @@ pub trait Env: Send {
 
     /// Steps since the last reset.
     fn elapsed_steps(&self) -> usize;
+
+    /// Copies the complete state (simulator and step counter).
+    fn snapshot(&self) -> EnvSnapshot;
+
+    /// Puts back a state from [`Env::snapshot`] of the same environment kind.
+    fn restore(&mut self, snapshot: &EnvSnapshot) -> EnvResult<()>;
 
     /// Resets from a fresh RNG seeded with `seed` and returns the observation.
     fn reset_with_seed(&mut self, seed: u64) -> EnvResult<Vec<f64>> {

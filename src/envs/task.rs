@@ -3,7 +3,7 @@
 
 use super::core::MujocoCore;
 use super::error::EnvResult;
-use super::spec::{Env, EnvRng, EnvSpec, RewardTerms, StepInfo, Transition};
+use super::spec::{Env, EnvRng, EnvSnapshot, EnvSpec, RewardTerms, StepInfo, Transition};
 use crate::sim::Data;
 
 /// The task-specific half of an environment.
@@ -81,5 +81,16 @@ impl<T: Task> Env for TaskEnv<T> {
 
     fn elapsed_steps(&self) -> usize {
         self.core.elapsed()
+    }
+
+    fn snapshot(&self) -> EnvSnapshot {
+        EnvSnapshot {
+            data: self.core.data.snapshot(),
+            elapsed_steps: self.core.elapsed(),
+        }
+    }
+
+    fn restore(&mut self, snapshot: &EnvSnapshot) -> EnvResult<()> {
+        self.core.restore(snapshot)
     }
 }

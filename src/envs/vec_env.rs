@@ -6,18 +6,36 @@
 //! thread would cost a wake-up per step, a sizeable share of a fast model's step.
 
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 
 use super::error::{EnvError, EnvResult};
 use super::registry::EnvMaker;
-use super::spec::{env_rng, Env, EnvRng, EnvSpec, Transition};
+use super::spec::{env_rng, Env, EnvRng, EnvSnapshot, EnvSpec, Transition};
 
 /// A finished episode.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeStats {
     pub slot: usize,
     pub episode_return: f64,
     pub length: usize,
     pub terminated: bool,
+}
+
+/// The state of one slot between steps: enough to continue exactly where it was.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SlotSnapshot {
+    pub env: EnvSnapshot,
+    pub rng: EnvRng,
+    pub obs: Vec<f64>,
+    pub episode_return: f64,
+    pub episode_length: usize,
+}
+
+/// The state of every slot of a [`VecEnv`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VecEnvSnapshot {
+    pub env_name: String,
+    pub slots: Vec<SlotSnapshot>,
 }
 
 struct Slot {
@@ -206,6 +224,61 @@ impl VecEnv {
     /// Episodes that ended on the latest step, in slot order.
     pub fn finished_episodes(&self) -> impl Iterator<Item = EpisodeStats> + '_ {
         self.slots.iter().filter_map(|slot| slot.finished)
+    }
+
+    /// Copies the state of every slot (taken between steps).
+    pub fn snapshot(&self) -> VecEnvSnapshot {
+        let slots = self
+            .slots
+            .iter()
+            .map(|slot| SlotSnapshot {
+                env: slot.env.snapshot(),
+                rng: slot.rng.clone(),
+                obs: slot.obs.clone(),
+                episode_return: slot.episode_return,
+                episode_length: slot.episode_length,
+            })
+            .collect();
+        VecEnvSnapshot {
+            env_name: self.spec.name.clone(),
+            slots,
+        }
+    }
+
+    /// Continues from a snapshot of a vectorised environment of the same kind and size.
+    pub fn restore(&mut self, snapshot: &VecEnvSnapshot) -> EnvResult<()> {
+        if snapshot.env_name != self.spec.name || snapshot.slots.len() != self.slots.len() {
+            return Err(EnvError::Config {
+                env: self.spec.name.clone(),
+                message: format!(
+                    "snapshot holds {} × {}, this is {} × {}",
+                    snapshot.slots.len(),
+                    snapshot.env_name,
+                    self.slots.len(),
+                    self.spec.name
+                ),
+            });
+        }
+        for (slot, saved) in self.slots.iter_mut().zip(&snapshot.slots) {
+            if saved.obs.len() != slot.obs.len() {
+                return Err(EnvError::ObservationLength {
+                    env: self.spec.name.clone(),
+                    expected: slot.obs.len(),
+                    got: saved.obs.len(),
+                });
+            }
+            slot.env.restore(&saved.env)?;
+            slot.rng = saved.rng.clone();
+            slot.obs.copy_from_slice(&saved.obs);
+            slot.episode_return = saved.episode_return;
+            slot.episode_length = saved.episode_length;
+            slot.finished = None;
+        }
+        let dim = self.spec.obs_dim;
+        for (slot, obs) in self.slots.iter().zip(self.obs.chunks_mut(dim)) {
+            obs.copy_from_slice(&slot.obs);
+        }
+        Ok(())
     }
 
     /// Environment `i`, e.g. for graph features read from its simulator state.

@@ -10,15 +10,28 @@ use super::error::{SimError, SimResult};
 use super::model::Model;
 
 /// Times `steps` calls of `mj_step` on a fresh `mjData` of `model`. Controls are redrawn uniformly inside the
-/// control range every `control_period` steps, and the state returns to `qpos0` every `reset_every` steps, so that
-/// the loop visits states like an environment driven by a random policy does.
+/// control range every `control_period` steps, and the state returns to (`qpos`, `qvel`) every `reset_every`
+/// steps, so that the loop visits states like an environment driven by a random policy does.
 pub fn time_raw_steps(
     model: &Model,
+    (qpos, qvel): (&[f64], &[f64]),
     steps: usize,
     control_period: usize,
     reset_every: usize,
     seed: u64,
 ) -> SimResult<Duration> {
+    for (what, expected, got) in [
+        ("qpos", model.nq(), qpos.len()),
+        ("qvel", model.nv(), qvel.len()),
+    ] {
+        if expected != got {
+            return Err(SimError::Shape {
+                what,
+                expected,
+                got,
+            });
+        }
+    }
     let m = model.as_ptr();
     let nu = model.nu();
     let range = model.actuator_ctrlrange().to_vec();
@@ -32,8 +45,13 @@ pub fn time_raw_steps(
     let start = Instant::now();
     for i in 0..steps {
         if i % reset_every == 0 {
-            // SAFETY: `d` was made from `m` and is live until mj_deleteData below.
-            unsafe { sys::mj_resetData(m, d) };
+            // SAFETY: `d` was made from `m` and is live until mj_deleteData below; qpos and qvel have nq and nv
+            // entries (checked above), as mj_makeData allocated them.
+            unsafe {
+                sys::mj_resetData(m, d);
+                std::ptr::copy_nonoverlapping(qpos.as_ptr(), (*d).qpos, qpos.len());
+                std::ptr::copy_nonoverlapping(qvel.as_ptr(), (*d).qvel, qvel.len());
+            }
         }
         if i % control_period == 0 && nu > 0 {
             // SAFETY: mj_makeData allocated `ctrl` with `nu` entries; nothing else aliases it during this borrow.

@@ -102,12 +102,12 @@ impl Data {
         &self.model
     }
 
-    fn raw(&self) -> &sys::mjData {
+    pub(super) fn raw(&self) -> &sys::mjData {
         // SAFETY: `raw` is a valid mjData for as long as `self` lives.
         unsafe { self.raw.as_ref() }
     }
 
-    fn raw_mut(&mut self) -> &mut sys::mjData {
+    pub(super) fn raw_mut(&mut self) -> &mut sys::mjData {
         // SAFETY: as above, and `&mut self` makes the access exclusive.
         unsafe { self.raw.as_mut() }
     }

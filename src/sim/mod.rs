@@ -9,12 +9,14 @@ mod data;
 mod error;
 mod handlers;
 mod model;
+mod snapshot;
 
 pub use bench::time_raw_steps;
 pub use data::{Data, Warnings};
 pub use error::{SimError, SimResult};
 pub use handlers::{take_last_warning, warnings_reported};
 pub use model::{GeomType, JointType, Model, ModelSizes, ObjectKind};
+pub use snapshot::DataSnapshot;
 
 use std::ffi::CStr;
 use std::sync::OnceLock;
