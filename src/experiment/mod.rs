@@ -1,0 +1,20 @@
+//! Training-run infrastructure: the training config, run directories, checkpoints, metrics and progress.
+//!
+//! This layer sits above `ppo` and may use every layer below it; only the CLI uses it.
+
+mod atomic_file;
+pub mod checkpoint;
+pub mod config;
+pub mod metrics;
+pub mod overrides;
+pub mod progress;
+pub mod run_dir;
+
+pub use checkpoint::{Checkpoint, CheckpointError, CheckpointHeader, FormatError};
+pub use config::{ConfigError, EnvSection, RunSettings, TrainConfig};
+pub use metrics::{MetricRow, MetricsError, MetricsLogger, RunMetadata};
+pub use overrides::{apply_override, apply_overrides, OverrideError};
+pub use progress::{Progress, ProgressUpdate};
+pub use run_dir::{
+    BuildRecord, CommandRecord, LoadedCheckpoint, Resume, RunDir, RunDirError, RunLocation,
+};
