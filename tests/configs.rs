@@ -1,0 +1,62 @@
+//! Every config shipped under `configs/` loads and validates, and the MLP set covers the paper's agents.
+
+use std::path::{Path, PathBuf};
+
+use coordigraph::envs::PAPER_ENVS;
+use coordigraph::experiment::TrainConfig;
+
+fn configs_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("configs")
+}
+
+fn json_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    for entry in std::fs::read_dir(dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.is_dir() {
+            json_files(&path, out);
+        } else if path.extension().is_some_and(|ext| ext == "json") {
+            out.push(path);
+        }
+    }
+}
+
+#[test]
+fn every_config_loads_and_validates() {
+    let mut files = Vec::new();
+    json_files(&configs_dir(), &mut files);
+    assert!(files.len() >= 8, "{files:?}");
+    for file in files {
+        let config = TrainConfig::from_file(&file, &[]).unwrap_or_else(|e| panic!("{e}"));
+        // The resolved form reloads to the same config, as a run's config.json must.
+        let resolved = serde_json::from_str(&config.to_json_pretty()).unwrap();
+        assert_eq!(
+            TrainConfig::from_value(resolved, &[]).unwrap(),
+            config,
+            "{}",
+            file.display()
+        );
+    }
+}
+
+#[test]
+fn the_mlp_configs_cover_the_paper_envs_with_cleanrl_settings() {
+    for env in PAPER_ENVS {
+        let file = configs_dir().join("mlp").join(format!("{env}.json"));
+        let config = TrainConfig::from_file(&file, &[]).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(config.env.name, env);
+        assert_eq!(config.policy.kind(), "mlp");
+        assert_eq!(config.ppo.batch_size(), 2048, "{env}");
+        assert_eq!(config.ppo.num_minibatches, 32, "{env}");
+        assert_eq!(config.ppo.update_epochs, 10, "{env}");
+        assert_eq!(config.ppo.total_steps, 1_000_000, "{env}");
+        assert_eq!(config.ppo.lr, 3e-4, "{env}");
+    }
+}
+
+#[test]
+fn the_default_config_is_the_hopper_mlp() {
+    let dir = configs_dir();
+    let default = TrainConfig::from_file(dir.join("default.json"), &[]).unwrap();
+    let hopper = TrainConfig::from_file(dir.join("mlp/hopper.json"), &[]).unwrap();
+    assert_eq!(default, hopper);
+}
