@@ -325,7 +325,7 @@ impl RunDir {
                 found.push((iteration, entry.path()));
             }
         }
-        found.sort_by(|a, b| b.0.cmp(&a.0));
+        found.sort_by_key(|(iteration, _)| std::cmp::Reverse(*iteration));
         Ok(found)
     }
 
