@@ -1,0 +1,738 @@
+//! The PPO loop, top to bottom: collect a rollout from the vectorised environments, estimate advantages, then
+//! several epochs of clipped-surrogate minibatch updates.
+//!
+//! Determinism: one master seed gives every environment its own RNG stream and the trainer one more (action
+//! sampling, minibatch order). Each minibatch is split into a fixed number of gradient chunks whatever the thread
+//! count, each chunk's GEMMs run with `Par::Seq`, and the chunk gradients are summed in a fixed order: the result is
+//! bit-identical on 1 and 2 threads.
+
+use std::time::Instant;
+
+use faer::{Mat, Par};
+use rand::seq::SliceRandom;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::config::PpoConfig;
+use super::error::{PpoError, PpoResult};
+use super::gae::{compute_gae, explained_variance, GaeInputs};
+use super::loss::{
+    normalize_advantages, ppo_loss, PpoLossConfig, PpoLossStats, PpoLossWorkspace, PpoMinibatch,
+};
+use super::normalize::{ObsNormalizer, RewardScaler};
+use super::rollout::Rollout;
+use super::schedule::LrState;
+use crate::envs::{env_rng, EnvMaker, EnvRng, VecEnv, VecEnvSnapshot};
+use crate::nn::{check, clip, Adam, AdamConfig, ParamBuf};
+use crate::policy::{load_policy, save_policy, Policy};
+
+/// Minibatches are split into this many gradient chunks (the unit of parallel work), independent of threads.
+pub const GRAD_CHUNKS: usize = 2;
+/// The RNG stream of the trainer itself (environments use streams 0..num_envs).
+const TRAINER_STREAM: u64 = u64::MAX - 1;
+/// Evaluation environments use a master seed derived from the run's, so they never replay training episodes.
+const EVAL_SEED_SALT: u64 = 0x5EED_0E7A_1000_0001;
+
+/// The scalar state of training that checkpoints carry (besides parameters, optimiser and environments).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainerState {
+    pub iteration: u64,
+    pub global_step: u64,
+    pub lr: LrState,
+    pub obs_norm: ObsNormalizer,
+    pub reward_scaler: RewardScaler,
+    pub rng: EnvRng,
+}
+
+/// What one iteration measured. `values` are deterministic for a seed; `timing` depends on the machine.
+#[derive(Debug, Clone, PartialEq)]
+pub struct IterationMetrics {
+    pub iteration: u64,
+    pub global_step: u64,
+    pub values: Vec<(&'static str, f64)>,
+    pub timing: Vec<(&'static str, f64)>,
+    /// Episodes that finished during the rollout: (return, length).
+    pub episodes: Vec<(f64, usize)>,
+}
+
+impl IterationMetrics {
+    pub fn get(&self, name: &str) -> Option<f64> {
+        self.values
+            .iter()
+            .chain(&self.timing)
+            .find(|(n, _)| *n == name)
+            .map(|(_, v)| *v)
+    }
+}
+
+/// Returns of evaluation episodes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvalResult {
+    pub returns: Vec<f64>,
+    pub lengths: Vec<usize>,
+}
+
+impl EvalResult {
+    pub fn mean(&self) -> f64 {
+        self.returns.iter().sum::<f64>() / self.returns.len() as f64
+    }
+
+    /// Population standard deviation of the returns.
+    pub fn std(&self) -> f64 {
+        let mean = self.mean();
+        (self.returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / self.returns.len() as f64)
+            .sqrt()
+    }
+}
+
+/// One gradient chunk's buffers: the gathered rows, the policy's and the loss's workspaces, its gradients.
+struct GradWorker<P: Policy> {
+    ws: P::Workspace<f32>,
+    loss_ws: PpoLossWorkspace<f32>,
+    grads: ParamBuf<f32>,
+    inputs: Mat<f32>,
+    actions: Mat<f32>,
+    old_means: Mat<f32>,
+    old_log_probs: Vec<f32>,
+    advantages: Vec<f32>,
+    returns: Vec<f32>,
+    old_values: Vec<f32>,
+    stats: PpoLossStats,
+    rows: usize,
+}
+
+impl<P: Policy> GradWorker<P> {
+    fn new(policy: &P, params: &ParamBuf<f32>, max_rows: usize) -> GradWorker<P> {
+        let (input_dim, action_dim) = (policy.input_dim(), policy.action_dim());
+        GradWorker {
+            ws: policy.workspace(max_rows),
+            loss_ws: PpoLossWorkspace::new(max_rows, action_dim),
+            grads: params.zeros_like(),
+            inputs: Mat::zeros(max_rows, input_dim),
+            actions: Mat::zeros(max_rows, action_dim),
+            old_means: Mat::zeros(max_rows, action_dim),
+            old_log_probs: vec![0.0; max_rows],
+            advantages: vec![0.0; max_rows],
+            returns: vec![0.0; max_rows],
+            old_values: vec![0.0; max_rows],
+            stats: PpoLossStats::default(),
+            rows: 0,
+        }
+    }
+
+    /// Copies the rollout rows `indices` (with their minibatch-normalised advantages) into this worker.
+    fn gather(&mut self, rollout: &Rollout, indices: &[usize], advantages: &[f64]) {
+        let (d, a) = (rollout.input_dim, rollout.action_dim);
+        self.rows = indices.len();
+        for (row, (&i, &adv)) in indices.iter().zip(advantages).enumerate() {
+            for j in 0..d {
+                self.inputs[(row, j)] = rollout.inputs[i * d + j];
+            }
+            for j in 0..a {
+                self.actions[(row, j)] = rollout.actions[i * a + j];
+                self.old_means[(row, j)] = rollout.means[i * a + j];
+            }
+            self.old_log_probs[row] = rollout.log_probs[i] as f32;
+            self.advantages[row] = adv as f32;
+            self.returns[row] = rollout.returns[i] as f32;
+            self.old_values[row] = rollout.values[i] as f32;
+        }
+    }
+
+    /// Loss and gradients of the gathered rows, scaled by `weight` (their share of the minibatch).
+    fn compute(
+        &mut self,
+        policy: &P,
+        params: &ParamBuf<f32>,
+        old_log_std: &Mat<f32>,
+        loss: &PpoLossConfig,
+        weight: f32,
+    ) {
+        let n = self.rows;
+        let inputs = self.inputs.as_ref().subrows(0, n);
+        let out = policy.forward(params, &mut self.ws, inputs, Par::Seq);
+        let minibatch = PpoMinibatch {
+            actions: self.actions.as_ref().subrows(0, n),
+            old_log_prob: &self.old_log_probs[..n],
+            old_mean: self.old_means.as_ref().subrows(0, n),
+            old_log_std: old_log_std.as_ref(),
+            advantages: &self.advantages[..n],
+            returns: &self.returns[..n],
+            old_values: &self.old_values[..n],
+        };
+        self.stats = ppo_loss(loss, &out, &minibatch, &mut self.loss_ws);
+        self.grads.fill_zero();
+        policy.backward(
+            params,
+            &mut self.grads,
+            &mut self.ws,
+            inputs,
+            self.loss_ws.grads(),
+            Par::Seq,
+        );
+        self.grads.scale(weight);
+    }
+}
+
+/// PPO on one policy and one vectorised environment.
+pub struct Trainer<P: Policy> {
+    config: PpoConfig,
+    policy: P,
+    params: ParamBuf<f32>,
+    grads: ParamBuf<f32>,
+    adam: Adam<f32>,
+    envs: VecEnv,
+    maker: EnvMaker,
+    seed: u64,
+    state: TrainerState,
+    rollout: Rollout,
+    workers: Vec<GradWorker<P>>,
+    pool: Option<rayon::ThreadPool>,
+    /// Rollout-time buffers (one row per environment).
+    act_ws: P::Workspace<f32>,
+    act_input: Mat<f32>,
+    act_sample: Mat<f32>,
+    act_log_prob: Vec<f64>,
+    /// log σ of the policy that collected the rollout (the "old" policy of the KL penalty).
+    rollout_log_std: Mat<f32>,
+    env_actions: Vec<f64>,
+    scratch_obs: Vec<f32>,
+    scratch_rewards: Vec<f64>,
+    scratch_done: Vec<bool>,
+    minibatch_advantages: Vec<f64>,
+    permutation: Vec<usize>,
+}
+
+impl<P: Policy> Trainer<P> {
+    /// Builds the environments, initialises the policy's parameters from `seed` and prepares every buffer.
+    pub fn new(
+        config: PpoConfig,
+        policy: P,
+        maker: EnvMaker,
+        seed: u64,
+        threads: usize,
+    ) -> PpoResult<Trainer<P>> {
+        config.validate().map_err(PpoError::Config)?;
+        let threads = threads.max(1);
+        let envs = VecEnv::new(&maker, config.num_envs, seed, threads)?;
+        let spec = envs.spec().clone();
+        if policy.input_dim() != spec.obs_dim || policy.action_dim() != spec.action_dim {
+            return Err(PpoError::Config(format!(
+                "policy takes {} inputs and gives {} actions; {} has {} observations and {} actions",
+                policy.input_dim(),
+                policy.action_dim(),
+                spec.name,
+                spec.obs_dim,
+                spec.action_dim
+            )));
+        }
+        let mut rng = env_rng(seed, TRAINER_STREAM);
+        let params: ParamBuf<f32> = policy.new_params(&mut rng);
+        let adam = Adam::new(
+            &params,
+            AdamConfig {
+                lr: config.lr,
+                eps: config.adam_eps,
+                ..AdamConfig::default()
+            },
+        );
+        let chunk_rows = config.minibatch_size().div_ceil(GRAD_CHUNKS).max(1);
+        let workers = (0..GRAD_CHUNKS)
+            .map(|_| GradWorker::new(&policy, &params, chunk_rows))
+            .collect();
+        let pool = if threads > 1 {
+            Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .map_err(|e| {
+                        PpoError::Config(format!("cannot start {threads} threads: {e}"))
+                    })?,
+            )
+        } else {
+            None
+        };
+        let n = config.num_envs;
+        let (d, a) = (spec.obs_dim, spec.action_dim);
+        let state = TrainerState {
+            iteration: 0,
+            global_step: 0,
+            lr: LrState::new(&config),
+            obs_norm: ObsNormalizer::new(d, config.obs_clip, config.norm_obs),
+            reward_scaler: RewardScaler::new(
+                n,
+                config.gamma,
+                config.reward_clip,
+                config.norm_reward,
+            ),
+            rng,
+        };
+        Ok(Trainer {
+            rollout: Rollout::new(config.num_steps, n, d, a),
+            act_ws: policy.workspace(n),
+            act_input: Mat::zeros(n, d),
+            act_sample: Mat::zeros(n, a),
+            act_log_prob: vec![0.0; n],
+            rollout_log_std: Mat::zeros(1, a),
+            env_actions: vec![0.0; n * a],
+            scratch_obs: vec![0.0; n * d],
+            scratch_rewards: vec![0.0; n],
+            scratch_done: vec![false; n],
+            minibatch_advantages: vec![0.0; config.minibatch_size()],
+            permutation: (0..config.batch_size()).collect(),
+            grads: params.zeros_like(),
+            params,
+            adam,
+            envs,
+            maker,
+            seed,
+            state,
+            workers,
+            pool,
+            config,
+            policy,
+        })
+    }
+
+    pub fn config(&self) -> &PpoConfig {
+        &self.config
+    }
+
+    pub fn policy(&self) -> &P {
+        &self.policy
+    }
+
+    pub fn params(&self) -> &ParamBuf<f32> {
+        &self.params
+    }
+
+    pub fn state(&self) -> &TrainerState {
+        &self.state
+    }
+
+    /// Iterations needed to reach `total_steps`.
+    pub fn total_iterations(&self) -> u64 {
+        self.config.total_steps / self.config.batch_size() as u64
+    }
+
+    pub fn finished(&self) -> bool {
+        self.state.iteration >= self.total_iterations()
+    }
+
+    /// Writes normalised observations (row-major) into the acting input matrix.
+    fn load_inputs(&mut self, obs: &[f64]) {
+        let d = self.rollout.input_dim;
+        let rows = obs.len() / d;
+        self.state
+            .obs_norm
+            .normalize_into(obs, &mut self.scratch_obs[..rows * d]);
+        for r in 0..rows {
+            for j in 0..d {
+                self.act_input[(r, j)] = self.scratch_obs[r * d + j];
+            }
+        }
+    }
+
+    /// The value of one normalised observation row (used for truncated episodes' final observations).
+    fn value_of(&mut self, obs: &[f64]) -> f64 {
+        self.load_inputs(obs);
+        let out = self.policy.forward(
+            &self.params,
+            &mut self.act_ws,
+            self.act_input.as_ref().subrows(0, 1),
+            Par::Seq,
+        );
+        out.value[(0, 0)] as f64
+    }
+
+    /// Collects `num_steps` steps from every environment into the rollout buffer.
+    fn collect(&mut self, episodes: &mut Vec<(f64, usize)>) -> PpoResult<()> {
+        let (n, d, a) = (
+            self.rollout.num_envs,
+            self.rollout.input_dim,
+            self.rollout.action_dim,
+        );
+        for t in 0..self.rollout.num_steps {
+            let rows = self.rollout.step_rows(t);
+            let obs = self.envs.observations().to_vec();
+            self.state.obs_norm.update(&obs);
+            self.load_inputs(&obs);
+            self.rollout.inputs[rows.start * d..rows.end * d]
+                .copy_from_slice(&self.scratch_obs[..n * d]);
+            let out = self.policy.forward(
+                &self.params,
+                &mut self.act_ws,
+                self.act_input.as_ref(),
+                Par::Seq,
+            );
+            let dist = out.distribution();
+            dist.sample(&mut self.state.rng, self.act_sample.as_mut());
+            dist.log_prob(self.act_sample.as_ref(), &mut self.act_log_prob);
+            for r in 0..n {
+                let row = rows.start + r;
+                self.rollout.values[row] = out.value[(r, 0)] as f64;
+                self.rollout.log_probs[row] = self.act_log_prob[r];
+                for j in 0..a {
+                    let action = self.act_sample[(r, j)];
+                    self.rollout.means[row * a + j] = out.mean[(r, j)];
+                    self.rollout.actions[row * a + j] = action;
+                    self.env_actions[r * a + j] = action as f64;
+                }
+            }
+            let transitions = self.envs.step(&self.env_actions)?;
+            for (r, tr) in transitions.iter().enumerate() {
+                self.scratch_rewards[r] = tr.reward;
+                self.scratch_done[r] = tr.done();
+                self.rollout.terminated[rows.start + r] = tr.terminated;
+                self.rollout.truncated[rows.start + r] = tr.truncated && !tr.terminated;
+            }
+            if let Some((r, value)) = self
+                .scratch_rewards
+                .iter()
+                .enumerate()
+                .find(|(_, r)| !r.is_finite())
+            {
+                return Err(PpoError::NonFinite {
+                    iteration: self.state.iteration,
+                    what: format!("environment {r} returned reward {value}"),
+                });
+            }
+            self.state
+                .reward_scaler
+                .scale(&mut self.scratch_rewards, &self.scratch_done);
+            self.rollout.rewards[rows.clone()].copy_from_slice(&self.scratch_rewards);
+            for episode in self.envs.finished_episodes() {
+                episodes.push((episode.episode_return, episode.length));
+            }
+            for r in 0..n {
+                if self.rollout.truncated[rows.start + r] {
+                    let final_obs = self
+                        .envs
+                        .final_observation(r)
+                        .expect("a truncated slot has a final observation")
+                        .to_vec();
+                    self.rollout.final_values[rows.start + r] = self.value_of(&final_obs);
+                }
+            }
+            self.state.global_step += n as u64;
+        }
+        let obs = self.envs.observations().to_vec();
+        self.load_inputs(&obs);
+        let out = self.policy.forward(
+            &self.params,
+            &mut self.act_ws,
+            self.act_input.as_ref(),
+            Par::Seq,
+        );
+        for r in 0..n {
+            self.rollout.next_values[r] = out.value[(r, 0)] as f64;
+        }
+        self.rollout_log_std.as_mut().copy_from(out.log_std);
+        Ok(())
+    }
+
+    /// Runs the gradient chunks of one minibatch (on the pool if there is one) and sums them into `grads`.
+    fn minibatch_gradient(&mut self, indices: &[usize]) -> PpoLossStats {
+        let advantages = &mut self.minibatch_advantages[..indices.len()];
+        for (adv, &i) in advantages.iter_mut().zip(indices) {
+            *adv = self.rollout.advantages[i];
+        }
+        if self.config.norm_adv {
+            normalize_advantages(advantages);
+        }
+        let chunk = indices.len().div_ceil(GRAD_CHUNKS);
+        let total = indices.len() as f32;
+        let (policy, params, rollout) = (&self.policy, &self.params, &self.rollout);
+        let loss = PpoLossConfig::from(&self.config);
+        let old_log_std = &self.rollout_log_std;
+        let work = |(c, worker): (usize, &mut GradWorker<P>)| {
+            let start = (c * chunk).min(indices.len());
+            let end = ((c + 1) * chunk).min(indices.len());
+            worker.gather(rollout, &indices[start..end], &advantages[start..end]);
+            if end > start {
+                worker.compute(
+                    policy,
+                    params,
+                    old_log_std,
+                    &loss,
+                    (end - start) as f32 / total,
+                );
+            } else {
+                worker.grads.fill_zero();
+            }
+        };
+        match &self.pool {
+            None => self.workers.iter_mut().enumerate().for_each(work),
+            Some(pool) => pool.install(|| self.workers.par_iter_mut().enumerate().for_each(work)),
+        }
+        self.grads.fill_zero();
+        let mut stats = PpoLossStats::default();
+        for worker in self.workers.iter().filter(|w| w.rows > 0) {
+            self.grads.add_assign(&worker.grads);
+            let w = worker.rows as f64 / indices.len() as f64;
+            let s = &worker.stats;
+            stats.loss += w * s.loss;
+            stats.policy_loss += w * s.policy_loss;
+            stats.value_loss += w * s.value_loss;
+            stats.entropy += w * s.entropy;
+            stats.approx_kl += w * s.approx_kl;
+            stats.old_approx_kl += w * s.old_approx_kl;
+            stats.clip_fraction += w * s.clip_fraction;
+            stats.kl_penalty += w * s.kl_penalty;
+        }
+        stats
+    }
+
+    /// Several epochs of minibatch updates on the collected rollout.
+    fn update(&mut self, lr: f64) -> PpoResult<(PpoLossStats, f64, usize)> {
+        self.adam.set_lr(lr);
+        let (mb_size, batch) = (self.config.minibatch_size(), self.config.batch_size());
+        let mut sum = PpoLossStats::default();
+        let (mut count, mut grad_norm_sum) = (0usize, 0.0);
+        let mut epoch_kl;
+        for _ in 0..self.config.update_epochs {
+            // From the identity each epoch, so the order depends on the RNG alone (and survives a resume).
+            for (i, p) in self.permutation.iter_mut().enumerate() {
+                *p = i;
+            }
+            self.permutation.shuffle(&mut self.state.rng);
+            epoch_kl = 0.0;
+            let mut epoch_count = 0;
+            for start in (0..batch - batch % mb_size).step_by(mb_size) {
+                let indices = self.permutation[start..start + mb_size].to_vec();
+                let stats = self.minibatch_gradient(&indices);
+                if !stats.loss.is_finite() {
+                    return Err(PpoError::NonFinite {
+                        iteration: self.state.iteration,
+                        what: format!(
+                            "PPO loss {} (policy {}, value {})",
+                            stats.loss, stats.policy_loss, stats.value_loss
+                        ),
+                    });
+                }
+                check::check_finite(&self.grads, "gradient").map_err(|e| PpoError::NonFinite {
+                    iteration: self.state.iteration,
+                    what: e.to_string(),
+                })?;
+                grad_norm_sum += clip::clip_grad_norm(&mut self.grads, self.config.max_grad_norm);
+                self.adam.step(&mut self.params, &self.grads);
+                check::check_finite(&self.params, "parameter").map_err(|e| {
+                    PpoError::NonFinite {
+                        iteration: self.state.iteration,
+                        what: e.to_string(),
+                    }
+                })?;
+                accumulate(&mut sum, &stats);
+                count += 1;
+                epoch_kl += stats.approx_kl;
+                epoch_count += 1;
+            }
+            epoch_kl /= epoch_count.max(1) as f64;
+            if self
+                .config
+                .target_kl
+                .is_some_and(|target| epoch_kl > target)
+                && self.config.lr_schedule != super::config::LrSchedule::Adaptive
+            {
+                break;
+            }
+        }
+        scale(&mut sum, 1.0 / count.max(1) as f64);
+        Ok((sum, grad_norm_sum / count.max(1) as f64, count))
+    }
+
+    /// One PPO iteration: a rollout and the update on it.
+    pub fn iteration(&mut self) -> PpoResult<IterationMetrics> {
+        let start = Instant::now();
+        let mut episodes = Vec::new();
+        let lr = self
+            .state
+            .lr
+            .before_update(&self.config, self.state.global_step);
+        self.collect(&mut episodes)?;
+        let collect_seconds = start.elapsed().as_secs_f64();
+        let inputs = GaeInputs {
+            rewards: &self.rollout.rewards,
+            values: &self.rollout.values,
+            terminated: &self.rollout.terminated,
+            truncated: &self.rollout.truncated,
+            final_values: &self.rollout.final_values,
+            next_values: &self.rollout.next_values,
+        };
+        compute_gae(
+            &inputs,
+            self.config.gamma,
+            self.config.gae_lambda,
+            &mut self.rollout.advantages,
+            &mut self.rollout.returns,
+        );
+        let explained = explained_variance(&self.rollout.values, &self.rollout.returns);
+        let (stats, grad_norm, updates) = self.update(lr)?;
+        self.state.lr.after_update(&self.config, stats.approx_kl);
+        self.state.iteration += 1;
+        let seconds = start.elapsed().as_secs_f64();
+        let (mean_return, mean_length) = if episodes.is_empty() {
+            (f64::NAN, f64::NAN)
+        } else {
+            let n = episodes.len() as f64;
+            (
+                episodes.iter().map(|e| e.0).sum::<f64>() / n,
+                episodes.iter().map(|e| e.1 as f64).sum::<f64>() / n,
+            )
+        };
+        let log_std = self.params.slice(self.policy.log_std());
+        let mean_log_std = log_std.iter().map(|&v| v as f64).sum::<f64>() / log_std.len() as f64;
+        Ok(IterationMetrics {
+            iteration: self.state.iteration,
+            global_step: self.state.global_step,
+            values: vec![
+                ("policy_loss", stats.policy_loss),
+                ("value_loss", stats.value_loss),
+                ("entropy", stats.entropy),
+                ("approx_kl", stats.approx_kl),
+                ("old_approx_kl", stats.old_approx_kl),
+                ("clip_fraction", stats.clip_fraction),
+                ("kl_penalty", stats.kl_penalty),
+                ("explained_variance", explained),
+                ("grad_norm", grad_norm),
+                ("learning_rate", lr),
+                ("mean_log_std", mean_log_std),
+                ("updates", updates as f64),
+                ("episodes", episodes.len() as f64),
+                ("episodic_return", mean_return),
+                ("episodic_length", mean_length),
+            ],
+            timing: vec![
+                (
+                    "steps_per_second",
+                    self.config.batch_size() as f64 / seconds,
+                ),
+                ("collect_seconds", collect_seconds),
+                ("update_seconds", seconds - collect_seconds),
+            ],
+            episodes,
+        })
+    }
+
+    /// Runs `episodes` evaluation episodes (one per environment of a fresh vectorised environment seeded from the
+    /// run's seed and `eval_index`), with the current normaliser frozen. `deterministic` acts with the mean.
+    pub fn evaluate(
+        &mut self,
+        episodes: usize,
+        deterministic: bool,
+        eval_index: u64,
+    ) -> PpoResult<EvalResult> {
+        let threads = self.pool.as_ref().map_or(1, |p| p.current_num_threads());
+        let seed = self.seed ^ EVAL_SEED_SALT ^ eval_index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        let mut envs = VecEnv::new(&self.maker, episodes, seed, threads)?;
+        let (d, a) = (self.rollout.input_dim, self.rollout.action_dim);
+        let mut input = Mat::<f32>::zeros(episodes, d);
+        let mut ws = self.policy.workspace(episodes);
+        let mut normalized = vec![0.0f32; episodes * d];
+        let mut actions = vec![0.0; episodes * a];
+        let mut rng = env_rng(seed, TRAINER_STREAM);
+        let mut sample = Mat::<f32>::zeros(episodes, a);
+        let mut result: Vec<Option<(f64, usize)>> = vec![None; episodes];
+        while result.iter().any(Option::is_none) {
+            self.state
+                .obs_norm
+                .normalize_into(envs.observations(), &mut normalized);
+            for r in 0..episodes {
+                for j in 0..d {
+                    input[(r, j)] = normalized[r * d + j];
+                }
+            }
+            let out = self
+                .policy
+                .forward(&self.params, &mut ws, input.as_ref(), Par::Seq);
+            if deterministic {
+                sample.as_mut().copy_from(out.mean);
+            } else {
+                out.distribution().sample(&mut rng, sample.as_mut());
+            }
+            for r in 0..episodes {
+                for j in 0..a {
+                    actions[r * a + j] = sample[(r, j)] as f64;
+                }
+            }
+            envs.step(&actions)?;
+            for episode in envs.finished_episodes() {
+                result[episode.slot].get_or_insert((episode.episode_return, episode.length));
+            }
+        }
+        let (returns, lengths) = result
+            .into_iter()
+            .map(|r| r.expect("every slot finished"))
+            .unzip();
+        Ok(EvalResult { returns, lengths })
+    }
+
+    /// The trainer's state as named checkpoint sections.
+    pub fn save_sections(&self) -> PpoResult<Vec<(String, Vec<u8>)>> {
+        let encode = |what: &str, e: String| PpoError::State(format!("cannot encode {what}: {e}"));
+        Ok(vec![
+            ("policy".into(), save_policy(&self.policy, &self.params)),
+            ("adam".into(), self.adam.to_bytes()),
+            (
+                "trainer".into(),
+                serde_json::to_vec(&self.state)
+                    .map_err(|e| encode("trainer state", e.to_string()))?,
+            ),
+            (
+                "envs".into(),
+                bincode::serialize(&self.envs.snapshot())
+                    .map_err(|e| encode("environments", e.to_string()))?,
+            ),
+        ])
+    }
+
+    /// Restores a state saved by [`Trainer::save_sections`] (looked up by name) into this trainer.
+    pub fn load_sections(&mut self, section: &dyn Fn(&str) -> Option<Vec<u8>>) -> PpoResult<()> {
+        let get = |name: &str| {
+            section(name)
+                .ok_or_else(|| PpoError::State(format!("checkpoint has no {name:?} section")))
+        };
+        let mut params = self.params.clone();
+        load_policy(&self.policy, &mut params, &get("policy")?)?;
+        let mut adam = Adam::new(&params, *self.adam.config());
+        adam.load_bytes(&get("adam")?)?;
+        let state: TrainerState = serde_json::from_slice(&get("trainer")?)
+            .map_err(|e| PpoError::State(format!("trainer section: {e}")))?;
+        let envs: VecEnvSnapshot = bincode::deserialize(&get("envs")?)
+            .map_err(|e| PpoError::State(format!("envs section: {e}")))?;
+        self.envs.restore(&envs)?;
+        if state.obs_norm.stats.dim() != self.rollout.input_dim
+            || state.reward_scaler.returns.len() != self.rollout.num_envs
+        {
+            return Err(PpoError::State(
+                "normaliser sizes do not match this environment".into(),
+            ));
+        }
+        self.params = params;
+        self.adam = adam;
+        self.state = state;
+        Ok(())
+    }
+}
+
+fn accumulate(sum: &mut PpoLossStats, s: &PpoLossStats) {
+    sum.loss += s.loss;
+    sum.policy_loss += s.policy_loss;
+    sum.value_loss += s.value_loss;
+    sum.entropy += s.entropy;
+    sum.approx_kl += s.approx_kl;
+    sum.old_approx_kl += s.old_approx_kl;
+    sum.clip_fraction += s.clip_fraction;
+    sum.kl_penalty += s.kl_penalty;
+}
+
+fn scale(sum: &mut PpoLossStats, factor: f64) {
+    sum.loss *= factor;
+    sum.policy_loss *= factor;
+    sum.value_loss *= factor;
+    sum.entropy *= factor;
+    sum.approx_kl *= factor;
+    sum.old_approx_kl *= factor;
+    sum.clip_fraction *= factor;
+    sum.kl_penalty *= factor;
+}
