@@ -207,8 +207,7 @@ pub fn ppo_loss<T: Scalar>(
     let mut approx_kl = 0.0;
     let mut old_approx_kl = 0.0;
     let mut clipped = 0usize;
-    let dvalue = ws.dvalue.as_mut_slice();
-    for i in 0..b {
+    for (i, dvalue) in ws.dvalue.as_mut_slice().iter_mut().enumerate() {
         let log_ratio = ws.log_prob[i] - mb.old_log_prob[i].to_f64();
         let ratio = log_ratio.exp();
         let adv = mb.advantages[i].to_f64();
@@ -234,7 +233,7 @@ pub fn ppo_loss<T: Scalar>(
             mb.old_values[i].to_f64(),
         );
         v_sum += v;
-        dvalue[i] = T::from_f64(cfg.vf_coef * 0.5 * dv * inv_b);
+        *dvalue = T::from_f64(cfg.vf_coef * 0.5 * dv * inv_b);
     }
 
     ws.dmean.as_mut_slice().fill(T::ZERO);
