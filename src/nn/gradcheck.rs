@@ -11,7 +11,8 @@ use super::params::ParamBuf;
 /// Step size and tolerance of a check.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GradCheck {
-    /// Perturbation (default 1e-6: central differences have O(h²) truncation and O(ε/h) rounding error).
+    /// Perturbation (default 1e-5: central differences have O(h²) truncation and O(ε·|L|/h) rounding error,
+    /// balanced near 1e-5 in f64).
     pub h: f64,
     /// Largest acceptable relative error (default 1e-6).
     pub tol: f64,
@@ -23,7 +24,7 @@ pub struct GradCheck {
 impl Default for GradCheck {
     fn default() -> Self {
         Self {
-            h: 1e-6,
+            h: 1e-5,
             tol: 1e-6,
             floor: 1e-6,
         }
