@@ -1,10 +1,14 @@
 //! CoordiGraph-rs: subequivariant graph policies for coordinated motion control on MuJoCo agents.
 //!
-//! Layers, each depending only on those before it: [`sim`] (safe MuJoCo) → [`envs`] (agents and their tasks).
-//! [`nn`] (faer-based layers, hand-written backward passes, Adam) depends on no other module of the crate.
+//! Layers, each depending only on those before it: [`sim`] (safe MuJoCo) → [`envs`] (agents and their tasks) →
+//! [`nn`] (faer layers with hand-written backward passes, Adam; depends on no other module) → [`policy`] →
+//! [`ppo`] → `experiment` → [`cli`].
 
+pub mod cli;
 pub mod envs;
 pub mod nn;
+pub mod policy;
+pub mod ppo;
 pub mod sim;
 
 /// Build facts embedded by `build.rs`.

@@ -4,11 +4,13 @@
 //! worker and keeps its model alive. Every call checks sizes in Rust first, so MuJoCo's fatal-error path is not
 //! reachable from safe code; if it is reached anyway the process prints MuJoCo's message before aborting.
 
+mod bench;
 mod data;
 mod error;
 mod handlers;
 mod model;
 
+pub use bench::time_raw_steps;
 pub use data::{Data, Warnings};
 pub use error::{SimError, SimResult};
 pub use handlers::{take_last_warning, warnings_reported};

@@ -1,0 +1,215 @@
+//! N environments stepped in parallel by rayon workers, with automatic resets.
+//!
+//! Each slot owns its environment, its RNG stream (`env_rng(seed, slot)`) and its buffers, and slots never share
+//! state, so the results are bit-identical for any number of threads. Buffers are allocated once; stepping
+//! allocates nothing. With one thread the slots are stepped on the caller's thread: handing each step to a pool
+//! thread would cost a wake-up per step, a sizeable share of a fast model's step.
+
+use rayon::prelude::*;
+
+use super::error::{EnvError, EnvResult};
+use super::registry::EnvMaker;
+use super::spec::{env_rng, Env, EnvRng, EnvSpec, Transition};
+
+/// A finished episode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeStats {
+    pub slot: usize,
+    pub episode_return: f64,
+    pub length: usize,
+    pub terminated: bool,
+}
+
+struct Slot {
+    index: usize,
+    env: Box<dyn Env>,
+    rng: EnvRng,
+    obs: Vec<f64>,
+    final_obs: Vec<f64>,
+    transition: Transition,
+    episode_return: f64,
+    episode_length: usize,
+    finished: Option<EpisodeStats>,
+}
+
+impl Slot {
+    fn reset(&mut self) -> EnvResult<()> {
+        self.episode_return = 0.0;
+        self.episode_length = 0;
+        self.finished = None;
+        self.env.reset(&mut self.rng, &mut self.obs)
+    }
+
+    /// Steps; on episode end keeps the last observation in `final_obs` and resets into `obs`.
+    fn step(&mut self, action: &[f64]) -> EnvResult<()> {
+        self.transition = self.env.step(action, &mut self.obs)?;
+        self.episode_return += self.transition.reward;
+        self.episode_length += 1;
+        self.finished = None;
+        if self.transition.done() {
+            self.final_obs.copy_from_slice(&self.obs);
+            let stats = EpisodeStats {
+                slot: self.index,
+                episode_return: self.episode_return,
+                length: self.episode_length,
+                terminated: self.transition.terminated,
+            };
+            self.reset()?;
+            self.finished = Some(stats);
+        }
+        Ok(())
+    }
+}
+
+/// Owns N environments of one kind, their observation buffers and a thread pool.
+pub struct VecEnv {
+    slots: Vec<Slot>,
+    spec: EnvSpec,
+    /// All current observations, N × obs_dim row-major, gathered from the slots after each step.
+    obs: Vec<f64>,
+    transitions: Vec<Transition>,
+    pool: Option<rayon::ThreadPool>,
+}
+
+impl VecEnv {
+    /// Builds `count` environments from `maker`, seeded from `seed`, stepped on `threads` worker threads.
+    pub fn new(maker: &EnvMaker, count: usize, seed: u64, threads: usize) -> EnvResult<VecEnv> {
+        let config_error = |message: String| EnvError::Config {
+            env: maker.name.clone(),
+            message,
+        };
+        if count == 0 {
+            return Err(config_error("need at least one environment".into()));
+        }
+        let pool = match threads {
+            0 => return Err(config_error("need at least one thread".into())),
+            1 => None,
+            n => Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n)
+                    .build()
+                    .map_err(|e| config_error(format!("cannot start {n} threads: {e}")))?,
+            ),
+        };
+        let slots = (0..count)
+            .map(|index| {
+                let env = maker.build()?;
+                let dim = env.spec().obs_dim;
+                Ok(Slot {
+                    index,
+                    env,
+                    rng: env_rng(seed, index as u64),
+                    obs: vec![0.0; dim],
+                    final_obs: vec![0.0; dim],
+                    transition: Transition::default(),
+                    episode_return: 0.0,
+                    episode_length: 0,
+                    finished: None,
+                })
+            })
+            .collect::<EnvResult<Vec<_>>>()?;
+        let spec = slots[0].env.spec().clone();
+        let mut vec_env = VecEnv {
+            obs: vec![0.0; count * spec.obs_dim],
+            transitions: vec![Transition::default(); count],
+            slots,
+            spec,
+            pool,
+        };
+        vec_env.reset()?;
+        Ok(vec_env)
+    }
+
+    pub fn spec(&self) -> &EnvSpec {
+        &self.spec
+    }
+
+    pub fn len(&self) -> usize {
+        self.slots.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.slots.is_empty()
+    }
+
+    pub fn threads(&self) -> usize {
+        self.pool
+            .as_ref()
+            .map_or(1, |pool| pool.current_num_threads())
+    }
+
+    /// Runs `work` on every slot, on the pool or on this thread.
+    fn for_each_slot<F>(&mut self, actions: Option<&[f64]>, work: F) -> EnvResult<()>
+    where
+        F: Fn(&mut Slot, &[f64]) -> EnvResult<()> + Sync,
+    {
+        let adim = self.spec.action_dim;
+        let action = |i: usize| actions.map_or(&[][..], |a| &a[i * adim..(i + 1) * adim]);
+        match &self.pool {
+            None => self
+                .slots
+                .iter_mut()
+                .try_for_each(|slot| work(slot, action(slot.index))),
+            Some(pool) => {
+                let slots = &mut self.slots;
+                pool.install(|| {
+                    slots
+                        .par_iter_mut()
+                        .try_for_each(|slot| work(slot, action(slot.index)))
+                })
+            }
+        }?;
+        let dim = self.spec.obs_dim;
+        for (slot, (obs, transition)) in self
+            .slots
+            .iter()
+            .zip(self.obs.chunks_mut(dim).zip(&mut self.transitions))
+        {
+            obs.copy_from_slice(&slot.obs);
+            *transition = slot.transition;
+        }
+        Ok(())
+    }
+
+    /// Resets every environment (continuing each slot's RNG stream).
+    pub fn reset(&mut self) -> EnvResult<()> {
+        self.for_each_slot(None, |slot, _| slot.reset())
+    }
+
+    /// Steps every environment with its row of `actions` (N × action_dim, row-major). Finished episodes are reset
+    /// automatically: `observations()` then holds the first observation of the new episode and `final_observation`
+    /// the last one of the old.
+    pub fn step(&mut self, actions: &[f64]) -> EnvResult<&[Transition]> {
+        let expected = self.slots.len() * self.spec.action_dim;
+        if actions.len() != expected {
+            return Err(EnvError::ActionLength {
+                env: format!("{} × {}", self.slots.len(), self.spec.name),
+                expected,
+                got: actions.len(),
+            });
+        }
+        self.for_each_slot(Some(actions), |slot, action| slot.step(action))?;
+        Ok(&self.transitions)
+    }
+
+    /// Current observations, N × obs_dim row-major.
+    pub fn observations(&self) -> &[f64] {
+        &self.obs
+    }
+
+    /// The last observation of slot `i`'s episode if it ended on the latest step.
+    pub fn final_observation(&self, i: usize) -> Option<&[f64]> {
+        let slot = &self.slots[i];
+        slot.finished.map(|_| &slot.final_obs[..])
+    }
+
+    /// Episodes that ended on the latest step, in slot order.
+    pub fn finished_episodes(&self) -> impl Iterator<Item = EpisodeStats> + '_ {
+        self.slots.iter().filter_map(|slot| slot.finished)
+    }
+
+    /// Environment `i`, e.g. for graph features read from its simulator state.
+    pub fn env(&self, i: usize) -> &dyn Env {
+        self.slots[i].env.as_ref()
+    }
+}
