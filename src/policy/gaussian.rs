@@ -89,14 +89,14 @@ impl<'a, T: Scalar> DiagGaussian<'a, T> {
         for j in 0..self.dim() {
             constant -= self.log_std_at(j) + HALF_LN_2PI;
         }
-        out.fill(U::from_f64(constant));
-        // Columns outer: faer matrices are column-major, and σ_j is constant down a column.
-        for j in 0..self.dim() {
-            let half_inv_var = 0.5 * (-2.0 * self.log_std_at(j)).exp();
-            for (i, o) in out.iter_mut().enumerate() {
+        // Rows outer with an `f64` sum, so an `f32` output is rounded once rather than once per dimension.
+        for (i, o) in out.iter_mut().enumerate() {
+            let mut s = constant;
+            for j in 0..self.dim() {
                 let z = actions[(i, j)].to_f64() - self.mean[(i, j)].to_f64();
-                *o = U::from_f64(o.to_f64() - z * z * half_inv_var);
+                s -= 0.5 * z * z * (-2.0 * self.log_std_at(j)).exp();
             }
+            *o = U::from_f64(s);
         }
     }
 
@@ -160,13 +160,13 @@ impl<'a, T: Scalar> DiagGaussian<'a, T> {
             let var_ratio = (2.0 * (lp - lq)).exp();
             constant += lq - lp + 0.5 * var_ratio - 0.5;
         }
-        out.fill(U::from_f64(constant));
-        for j in 0..self.dim() {
-            let half_inv_var_q = 0.5 * (-2.0 * other.log_std_at(j)).exp();
-            for (i, o) in out.iter_mut().enumerate() {
+        for (i, o) in out.iter_mut().enumerate() {
+            let mut s = constant;
+            for j in 0..self.dim() {
                 let d = self.mean[(i, j)].to_f64() - other.mean[(i, j)].to_f64();
-                *o = U::from_f64(o.to_f64() + d * d * half_inv_var_q);
+                s += 0.5 * d * d * (-2.0 * other.log_std_at(j)).exp();
             }
+            *o = U::from_f64(s);
         }
     }
 
