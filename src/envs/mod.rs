@@ -14,4 +14,4 @@ pub mod vec_env;
 pub use error::{EnvError, EnvResult};
 pub use registry::{centipede_legs, make_env, EnvMaker, PAPER_ENVS};
 pub use spec::{env_rng, Env, EnvRng, EnvSnapshot, EnvSpec, RewardTerms, StepInfo, Transition};
-pub use vec_env::{EpisodeStats, SlotSnapshot, VecEnv, VecEnvSnapshot};
+pub use vec_env::{thread_pool, EpisodeStats, SlotSnapshot, VecEnv, VecEnvSnapshot};

@@ -5,6 +5,8 @@
 //! allocates nothing. With one thread the slots are stepped on the caller's thread: handing each step to a pool
 //! thread would cost a wake-up per step, a sizeable share of a fast model's step.
 
+use std::sync::Arc;
+
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -86,29 +88,47 @@ pub struct VecEnv {
     /// All current observations, N × obs_dim row-major, gathered from the slots after each step.
     obs: Vec<f64>,
     transitions: Vec<Transition>,
-    pool: Option<rayon::ThreadPool>,
+    /// Shared with a trainer that runs its whole iteration inside the same pool, so stepping from a pool thread
+    /// is a plain fork-join instead of a cross-thread hand-off per step.
+    pool: Option<Arc<rayon::ThreadPool>>,
+}
+
+/// A thread pool for `threads` workers, or none for one thread (work then runs on the caller's thread).
+pub fn thread_pool(threads: usize) -> Result<Option<Arc<rayon::ThreadPool>>, String> {
+    match threads {
+        0 => Err("need at least one thread".into()),
+        1 => Ok(None),
+        n => rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build()
+            .map(|pool| Some(Arc::new(pool)))
+            .map_err(|e| format!("cannot start {n} threads: {e}")),
+    }
 }
 
 impl VecEnv {
     /// Builds `count` environments from `maker`, seeded from `seed`, stepped on `threads` worker threads.
     pub fn new(maker: &EnvMaker, count: usize, seed: u64, threads: usize) -> EnvResult<VecEnv> {
-        let config_error = |message: String| EnvError::Config {
+        let pool = thread_pool(threads).map_err(|message| EnvError::Config {
             env: maker.name.clone(),
             message,
-        };
+        })?;
+        VecEnv::with_pool(maker, count, seed, pool)
+    }
+
+    /// As [`VecEnv::new`], stepping on `pool` (or on the caller's thread when `None`).
+    pub fn with_pool(
+        maker: &EnvMaker,
+        count: usize,
+        seed: u64,
+        pool: Option<Arc<rayon::ThreadPool>>,
+    ) -> EnvResult<VecEnv> {
         if count == 0 {
-            return Err(config_error("need at least one environment".into()));
+            return Err(EnvError::Config {
+                env: maker.name.clone(),
+                message: "need at least one environment".into(),
+            });
         }
-        let pool = match threads {
-            0 => return Err(config_error("need at least one thread".into())),
-            1 => None,
-            n => Some(
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(n)
-                    .build()
-                    .map_err(|e| config_error(format!("cannot start {n} threads: {e}")))?,
-            ),
-        };
         let slots = (0..count)
             .map(|index| {
                 let env = maker.build()?;

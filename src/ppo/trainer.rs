@@ -6,6 +6,7 @@
 //! count, each chunk's GEMMs run with `Par::Seq`, and the chunk gradients are summed in a fixed order: the result is
 //! bit-identical on 1 and 2 threads.
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use faer::{Mat, Par};
@@ -22,7 +23,7 @@ use super::loss::{
 use super::normalize::{ObsNormalizer, RewardScaler};
 use super::rollout::Rollout;
 use super::schedule::LrState;
-use crate::envs::{env_rng, EnvMaker, EnvRng, VecEnv, VecEnvSnapshot};
+use crate::envs::{env_rng, thread_pool, EnvMaker, EnvRng, VecEnv, VecEnvSnapshot};
 use crate::nn::{check, clip, Adam, AdamConfig, ParamBuf};
 use crate::policy::{load_policy, save_policy, Policy};
 
@@ -187,7 +188,7 @@ pub struct Trainer<P: Policy> {
     state: TrainerState,
     rollout: Rollout,
     workers: Vec<GradWorker<P>>,
-    pool: Option<rayon::ThreadPool>,
+    pool: Option<Arc<rayon::ThreadPool>>,
     /// Rollout-time buffers (one row per environment).
     act_ws: P::Workspace<f32>,
     act_input: Mat<f32>,
@@ -213,8 +214,8 @@ impl<P: Policy> Trainer<P> {
         threads: usize,
     ) -> PpoResult<Trainer<P>> {
         config.validate().map_err(PpoError::Config)?;
-        let threads = threads.max(1);
-        let envs = VecEnv::new(&maker, config.num_envs, seed, threads)?;
+        let pool = thread_pool(threads.max(1)).map_err(PpoError::Config)?;
+        let envs = VecEnv::with_pool(&maker, config.num_envs, seed, pool.clone())?;
         let spec = envs.spec().clone();
         if policy.input_dim() != spec.obs_dim || policy.action_dim() != spec.action_dim {
             return Err(PpoError::Config(format!(
@@ -240,18 +241,6 @@ impl<P: Policy> Trainer<P> {
         let workers = (0..GRAD_CHUNKS)
             .map(|_| GradWorker::new(&policy, &params, chunk_rows))
             .collect();
-        let pool = if threads > 1 {
-            Some(
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads)
-                    .build()
-                    .map_err(|e| {
-                        PpoError::Config(format!("cannot start {threads} threads: {e}"))
-                    })?,
-            )
-        } else {
-            None
-        };
         let n = config.num_envs;
         let (d, a) = (spec.obs_dim, spec.action_dim);
         let state = TrainerState {
@@ -541,8 +530,16 @@ impl<P: Policy> Trainer<P> {
         Ok((sum, grad_norm_sum / count.max(1) as f64, count))
     }
 
-    /// One PPO iteration: a rollout and the update on it.
+    /// One PPO iteration: a rollout and the update on it. Runs inside the thread pool (if any), so the parallel
+    /// environment steps and gradient chunks are cheap fork-joins among already running workers.
     pub fn iteration(&mut self) -> PpoResult<IterationMetrics> {
+        match self.pool.clone() {
+            Some(pool) => pool.install(|| self.iteration_inner()),
+            None => self.iteration_inner(),
+        }
+    }
+
+    fn iteration_inner(&mut self) -> PpoResult<IterationMetrics> {
         let start = Instant::now();
         let mut episodes = Vec::new();
         let lr = self
@@ -622,9 +619,8 @@ impl<P: Policy> Trainer<P> {
         deterministic: bool,
         eval_index: u64,
     ) -> PpoResult<EvalResult> {
-        let threads = self.pool.as_ref().map_or(1, |p| p.current_num_threads());
         let seed = self.seed ^ EVAL_SEED_SALT ^ eval_index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        let mut envs = VecEnv::new(&self.maker, episodes, seed, threads)?;
+        let mut envs = VecEnv::with_pool(&self.maker, episodes, seed, self.pool.clone())?;
         let (d, a) = (self.rollout.input_dim, self.rollout.action_dim);
         let mut input = Mat::<f32>::zeros(episodes, d);
         let mut ws = self.policy.workspace(episodes);
