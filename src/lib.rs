@@ -6,6 +6,7 @@
 
 pub mod cli;
 pub mod envs;
+pub mod error_chain;
 pub mod experiment;
 pub mod nn;
 pub mod policy;

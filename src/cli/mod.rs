@@ -5,6 +5,7 @@ mod envs;
 mod gen;
 mod replay;
 mod rollout;
+mod train;
 
 use clap::{Parser, Subcommand};
 
@@ -27,6 +28,10 @@ enum Command {
     Replay(replay::ReplayArgs),
     /// Run episodes with a simple policy and print their returns and the stepping rate.
     Rollout(rollout::RolloutArgs),
+    /// Train a policy with PPO from a JSON config, or resume a run.
+    Train(train::TrainArgs),
+    /// Evaluate a trained run's latest checkpoint.
+    Eval(train::EvalArgs),
     /// Generate a model file.
     #[command(subcommand)]
     Gen(gen::GenCommand),
@@ -42,6 +47,8 @@ pub fn run() -> anyhow::Result<()> {
         Command::Envs(args) => envs::run(args),
         Command::Replay(args) => replay::run(args),
         Command::Rollout(args) => rollout::run(args),
+        Command::Train(args) => train::run(args),
+        Command::Eval(args) => train::eval(args),
         Command::Gen(command) => gen::run(command),
         Command::Bench(command) => bench::run(command),
     }

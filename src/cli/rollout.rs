@@ -1,3 +1,4 @@
+use std::io::{self, Write};
 use std::time::Instant;
 
 use anyhow::bail;
@@ -57,6 +58,13 @@ pub fn simple_actions(
 }
 
 pub fn run(args: RolloutArgs) -> anyhow::Result<()> {
+    let stdout = io::stdout();
+    let mut out = stdout.lock();
+    super::envs::stdout_closed_is_success(roll_out(args, &mut out))
+}
+
+/// Runs the episodes, printing one line per episode and a summary to `out`; an error writing `out` stops the run.
+fn roll_out(args: RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
     if args.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
@@ -83,7 +91,8 @@ pub fn run(args: RolloutArgs) -> anyhow::Result<()> {
         steps += envs.len() as u64;
         for episode in envs.finished_episodes() {
             if returns.len() < args.episodes {
-                println!(
+                writeln!(
+                    out,
                     "episode {:>4}  return {:>10.3}  length {:>5}  {}",
                     returns.len(),
                     episode.episode_return,
@@ -93,7 +102,7 @@ pub fn run(args: RolloutArgs) -> anyhow::Result<()> {
                     } else {
                         "truncated"
                     }
-                );
+                )?;
                 returns.push(episode.episode_return);
             }
         }
@@ -102,7 +111,8 @@ pub fn run(args: RolloutArgs) -> anyhow::Result<()> {
     let mean = returns.iter().sum::<f64>() / returns.len() as f64;
     let std =
         (returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / returns.len() as f64).sqrt();
-    println!(
+    writeln!(
+        out,
         "{}: {} episodes, return {mean:.3} ± {std:.3}; {steps} steps in {seconds:.3} s = {:.0} steps/s \
          ({} envs, {} threads); MuJoCo warnings: {warnings}",
         spec.name,
@@ -110,6 +120,7 @@ pub fn run(args: RolloutArgs) -> anyhow::Result<()> {
         steps as f64 / seconds,
         envs.len(),
         envs.threads()
-    );
+    )?;
+    out.flush()?;
     Ok(())
 }

@@ -35,5 +35,14 @@ pub fn with_overrides<T: Serialize + DeserializeOwned>(
             )))
         }
     }
-    serde_json::from_value(merged).map_err(|e| error(e.to_string()))
+    // Through serde_path_to_error so that a wrong-typed value names its key (serde_json's own message does not).
+    serde_path_to_error::deserialize(merged).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        if path.is_empty() || path == "." {
+            error(inner.to_string())
+        } else {
+            error(format!("{path}: {inner}"))
+        }
+    })
 }

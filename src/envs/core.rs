@@ -114,16 +114,22 @@ impl MujocoCore {
 
     /// Applies the action for `frame_skip` steps, then fills `cfrc_ext` (gym v4's `do_simulation`). Derived
     /// quantities (xpos, cvel, ...) are those MuJoCo left after the last step, as in gym: no extra `mj_forward`.
-    /// Returns the number of MuJoCo warnings raised.
+    /// Returns the number of MuJoCo warnings raised by these steps.
+    ///
+    /// The counters are taken (read and zeroed) after every substep: MuJoCo's auto-reset clears them and sets the
+    /// one that caused it to 1, so a before/after difference would miss every instability after the first. Warnings
+    /// raised before this call (by a reset's `mj_forward`) are discarded, and the counters read 0 afterwards.
     pub fn simulate(&mut self, action: &[f64]) -> EnvResult<u32> {
         self.apply_action(action)?;
-        let before = self.data.warnings().total();
+        self.data.take_warnings();
+        let mut warnings = 0u32;
         for _ in 0..self.spec.frame_skip {
             self.data.step();
+            warnings = warnings.saturating_add(self.data.take_warnings().total());
         }
         self.data.rne_post_constraint();
         self.elapsed += 1;
-        Ok(self.data.warnings().total().saturating_sub(before))
+        Ok(warnings)
     }
 
     /// Puts back the simulator state and step counter of a snapshot.

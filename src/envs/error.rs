@@ -1,5 +1,7 @@
 //! Errors of the environment layer.
 
+use std::path::PathBuf;
+
 use crate::sim::SimError;
 
 /// What can go wrong when building or stepping an environment.
@@ -29,6 +31,14 @@ pub enum EnvError {
     Model { env: String, message: String },
     #[error("{env}: no healthy initial state after {attempts} draws")]
     ResetFailed { env: String, attempts: usize },
+    /// A file the environment layer writes (a generated model) could not be written; `action` says what was
+    /// attempted ("write", ...). The I/O error is the source, so `{:#}` appends it once.
+    #[error("cannot {action} {}", path.display())]
+    Io {
+        action: &'static str,
+        path: PathBuf,
+        source: std::io::Error,
+    },
 }
 
 pub type EnvResult<T> = Result<T, EnvError>;

@@ -77,13 +77,13 @@ pub enum FormatError {
 pub enum CheckpointError {
     #[error("checkpoint {} does not exist", path.display())]
     NotFound { path: PathBuf },
-    #[error("cannot {action} checkpoint {}: {source}", path.display())]
+    #[error("cannot {action} checkpoint {}", path.display())]
     Io {
         action: &'static str,
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("checkpoint {}: {source}", path.display())]
+    #[error("checkpoint {}", path.display())]
     Format { path: PathBuf, source: FormatError },
     #[error("checkpoint has no section {name:?} (it has: {available})")]
     MissingSection { name: String, available: String },

@@ -12,6 +12,7 @@ use serde_json::{Map, Value};
 
 use super::overrides::{apply_overrides, OverrideError};
 use crate::envs::{make_env, EnvError};
+use crate::error_chain::ErrorChain;
 use crate::policy::config::{MlpPolicyConfig, PolicyConfig};
 use crate::ppo::config::PpoConfig;
 
@@ -114,17 +115,17 @@ impl RunSettings {
 /// Why a config could not be loaded; the message names the file (or "config") and the key path.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
-    #[error("cannot read config {}: {source}", path.display())]
+    #[error("cannot read config {}", path.display())]
     Read {
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("{origin}: not valid JSON: {source}")]
+    #[error("{origin}: not valid JSON")]
     Syntax {
         origin: Origin,
         source: serde_json::Error,
     },
-    #[error("{origin}: {source}")]
+    #[error("{origin}")]
     Override {
         origin: Origin,
         source: OverrideError,
@@ -202,7 +203,7 @@ impl TrainConfig {
         make_env(&self.env.name, &self.env.settings).map_err(|error| match error {
             EnvError::UnknownEnv { .. } => format!("env.name: {error}"),
             EnvError::Config { .. } => format!("env.settings: {error}"),
-            other => format!("env: {other}"),
+            other => format!("env: {}", ErrorChain(&other)),
         })?;
         Ok(())
     }
@@ -469,10 +470,8 @@ mod tests {
         );
         let error = TrainConfig::from_value(minimal(), &["env.name.x=1".into()]).unwrap_err();
         assert!(matches!(error, ConfigError::Override { .. }), "{error}");
-        assert!(
-            error.to_string().contains("`env.name` is a string"),
-            "{error}"
-        );
+        let message = ErrorChain(&error).to_string();
+        assert!(message.contains("`env.name` is a string"), "{message}");
     }
 
     #[test]

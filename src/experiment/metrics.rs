@@ -48,7 +48,8 @@ pub mod keys {
 }
 
 /// Every standard key, in column order.
-pub const STANDARD_KEYS: [&str; 16] = [
+/// `steps_per_second` is not among them: it depends on the machine, and `metrics.csv` must not.
+pub const STANDARD_KEYS: [&str; 15] = [
     keys::POLICY_LOSS,
     keys::VALUE_LOSS,
     keys::ENTROPY,
@@ -59,7 +60,6 @@ pub const STANDARD_KEYS: [&str; 16] = [
     keys::EPISODIC_RETURN,
     keys::EPISODIC_LENGTH,
     keys::LEARNING_RATE,
-    keys::STEPS_PER_SECOND,
     keys::GRAD_NORM,
     keys::KL_PENALTY,
     keys::EVAL_RETURN_MEAN,
@@ -218,15 +218,15 @@ pub struct RunMetadata {
 /// Why metrics could not be written or read back.
 #[derive(Debug, thiserror::Error)]
 pub enum MetricsError {
-    #[error("cannot {action} {}: {source}", path.display())]
+    #[error("cannot {action} {}", path.display())]
     Io {
         action: &'static str,
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("{}: {source}", path.display())]
+    #[error("{}", path.display())]
     Csv { path: PathBuf, source: csv::Error },
-    #[error("{}: {source}", path.display())]
+    #[error("{}", path.display())]
     Mcap {
         path: PathBuf,
         source: mcap::McapError,

@@ -9,6 +9,7 @@ pub mod metrics;
 pub mod overrides;
 pub mod progress;
 pub mod run_dir;
+pub mod train;
 
 pub use checkpoint::{Checkpoint, CheckpointError, CheckpointHeader, FormatError};
 pub use config::{ConfigError, EnvSection, RunSettings, TrainConfig};
@@ -18,3 +19,4 @@ pub use progress::{Progress, ProgressUpdate};
 pub use run_dir::{
     BuildRecord, CommandRecord, LoadedCheckpoint, Resume, RunDir, RunDirError, RunLocation,
 };
+pub use train::{evaluate_run, train_new, train_resume, RunSummary};

@@ -24,6 +24,7 @@ use super::checkpoint::{Checkpoint, CheckpointError};
 use super::config::{ConfigError, TrainConfig};
 use super::metrics::{RunMetadata, METRICS_CSV};
 use crate::build_info;
+use crate::error_chain::ErrorChain;
 use crate::sim;
 
 const CONFIG_JSON: &str = "config.json";
@@ -99,7 +100,7 @@ pub enum RunDirError {
     AlreadyHoldsRun { path: PathBuf, found: &'static str },
     #[error("{} holds no run to resume: {CONFIG_JSON} is missing", path.display())]
     NotARun { path: PathBuf },
-    #[error("cannot resume {}: {source}", path.display())]
+    #[error("cannot resume {}", path.display())]
     Config { path: PathBuf, source: ConfigError },
     #[error(
         "cannot resume {}: checkpoint {} was written under config hash {found}, but {CONFIG_JSON} hashes to \
@@ -114,7 +115,7 @@ pub enum RunDirError {
     },
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
-    #[error("cannot {action} {}: {source}", path.display())]
+    #[error("cannot {action} {}", path.display())]
     Io {
         action: &'static str,
         path: PathBuf,
@@ -355,7 +356,7 @@ impl RunDir {
             }),
             Err(CheckpointError::NotFound { .. }) => None,
             Err(error) => {
-                warnings.push(format!("skipping unreadable {error}"));
+                warnings.push(format!("skipping unreadable {}", ErrorChain(&error)));
                 None
             }
         };
@@ -377,7 +378,7 @@ impl RunDir {
                     }
                     return Ok(Some(LoadedCheckpoint { path, checkpoint }));
                 }
-                Err(error) => warnings.push(format!("skipping unreadable {error}")),
+                Err(error) => warnings.push(format!("skipping unreadable {}", ErrorChain(&error))),
             }
         }
         Ok(latest)
@@ -642,6 +643,8 @@ mod tests {
         fs::write(run.config_path(), "{\"env\": {").unwrap();
         let error = RunDir::open_for_resume(run.path()).unwrap_err();
         assert!(matches!(error, RunDirError::Config { .. }), "{error}");
-        assert!(error.to_string().contains("not valid JSON"), "{error}");
+        let message = ErrorChain(&error).to_string();
+        assert!(message.starts_with("cannot resume "), "{message}");
+        assert!(message.contains("not valid JSON"), "{message}");
     }
 }

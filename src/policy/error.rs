@@ -25,6 +25,6 @@ pub enum PolicyError {
         found: String,
     },
     /// The checkpoint bytes themselves are malformed or hold a different parameter manifest or precision.
-    #[error("policy checkpoint: {0}")]
+    #[error("policy checkpoint")]
     Checkpoint(#[from] NnError),
 }

@@ -158,7 +158,11 @@ impl Data {
         self.raw().time
     }
 
-    /// Warning counters since the last reset.
+    /// Warning counters since the last reset or [`Data::take_warnings`], read without clearing them.
+    ///
+    /// MuJoCo's auto-reset (after a bad state or acceleration) clears every counter and then sets the one that
+    /// caused it to 1, so across two instabilities these counters read 1, not 2: to count every warning, use
+    /// [`Data::take_warnings`] after each step.
     pub fn warnings(&self) -> Warnings {
         let w = &self.raw().warning;
         let n = |k: u32| w[k as usize].number as u32;
@@ -172,6 +176,16 @@ impl Data {
                 + n(sys::mjtWarning__mjWARN_BADCTRL),
             unstable: n(sys::mjtWarning__mjWARN_BADQACC),
         }
+    }
+
+    /// Returns the warning counters (as [`Data::warnings`]) and zeroes them, so that the next call counts only the
+    /// warnings raised after this one. `lastinfo` (the index MuJoCo reported) is kept.
+    pub fn take_warnings(&mut self) -> Warnings {
+        let taken = self.warnings();
+        for w in self.raw_mut().warning.iter_mut() {
+            w.number = 0;
+        }
+        taken
     }
 
     data_slice!(

@@ -5,11 +5,11 @@ use std::path::PathBuf;
 /// Everything that can go wrong when loading or driving a MuJoCo model.
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
-    /// The MJCF file does not exist or cannot be read.
-    #[error("cannot read MJCF file {path}: {source}")]
+    /// The MJCF file does not exist or cannot be read. The I/O error is the source (not repeated in the message):
+    /// `{:#}` appends it after ": ".
+    #[error("cannot read MJCF file {}", path.display())]
     Io {
         path: PathBuf,
-        #[source]
         source: std::io::Error,
     },
     /// MuJoCo's XML parser or compiler rejected the model; `message` is MuJoCo's own text.

@@ -9,7 +9,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use crate::envs::error::{EnvError, EnvResult};
-use crate::sim::{ModelSizes, SimError};
+use crate::sim::ModelSizes;
 
 /// Torso spheres: radius, density (the geom default is 25), spacing along x, and height of the first one.
 const TORSO_RADIUS: f64 = 0.25;
@@ -177,11 +177,10 @@ pub fn centipede_xml(legs: usize) -> EnvResult<String> {
 /// Generates CentipedeN and writes it to `path` (creating nothing but the file itself).
 pub fn write_centipede_xml(legs: usize, path: &Path) -> EnvResult<()> {
     let xml = centipede_xml(legs)?;
-    std::fs::write(path, xml).map_err(|source| {
-        EnvError::Sim(SimError::Io {
-            path: path.to_path_buf(),
-            source,
-        })
+    std::fs::write(path, xml).map_err(|source| EnvError::Io {
+        action: "write",
+        path: path.to_path_buf(),
+        source,
     })
 }
 

@@ -1,0 +1,90 @@
+use std::path::PathBuf;
+
+use clap::Args;
+
+use crate::experiment::{
+    evaluate_run, train_new, train_resume, RunLocation, RunSummary, TrainConfig,
+};
+
+#[derive(Debug, Args)]
+#[command(group(clap::ArgGroup::new("source").required(true).args(["config", "resume"])))]
+pub struct TrainArgs {
+    /// Training config (JSON), e.g. configs/default.json.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Override a config key, e.g. `--set ppo.total_steps=200000` (value parsed as JSON, else a string).
+    #[arg(long = "set", value_name = "KEY=VALUE", requires = "config")]
+    overrides: Vec<String>,
+    /// Run directory to create (default: runs/<name>-<env>-<policy>-s<seed>-<time>).
+    #[arg(long, requires = "config")]
+    out: Option<PathBuf>,
+    /// Continue the run in this directory from its latest checkpoint.
+    #[arg(long, conflicts_with_all = ["config", "overrides", "out"])]
+    resume: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// Run directory (its latest checkpoint and saved normaliser are used).
+    #[arg(long)]
+    run: PathBuf,
+    #[arg(long, default_value_t = 10)]
+    episodes: usize,
+    /// Act with the mean of the policy instead of sampling.
+    #[arg(long)]
+    deterministic: bool,
+}
+
+fn print_summary(summary: &RunSummary) {
+    println!(
+        "{} {} seed {}: {} iterations, {} steps, final return {:.1} ± {:.1} over {} episodes, {:.0} steps/s",
+        summary.env,
+        summary.policy,
+        summary.seed,
+        summary.iterations,
+        summary.global_step,
+        summary.final_return_mean,
+        summary.final_return_std,
+        summary.final_returns.len(),
+        summary.steps_per_second
+    );
+    println!("run directory: {}", summary.run_dir.display());
+}
+
+pub fn run(args: TrainArgs) -> anyhow::Result<()> {
+    let summary = match (args.config, args.resume) {
+        (Some(path), None) => {
+            // A config error never starts a run: everything is checked before the directory is made.
+            let config = TrainConfig::from_file(&path, &args.overrides)?;
+            let location = match args.out {
+                Some(dir) => RunLocation::Exact(dir),
+                None => RunLocation::Under(PathBuf::from("runs")),
+            };
+            train_new(config, &location)?
+        }
+        (None, Some(dir)) => train_resume(&dir)?,
+        _ => unreachable!("clap requires exactly one of --config and --resume"),
+    };
+    print_summary(&summary);
+    Ok(())
+}
+
+pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
+    let result = evaluate_run(&args.run, args.episodes, args.deterministic)?;
+    for (i, (ret, len)) in result.returns.iter().zip(&result.lengths).enumerate() {
+        println!("episode {i:>4}  return {ret:>10.3}  length {len:>5}");
+    }
+    println!(
+        "{}: return {:.3} ± {:.3} over {} {} episodes",
+        args.run.display(),
+        result.mean(),
+        result.std(),
+        result.returns.len(),
+        if args.deterministic {
+            "deterministic"
+        } else {
+            "stochastic"
+        }
+    );
+    Ok(())
+}

@@ -1,0 +1,253 @@
+//! Training runs from a config: the loop that ties the PPO trainer to run directories, metrics, checkpoints,
+//! evaluation and progress output. Used by `coordigraph train` and `coordigraph eval`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use serde::{Deserialize, Serialize};
+
+use super::checkpoint::Checkpoint;
+use super::config::TrainConfig;
+use super::metrics::{keys, MetricRow, MetricsLogger};
+use super::progress::{Progress, ProgressUpdate};
+use super::run_dir::{BuildRecord, CommandRecord, RunDir, RunLocation};
+use crate::envs::EnvMaker;
+use crate::policy::{MlpPolicy, Policy, PolicyConfig};
+use crate::ppo::{EvalResult, IterationMetrics, PpoError, Trainer};
+
+/// The result file of a finished run.
+pub const SUMMARY_JSON: &str = "summary.json";
+
+/// What a finished run reports (also written to `summary.json` in its directory).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunSummary {
+    pub run_dir: PathBuf,
+    pub env: String,
+    pub policy: String,
+    pub seed: u64,
+    pub iterations: u64,
+    pub global_step: u64,
+    /// Mean return of the final evaluation episodes: the project's "average reward".
+    pub final_return_mean: f64,
+    pub final_return_std: f64,
+    pub final_returns: Vec<f64>,
+    /// Training throughput over this invocation (environment steps per wall-clock second).
+    pub steps_per_second: f64,
+}
+
+/// Starts a run in `location` from `config`.
+pub fn train_new(config: TrainConfig, location: &RunLocation) -> anyhow::Result<RunSummary> {
+    let threads = config.run.resolved_threads();
+    let run_dir = RunDir::create(
+        location,
+        &config,
+        &CommandRecord::current(),
+        &BuildRecord::current(threads),
+    )?;
+    eprintln!("run directory: {}", run_dir.path().display());
+    with_policy(&config, |policy| drive(&config, policy, &run_dir, None))
+}
+
+/// Continues the run in `dir` from its latest valid checkpoint (or from the start if it has none).
+pub fn train_resume(dir: &Path) -> anyhow::Result<RunSummary> {
+    let resume = RunDir::open_for_resume(dir)?;
+    for warning in &resume.warnings {
+        eprintln!("warning: {warning}");
+    }
+    let config = resume.config;
+    let threads = config.run.resolved_threads();
+    let from = resume
+        .checkpoint
+        .as_ref()
+        .map(|c| c.checkpoint.header.iteration);
+    resume.run_dir.record_resume(
+        &CommandRecord::current(),
+        &BuildRecord::current(threads),
+        from,
+    )?;
+    match &resume.checkpoint {
+        Some(loaded) => eprintln!("resuming {} from {}", dir.display(), loaded.path.display()),
+        None => eprintln!(
+            "resuming {}: no checkpoint yet, starting from iteration 0",
+            dir.display()
+        ),
+    }
+    let checkpoint = resume.checkpoint.map(|c| c.checkpoint);
+    with_policy(&config, |policy| {
+        drive(&config, policy, &resume.run_dir, checkpoint.as_ref())
+    })
+}
+
+/// Evaluates the latest checkpoint of the run in `dir`, with the normaliser it was trained with.
+pub fn evaluate_run(
+    dir: &Path,
+    episodes: usize,
+    deterministic: bool,
+) -> anyhow::Result<EvalResult> {
+    if episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let resume = RunDir::open_for_resume(dir)?;
+    let Some(loaded) = resume.checkpoint else {
+        bail!("{} has no checkpoint to evaluate", dir.display());
+    };
+    let config = resume.config;
+    with_policy(&config, |policy| {
+        let mut trainer = build_trainer(&config, policy)?;
+        restore(&mut trainer, &loaded.checkpoint)?;
+        Ok(trainer.evaluate(episodes, deterministic, u64::MAX)?)
+    })
+}
+
+/// Builds the configured policy and runs `f` with it (static dispatch per policy kind).
+fn with_policy<R>(
+    config: &TrainConfig,
+    f: impl FnOnce(MlpPolicy) -> anyhow::Result<R>,
+) -> anyhow::Result<R> {
+    let spec = EnvMaker::new(&config.env.name)
+        .with_overrides(config.env.settings.clone())
+        .build()?
+        .spec()
+        .clone();
+    match &config.policy {
+        PolicyConfig::Mlp(mlp) => f(MlpPolicy::new(
+            mlp,
+            spec.obs_dim,
+            spec.action_dim,
+            config.ppo.init_log_std,
+        )?),
+    }
+}
+
+fn build_trainer<P: Policy>(config: &TrainConfig, policy: P) -> anyhow::Result<Trainer<P>> {
+    let maker = EnvMaker::new(&config.env.name).with_overrides(config.env.settings.clone());
+    Ok(Trainer::new(
+        config.ppo.clone(),
+        policy,
+        maker,
+        config.run.seed,
+        config.run.resolved_threads(),
+    )?)
+}
+
+fn restore<P: Policy>(trainer: &mut Trainer<P>, checkpoint: &Checkpoint) -> anyhow::Result<()> {
+    trainer
+        .load_sections(&|name| checkpoint.section(name).ok().map(<[u8]>::to_vec))
+        .context("checkpoint does not fit this run's trainer")
+}
+
+fn metric_row(m: &IterationMetrics, eval: Option<&EvalResult>) -> MetricRow {
+    let mut row = MetricRow::standard(m.iteration, m.global_step);
+    for (name, value) in &m.values {
+        row.set(name, value.is_finite().then_some(*value));
+    }
+    row.set(keys::EVAL_RETURN_MEAN, eval.map(EvalResult::mean));
+    row.set(keys::EVAL_RETURN_STD, eval.map(EvalResult::std));
+    row.set(keys::EVAL_EPISODES, eval.map(|e| e.returns.len() as f64));
+    row
+}
+
+fn save<P: Policy>(
+    config: &TrainConfig,
+    run_dir: &RunDir,
+    trainer: &Trainer<P>,
+) -> anyhow::Result<()> {
+    let state = trainer.state();
+    let mut checkpoint = Checkpoint::new(state.iteration, state.global_step, config.config_hash());
+    for (name, bytes) in trainer.save_sections()? {
+        checkpoint.insert(name, bytes);
+    }
+    run_dir.save_checkpoint(&checkpoint)?;
+    Ok(())
+}
+
+/// The training loop: iterate, log, evaluate, checkpoint; then the final evaluation and summary.
+fn drive<P: Policy>(
+    config: &TrainConfig,
+    policy: P,
+    run_dir: &RunDir,
+    checkpoint: Option<&Checkpoint>,
+) -> anyhow::Result<RunSummary> {
+    let run = &config.run;
+    let mut trainer = build_trainer(config, policy)?;
+    let metadata = run_dir.metadata()?;
+    let mut logger = match checkpoint {
+        Some(checkpoint) => {
+            restore(&mut trainer, checkpoint)?;
+            MetricsLogger::resume(run_dir.path(), checkpoint.header.iteration, &metadata)?
+        }
+        None => MetricsLogger::resume(run_dir.path(), 0, &metadata)?,
+    };
+    let total = trainer.total_iterations();
+    let mut progress = Progress::new(total, config.ppo.total_steps, run.log_every);
+    let start = std::time::Instant::now();
+    let first_step = trainer.state().global_step;
+    while !trainer.finished() {
+        let metrics = match trainer.iteration() {
+            Ok(metrics) => metrics,
+            Err(error @ PpoError::NonFinite { .. }) => {
+                return Err(anyhow::Error::new(error).context(format!(
+                    "training stopped; the last good checkpoint in {} is kept",
+                    run_dir.checkpoints_dir().display()
+                )))
+            }
+            Err(error) => return Err(error.into()),
+        };
+        let iteration = metrics.iteration;
+        let eval = if run.eval_every > 0 && iteration % run.eval_every == 0 {
+            Some(trainer.evaluate(run.eval_episodes, run.deterministic_eval, iteration)?)
+        } else {
+            None
+        };
+        logger.log(&metric_row(&metrics, eval.as_ref()))?;
+        let finite = |key: &str| metrics.get(key).filter(|v| v.is_finite());
+        progress.update(&ProgressUpdate {
+            iteration,
+            global_step: metrics.global_step,
+            episodic_return: finite(keys::EPISODIC_RETURN),
+            episodic_length: finite(keys::EPISODIC_LENGTH),
+            steps_per_second: metrics.get(keys::STEPS_PER_SECOND).unwrap_or(0.0),
+            learning_rate: metrics.get(keys::LEARNING_RATE).unwrap_or(0.0),
+            approx_kl: finite(keys::APPROX_KL),
+        });
+        if let Some(eval) = &eval {
+            progress.println(&format!(
+                "eval at iteration {iteration}: return {:.1} ± {:.1} over {} episodes",
+                eval.mean(),
+                eval.std(),
+                eval.returns.len()
+            ));
+        }
+        let last = trainer.finished();
+        if last || (run.checkpoint_every > 0 && iteration % run.checkpoint_every == 0) {
+            save(config, run_dir, &trainer)?;
+        }
+    }
+    progress.finish();
+    logger.finish()?;
+    let seconds = start.elapsed().as_secs_f64();
+    let steps = trainer.state().global_step - first_step;
+    let episodes = run.final_eval_episodes.max(1);
+    let final_eval = trainer.evaluate(episodes, run.deterministic_eval, u64::MAX)?;
+    let summary = RunSummary {
+        run_dir: run_dir.path().to_path_buf(),
+        env: config.env.name.clone(),
+        policy: config.policy.kind().to_string(),
+        seed: run.seed,
+        iterations: trainer.state().iteration,
+        global_step: trainer.state().global_step,
+        final_return_mean: final_eval.mean(),
+        final_return_std: final_eval.std(),
+        final_returns: final_eval.returns,
+        steps_per_second: if seconds > 0.0 {
+            steps as f64 / seconds
+        } else {
+            0.0
+        },
+    };
+    let path = run_dir.path().join(SUMMARY_JSON);
+    let text = serde_json::to_string_pretty(&summary).expect("a summary serialises");
+    std::fs::write(&path, text + "\n")
+        .with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(summary)
+}

@@ -1,0 +1,217 @@
+//! `coordigraph train`, `train --resume` and `eval` end to end at small scale, through the binary.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+const BIN: &str = env!("CARGO_BIN_EXE_coordigraph");
+
+fn coordigraph(args: &[&str]) -> Output {
+    Command::new(BIN)
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("run coordigraph")
+}
+
+fn ok(output: &Output) -> String {
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr),
+    );
+    assert!(
+        output.status.success(),
+        "failed:\nstdout:\n{stdout}\nstderr:\n{stderr}"
+    );
+    stdout.into_owned()
+}
+
+/// Four iterations of 1024 steps on Hopper, evaluation every 2, a checkpoint every iteration.
+const SMALL: [&str; 12] = [
+    "--set",
+    "ppo.total_steps=4096",
+    "--set",
+    "ppo.num_envs=2",
+    "--set",
+    "ppo.num_steps=512",
+    "--set",
+    "run.eval_every=2",
+    "--set",
+    "run.eval_episodes=2",
+    "--set",
+    "run.checkpoint_every=1",
+];
+
+fn train(out: &Path, extra: &[&str]) -> String {
+    let mut args = vec![
+        "train",
+        "--config",
+        "configs/default.json",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend(SMALL);
+    args.extend(["--set", "run.final_eval_episodes=2"]);
+    args.extend(extra);
+    ok(&coordigraph(&args))
+}
+
+fn read(path: &Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()))
+}
+
+#[test]
+fn a_run_directory_holds_everything_and_metrics_do_not_depend_on_threads() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (one, two) = (tmp.path().join("one"), tmp.path().join("two"));
+    let stdout = train(&one, &["--set", "run.threads=1"]);
+    assert!(stdout.contains("final return"), "{stdout}");
+    train(&two, &["--set", "run.threads=2"]);
+    for file in [
+        "config.json",
+        "command.json",
+        "build.json",
+        "metrics.csv",
+        "metrics.mcap",
+        "summary.json",
+    ] {
+        assert!(one.join(file).is_file(), "missing {file}");
+    }
+    assert!(one.join("checkpoints/latest.ckpt").is_file());
+    let build = read(&one.join("build.json"));
+    assert!(
+        build.contains("2.2.2") && build.contains("git_commit"),
+        "{build}"
+    );
+    let metrics = read(&one.join("metrics.csv"));
+    assert_eq!(
+        metrics.lines().count(),
+        5,
+        "header + 4 iterations:\n{metrics}"
+    );
+    assert!(metrics.lines().next().unwrap().contains("policy_loss"));
+    assert_eq!(
+        metrics,
+        read(&two.join("metrics.csv")),
+        "metrics.csv must not depend on the thread count"
+    );
+
+    let eval = ok(&coordigraph(&[
+        "eval",
+        "--run",
+        one.to_str().unwrap(),
+        "--episodes",
+        "3",
+        "--deterministic",
+    ]));
+    assert_eq!(
+        eval.lines().filter(|l| l.starts_with("episode")).count(),
+        3,
+        "{eval}"
+    );
+    assert!(eval.contains("deterministic"), "{eval}");
+}
+
+#[test]
+fn a_crashed_run_resumes_to_the_same_metrics() {
+    let tmp = tempfile::tempdir().unwrap();
+    let full = tmp.path().join("full");
+    train(&full, &[]);
+    // The same run, "crashed" after its second checkpoint: later checkpoints and the summary never written.
+    let crashed = tmp.path().join("crashed");
+    train(&crashed, &[]);
+    for name in [
+        "checkpoints/latest.ckpt",
+        "checkpoints/iter-4.ckpt",
+        "checkpoints/iter-3.ckpt",
+        "summary.json",
+    ] {
+        std::fs::remove_file(crashed.join(name)).unwrap();
+    }
+    let stdout = ok(&coordigraph(&[
+        "train",
+        "--resume",
+        crashed.to_str().unwrap(),
+    ]));
+    assert!(stdout.contains("4 iterations"), "{stdout}");
+    assert_eq!(
+        read(&crashed.join("metrics.csv")),
+        read(&full.join("metrics.csv"))
+    );
+    let summary = |dir: &Path| -> serde_json::Value {
+        serde_json::from_str(&read(&dir.join("summary.json"))).unwrap()
+    };
+    assert_eq!(
+        summary(&crashed)["final_returns"],
+        summary(&full)["final_returns"]
+    );
+}
+
+#[test]
+fn config_errors_never_start_a_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("never");
+    let cases: [(&[&str], &str); 4] = [
+        (&["--set", "ppo.gamm=0.9"], "ppo.gamm"),
+        (&["--set", "ppo.gamma=1.5"], "ppo.gamma"),
+        (&["--set", "env.name=cheetah"], "cheetah"),
+        (&["--set", "policy.kind=transformer"], "transformer"),
+    ];
+    for (extra, needle) in cases {
+        let mut args = vec![
+            "train",
+            "--config",
+            "configs/default.json",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        let output = coordigraph(&args);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(!output.status.success(), "{extra:?} should fail");
+        assert!(
+            stderr.contains(needle),
+            "{extra:?}: error should name {needle}: {stderr}"
+        );
+        assert!(!out.exists(), "{extra:?}: a run directory was created");
+    }
+    let missing = coordigraph(&["train", "--config", "configs/nope.json"]);
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("configs/nope.json"));
+}
+
+#[test]
+fn a_diverging_run_stops_with_a_clear_error() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("nan");
+    let mut args = vec![
+        "train",
+        "--config",
+        "configs/default.json",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend(SMALL);
+    args.extend([
+        "--set",
+        "ppo.lr=1e38",
+        "--set",
+        "ppo.lr_schedule=\"constant\"",
+    ]);
+    let output = coordigraph(&args);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        !output.status.success(),
+        "a run with lr 1e38 must not finish: {stderr}"
+    );
+    assert!(stderr.contains("non-finite"), "{stderr}");
+    assert!(stderr.contains("last good checkpoint"), "{stderr}");
+    // Whatever checkpoint exists is a good one: it loads and evaluates.
+    if out.join("checkpoints/latest.ckpt").exists() {
+        ok(&coordigraph(&[
+            "eval",
+            "--run",
+            out.to_str().unwrap(),
+            "--episodes",
+            "1",
+        ]));
+    }
+}
