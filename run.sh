@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# The main job: installs what it needs, builds the release binary, lists the agents and runs the environment
-# benchmark (raw mj_step rate vs environment step rate, 1 and 2 threads).
+# The main job: installs what it needs, builds the release binary, trains the default config
+# (configs/default.json: the MLP baseline on Hopper, 1M steps) and prints the results table.
+# Extra arguments go to `coordigraph train`, e.g. `./run.sh --set ppo.total_steps=200000`.
 set -euo pipefail
 cd "$(dirname "$0")"
 bash scripts/install-deps.sh
 [ -x "$HOME/.cargo/bin/cargo" ] && export PATH="$HOME/.cargo/bin:$PATH"
 cargo build --release --locked
-./target/release/coordigraph envs
-./target/release/coordigraph bench env "$@"
+out="runs/default-$(date +%Y%m%d-%H%M%S)"
+./target/release/coordigraph train --config configs/default.json --out "$out" "$@"
+./target/release/coordigraph table "$out"

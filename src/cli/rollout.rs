@@ -1,11 +1,11 @@
 use std::io::{self, Write};
 use std::time::Instant;
 
-use anyhow::bail;
+use anyhow::{anyhow, bail};
 use clap::{Args, ValueEnum};
 use rand::Rng;
 
-use crate::envs::{env_rng, EnvMaker, EnvSpec, VecEnv};
+use crate::envs::{env_rng, thread_pool, EnvMaker, EnvSpec, VecEnv};
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum SimplePolicy {
@@ -58,13 +58,6 @@ pub fn simple_actions(
 }
 
 pub fn run(args: RolloutArgs) -> anyhow::Result<()> {
-    let stdout = io::stdout();
-    let mut out = stdout.lock();
-    super::envs::stdout_closed_is_success(roll_out(args, &mut out))
-}
-
-/// Runs the episodes, printing one line per episode and a summary to `out`; an error writing `out` stops the run.
-fn roll_out(args: RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
     if args.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
@@ -73,7 +66,24 @@ fn roll_out(args: RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
     let threads = args
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let mut envs = VecEnv::new(&maker, args.num_envs, args.seed, threads)?;
+    let pool = thread_pool(threads).map_err(|message| anyhow!("--threads {threads}: {message}"))?;
+    let mut envs = VecEnv::with_pool(&maker, args.num_envs, args.seed, pool.clone())?;
+    // As the trainer does, the loop runs inside the pool: each step is then a fork-join among the pool's running
+    // workers instead of a hand-off from this thread (a wake-up per step, and rayon's injector allocating a block
+    // every 63 hand-offs), so the steps/s printed is the rate training sees.
+    let mut roll_out = || {
+        let stdout = io::stdout();
+        let mut out = stdout.lock();
+        super::envs::stdout_closed_is_success(roll_out(&args, &mut envs, &mut out))
+    };
+    match pool {
+        Some(pool) => pool.install(roll_out),
+        None => roll_out(),
+    }
+}
+
+/// Runs the episodes, printing one line per episode and a summary to `out`; an error writing `out` stops the run.
+fn roll_out(args: &RolloutArgs, envs: &mut VecEnv, out: &mut impl Write) -> anyhow::Result<()> {
     let spec = envs.spec().clone();
     // Stream u64::MAX is never an environment slot.
     let mut rng = env_rng(args.seed, u64::MAX);

@@ -9,6 +9,7 @@ pub mod metrics;
 pub mod overrides;
 pub mod progress;
 pub mod run_dir;
+pub mod table;
 pub mod train;
 
 pub use checkpoint::{Checkpoint, CheckpointError, CheckpointHeader, FormatError};
