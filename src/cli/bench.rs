@@ -10,6 +10,41 @@ use crate::sim::time_raw_steps;
 pub enum BenchCommand {
     /// Environment stepping against the raw `mj_step` rate of the same model, on 1 and 2 threads.
     Env(EnvBenchArgs),
+    /// PPO training throughput against the raw environment step rate of the same setup, in one run.
+    Train(TrainBenchArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct TrainBenchArgs {
+    /// Training config to time (its policy, PPO settings and thread count).
+    #[arg(long, default_value = "configs/default.json")]
+    config: std::path::PathBuf,
+    /// Config overrides, as for `coordigraph train`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    overrides: Vec<String>,
+    /// PPO iterations to time.
+    #[arg(long, default_value_t = 20)]
+    iterations: u64,
+}
+
+fn bench_train(args: TrainBenchArgs) -> anyhow::Result<()> {
+    let config = crate::experiment::TrainConfig::from_file(&args.config, &args.overrides)?;
+    let speed = crate::experiment::train::time_training(&config, args.iterations)?;
+    println!(
+        "{} {} ({} threads, {} envs × {} steps, {} iterations): env {:.0} steps/s (random actions), \
+         training {:.0} steps/s = {:.3} of the env rate; {:.0}% of training time collecting rollouts",
+        config.env.name,
+        config.policy.kind(),
+        config.run.resolved_threads(),
+        config.ppo.num_envs,
+        config.ppo.num_steps,
+        args.iterations,
+        speed.env_steps_per_second,
+        speed.train_steps_per_second,
+        speed.train_steps_per_second / speed.env_steps_per_second,
+        100.0 * speed.collect_fraction
+    );
+    Ok(())
 }
 
 #[derive(Debug, Args)]
@@ -74,7 +109,10 @@ fn best_of<T>(
 }
 
 pub fn run(command: BenchCommand) -> anyhow::Result<()> {
-    let BenchCommand::Env(args) = command;
+    let args = match command {
+        BenchCommand::Env(args) => args,
+        BenchCommand::Train(args) => return bench_train(args),
+    };
     println!(
         "{:<15} {:>11} {:>11} {:>7} {:>12} {:>12} {:>7}",
         "env", "raw/skip/s", "env 1t/s", "ratio", "vec 1t/s", "vec 2t/s", "2t/1t"

@@ -251,3 +251,47 @@ fn drive<P: Policy>(
         .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(summary)
 }
+
+/// Training throughput next to the raw environment rate, measured in one run (`coordigraph bench train`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrainingSpeed {
+    /// Environment steps per second of the same vectorised environment under random actions.
+    pub env_steps_per_second: f64,
+    /// Environment steps per second of PPO training (rollouts and updates).
+    pub train_steps_per_second: f64,
+    /// Share of training time spent collecting rollouts.
+    pub collect_fraction: f64,
+}
+
+/// Times `iterations` PPO iterations of `config` and the same number of random-action environment steps.
+pub fn time_training(config: &TrainConfig, iterations: u64) -> anyhow::Result<TrainingSpeed> {
+    let steps = iterations * config.ppo.batch_size() as u64;
+    let maker = EnvMaker::new(&config.env.name).with_overrides(config.env.settings.clone());
+    let threads = config.run.resolved_threads();
+    let mut envs = crate::envs::VecEnv::new(&maker, config.ppo.num_envs, config.run.seed, threads)?;
+    let spec = envs.spec().clone();
+    let mut rng = crate::envs::env_rng(config.run.seed, u64::MAX);
+    let mut actions = vec![0.0; envs.len() * spec.action_dim];
+    let start = std::time::Instant::now();
+    for _ in 0..steps / envs.len() as u64 {
+        for (i, a) in actions.iter_mut().enumerate() {
+            let j = i % spec.action_dim;
+            *a = rand::Rng::random_range(&mut rng, spec.action_low[j]..=spec.action_high[j]);
+        }
+        envs.step(&actions)?;
+    }
+    let env_steps_per_second = steps as f64 / start.elapsed().as_secs_f64();
+    with_policy(config, |policy| {
+        let mut trainer = build_trainer(config, policy)?;
+        let (mut collect, start) = (0.0, std::time::Instant::now());
+        for _ in 0..iterations {
+            collect += trainer.iteration()?.get("collect_seconds").unwrap_or(0.0);
+        }
+        let seconds = start.elapsed().as_secs_f64();
+        Ok(TrainingSpeed {
+            env_steps_per_second,
+            train_steps_per_second: steps as f64 / seconds,
+            collect_fraction: collect / seconds,
+        })
+    })
+}
