@@ -182,6 +182,21 @@ impl MujocoCore {
     }
 }
 
+/// gym's healthy-reward rule: the reward is paid on every step when unhealthy states end the episode (the
+/// terminating step included), else only while healthy. Returns the alive reward and whether the step terminates.
+pub fn healthy_outcome(
+    healthy: bool,
+    terminate_when_unhealthy: bool,
+    healthy_reward: f64,
+) -> (f64, bool) {
+    let alive = if healthy || terminate_when_unhealthy {
+        healthy_reward
+    } else {
+        0.0
+    };
+    (alive, terminate_when_unhealthy && !healthy)
+}
+
 /// A zero-mean noise distribution for reset states.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Noise {

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::envs::core::{MujocoCore, Noise};
+use crate::envs::core::{healthy_outcome, MujocoCore, Noise};
 use crate::envs::error::EnvResult;
 use crate::envs::models::load_model;
 use crate::envs::spec::{EnvRng, RewardTerms};
@@ -119,16 +119,14 @@ impl Task for HumanoidTask {
         let z = core.data.qpos()[2];
         let healthy = c.healthy_z_range[0] < z && z < c.healthy_z_range[1];
         let contact: f64 = core.data.cfrc_ext().iter().map(|f| f * f).sum();
+        let (alive, terminated) =
+            healthy_outcome(healthy, c.terminate_when_unhealthy, c.healthy_reward);
         let terms = RewardTerms {
             forward: c.forward_reward_weight * x_velocity,
-            alive: if healthy || c.terminate_when_unhealthy {
-                c.healthy_reward
-            } else {
-                0.0
-            },
+            alive,
             ctrl_cost: c.ctrl_cost_weight * core.action_sq_norm(),
             contact_cost: (c.contact_cost_weight * contact).min(c.contact_cost_max),
         };
-        (terms, c.terminate_when_unhealthy && !healthy)
+        (terms, terminated)
     }
 }

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::envs::core::{write_clipped, MujocoCore, Noise};
+use crate::envs::core::{healthy_outcome, write_clipped, MujocoCore, Noise};
 use crate::envs::error::EnvResult;
 use crate::envs::models::load_model;
 use crate::envs::spec::{EnvRng, RewardTerms};
@@ -123,17 +123,14 @@ impl Task for PlanarTask {
     fn outcome(&self, core: &MujocoCore, x_velocity: f64) -> (RewardTerms, bool) {
         let c = &self.config;
         let healthy = self.is_healthy(&core.data);
+        let (alive, terminated) =
+            healthy_outcome(healthy, c.terminate_when_unhealthy, c.healthy_reward);
         let terms = RewardTerms {
             forward: c.forward_reward_weight * x_velocity,
-            // gym pays the healthy reward on every step when unhealthy states terminate the episode.
-            alive: if healthy || c.terminate_when_unhealthy {
-                c.healthy_reward
-            } else {
-                0.0
-            },
+            alive,
             ctrl_cost: c.ctrl_cost_weight * core.action_sq_norm(),
             contact_cost: 0.0,
         };
-        (terms, c.terminate_when_unhealthy && !healthy)
+        (terms, terminated)
     }
 }
