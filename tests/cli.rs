@@ -61,6 +61,58 @@ fn path_str(path: &Path) -> &str {
     path.to_str().expect("UTF-8 temp path")
 }
 
+/// Runs `args`, reads one line of stdout, then closes the pipe (as `| head -1` does) and waits for the exit.
+/// The run's `stdout` is that line.
+fn read_one_line_then_close(args: &[&str]) -> Run {
+    use std::io::{BufRead, BufReader, Read};
+    use std::process::Stdio;
+
+    let cwd = tempfile::tempdir().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_coordigraph"))
+        .args(args)
+        .current_dir(cwd.path())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run the coordigraph binary");
+    let mut line = String::new();
+    {
+        let mut stdout = BufReader::new(child.stdout.take().unwrap());
+        stdout.read_line(&mut line).unwrap();
+        // Dropping the reader closes the read end: the child's next write fails with EPIPE.
+    }
+    let mut stderr = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut stderr)
+        .unwrap();
+    let status = child.wait().unwrap();
+    Run {
+        success: status.success(),
+        stdout: line,
+        stderr,
+    }
+}
+
+/// A run whose reader closed stdout early: no panic, exit status 0, nothing on stderr.
+fn assert_closed_stdout_is_success(args: &[&str], run: &Run) {
+    assert!(
+        !run.stderr.contains("panicked"),
+        "coordigraph {:?}: a closed stdout panicked:\n{}",
+        &args[..2],
+        run.stderr
+    );
+    assert!(
+        run.success,
+        "coordigraph {:?}: a closed stdout is the reader having seen enough, not a failure:\n{}",
+        &args[..2],
+        run.stderr
+    );
+    assert!(run.stderr.is_empty(), "{}", run.stderr);
+}
+
 const ENVS: [(&str, usize, usize, &str); 7] = [
     ("hopper", 11, 3, "0.008"),
     ("walker2d", 17, 6, "0.008"),
@@ -116,6 +168,17 @@ fn envs_lists_the_seven_agents_with_their_sizes() {
     assert_eq!(rows[7]["action_dim"], 22);
     assert_eq!(rows[7]["obs_dim"], 27 + 28 + 6 * 21);
     assert_eq!(rows[7]["frame_skip"], 5);
+}
+
+#[test]
+fn envs_json_into_a_closed_pipe_exits_cleanly() {
+    // Far more output than a pipe holds (64 KiB): whatever the timing, the child writes after the reader is gone.
+    let centipedes = vec!["4"; 1000].join(",");
+    let args = ["envs", "--json", "--centipedes", &centipedes];
+    let run = read_one_line_then_close(&args);
+    let first: Value = serde_json::from_str(&run.stdout).expect("the first line is JSON");
+    assert_eq!(first["name"], "hopper", "{}", run.stdout);
+    assert_closed_stdout_is_success(&args, &run);
 }
 
 /// Writes hopper fixture case 0's initial state and first `steps` actions; returns (init, actions, case).
@@ -403,6 +466,27 @@ fn rollout_errors_are_clear() {
 }
 
 #[test]
+fn rollout_into_a_closed_pipe_exits_cleanly() {
+    // A random hopper falls within ~20 steps: 5000 episode lines (~55 bytes each) overflow a 64 KiB pipe.
+    let args = [
+        "rollout",
+        "--env",
+        "hopper",
+        "--episodes",
+        "5000",
+        "--threads",
+        "1",
+    ];
+    let run = read_one_line_then_close(&args);
+    assert!(
+        run.stdout.starts_with("episode    0  return"),
+        "{}",
+        run.stdout
+    );
+    assert_closed_stdout_is_success(&args, &run);
+}
+
+#[test]
 fn gen_centipede_prints_the_committed_models() {
     let run = ok(&["gen", "centipede", "--legs", "6"]);
     let committed = std::fs::read_to_string(repo_path("models/centipede_six.xml")).unwrap();
@@ -443,7 +527,6 @@ fn gen_centipede_rejects_bad_leg_counts() {
 }
 
 #[test]
-#[ignore = "src bug: a failed --out write is reported as \"cannot read MJCF file\" (src/envs/centipede/generator.rs:181)"]
 fn gen_centipede_write_errors_say_write() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("missing_dir").join("x.xml");
@@ -456,8 +539,6 @@ fn gen_centipede_write_errors_say_write() {
 }
 
 #[test]
-#[ignore = "src bug: SimError::Io prints its cause in its message and again as its source, so `error: {:#}` repeats \
-            it (src/sim/error.rs:9-12)"]
 fn error_messages_do_not_repeat_their_cause() {
     let dir = tempfile::tempdir().unwrap();
     let missing = dir.path().join("missing_model.xml");

@@ -452,7 +452,6 @@ fn config_values_of_the_wrong_type_are_errors() {
 }
 
 #[test]
-#[ignore = "src bug: the message of a wrong-typed config value does not name the key (src/envs/config.rs:38)"]
 fn config_values_of_the_wrong_type_name_the_key() {
     for name in PAPER_ENVS {
         let message = config_error(name, json!({"max_episode_steps": "five"}));
@@ -774,7 +773,11 @@ fn an_unstable_step_reports_mujocos_warning() {
     assert_eq!(calm.info.sim_warnings, 0, "zero control is fine");
     let t = env.step(&[1.0; 3], &mut obs).unwrap();
     assert_eq!(t.info.sim_warnings, 1, "{t:?}");
-    assert_eq!(env.data().warnings().unstable, 1);
+    assert_eq!(
+        env.data().warnings().total(),
+        0,
+        "the step took (read and zeroed) MuJoCo's counters"
+    );
     assert!(obs.iter().all(|o| o.is_finite()), "MuJoCo reset the state");
     // A reset clears MuJoCo's counters: the next explosion is reported again.
     env.reset_with_seed(1).unwrap();
@@ -784,7 +787,6 @@ fn an_unstable_step_reports_mujocos_warning() {
 }
 
 #[test]
-#[ignore = "src bug: repeated instabilities in one episode report 0 warnings (src/envs/core.rs:120-126)"]
 fn every_unstable_step_in_an_episode_reports_its_warning() {
     let dir = tempfile::tempdir().unwrap();
     let mut env = exploding_hopper(dir.path());

@@ -404,6 +404,35 @@ fn a_tiny_mass_under_a_huge_force_is_unstable_and_auto_reset() {
 }
 
 #[test]
+fn take_warnings_counts_every_auto_reset_and_zeroes_the_counters() {
+    let model = load_str(TINY_MASS_HUGE_FORCE);
+    let mut data = Data::new(model).unwrap();
+    // MuJoCo's auto-reset clears the counters, then sets the one that caused it to 1: a second instability
+    // still reads 1, which is why `warnings()` alone cannot count repeated instabilities.
+    for _ in 0..2 {
+        data.set_ctrl(&[1.0]).unwrap();
+        data.step();
+    }
+    assert_eq!(data.warnings().unstable, 1, "{:?}", data.warnings());
+    let taken = data.take_warnings();
+    assert_eq!(taken.unstable, 1, "{taken:?}");
+    assert_eq!(
+        data.warnings(),
+        Warnings::default(),
+        "take_warnings zeroes the counters"
+    );
+    assert_eq!(data.take_warnings(), Warnings::default(), "nothing new");
+    for round in 0..3 {
+        data.set_ctrl(&[1.0]).unwrap();
+        data.step();
+        let taken = data.take_warnings();
+        assert_eq!(taken.unstable, 1, "round {round}: {taken:?}");
+        assert_eq!(taken.total(), 1, "round {round}: {taken:?}");
+    }
+    take_last_warning();
+}
+
+#[test]
 fn rne_post_constraint_fills_the_contact_force_of_a_resting_body() {
     let model = load_str(BOX_ON_FLOOR);
     let box_body = model.id(ObjectKind::Body, "box").unwrap();

@@ -8,8 +8,8 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Mutex, MutexGuard};
 
 use coordigraph::envs::{
-    env_rng, make_env, Env, EnvError, EnvMaker, EnvRng, EnvSpec, EpisodeStats, Transition, VecEnv,
-    PAPER_ENVS,
+    env_rng, make_env, thread_pool, Env, EnvError, EnvMaker, EnvRng, EnvSpec, EpisodeStats,
+    Transition, VecEnv, PAPER_ENVS,
 };
 use serde_json::{json, Value};
 
@@ -460,10 +460,33 @@ fn env_step_and_reset_allocate_nothing_for_every_paper_env() {
     }
 }
 
+/// The trainer runs each iteration inside the pool its VecEnv shares (`VecEnv::with_pool`), and `coordigraph
+/// rollout` runs its loop there too, so they step from a pool thread: `VecEnv::step`'s `install` then runs the
+/// fork-join directly on the workers' own deques, which allocates nothing once warm.
 #[test]
-#[ignore = "rayon: ThreadPool::install from outside the pool pushes onto crossbeam's Injector, which allocates a \
-            1.5 kB block every 63 pushes (src/envs/vec_env.rs, for_each_slot's pool.install)"]
-fn vec_env_step_on_two_threads_allocates_nothing() {
+fn vec_env_step_inside_its_pool_on_two_threads_allocates_nothing() {
+    let _serial = serial();
+    let maker = EnvMaker::new("hopper");
+    let pool = thread_pool(2).unwrap().expect("a pool for two threads");
+    let mut envs = VecEnv::with_pool(&maker, 8, SEED, Some(pool.clone())).unwrap();
+    assert_eq!(envs.threads(), 2);
+    let mut actions = vec![0.0; 8 * 3];
+    let (allocations, finished) = pool.install(|| {
+        step_rounds(&mut envs, &mut actions, 0, 30);
+        allocations_on_all_threads(|| step_rounds(&mut envs, &mut actions, 30, 500))
+    });
+    assert!(finished > 0, "the counted steps include automatic resets");
+    assert_eq!(
+        allocations, 0,
+        "500 VecEnv::step calls inside its 2-thread pool allocated {allocations} times"
+    );
+}
+
+#[test]
+#[ignore = "rayon limitation, not taken by training: VecEnv::step from a thread outside its pool hands the work over \
+            through crossbeam's Injector, which allocates a 1.5 kB block every 63 hand-offs (~31 allocations per 2000 \
+            steps); stepping from inside the pool allocates nothing (vec_env_step_inside_its_pool_...)"]
+fn vec_env_step_from_outside_its_pool_on_two_threads_allocates_nothing() {
     let _serial = serial();
     let maker = EnvMaker::new("hopper");
     let mut envs = VecEnv::new(&maker, 8, SEED, 2).unwrap();
@@ -473,6 +496,6 @@ fn vec_env_step_on_two_threads_allocates_nothing() {
         allocations_on_all_threads(|| step_rounds(&mut envs, &mut actions, 30, 200));
     assert_eq!(
         allocations, 0,
-        "200 VecEnv::step calls on 2 threads allocated {allocations} times"
+        "200 VecEnv::step calls from outside its 2-thread pool allocated {allocations} times"
     );
 }

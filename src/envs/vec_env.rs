@@ -2,8 +2,11 @@
 //!
 //! Each slot owns its environment, its RNG stream (`env_rng(seed, slot)`) and its buffers, and slots never share
 //! state, so the results are bit-identical for any number of threads. Buffers are allocated once; stepping
-//! allocates nothing. With one thread the slots are stepped on the caller's thread: handing each step to a pool
-//! thread would cost a wake-up per step, a sizeable share of a fast model's step.
+//! allocates nothing on one thread, or on a pool when called from one of its threads (the trainer runs whole
+//! iterations inside the pool for this). Called from any other thread, each step is handed to the pool through
+//! rayon's global injector, which allocates a block every 63 hand-offs and costs a wake-up per step. With one
+//! thread the slots are stepped on the caller's thread: handing each step to a pool thread would cost a wake-up
+//! per step, a sizeable share of a fast model's step.
 
 use std::sync::Arc;
 
