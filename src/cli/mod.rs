@@ -61,7 +61,10 @@ pub fn run() -> anyhow::Result<()> {
         Command::Train(args) => train::run(args),
         Command::Eval(args) => train::eval(args),
         Command::Table(args) => {
-            print!("{}", crate::experiment::table::table_of(&args.runs, args.format)?);
+            print!(
+                "{}",
+                crate::experiment::table::table_of(&args.runs, args.format)?
+            );
             Ok(())
         }
         Command::Gen(command) => gen::run(command),

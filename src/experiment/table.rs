@@ -3,7 +3,7 @@
 //! (`final_return_mean` in `summary.json`).
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::Context;
 use serde::Serialize;
@@ -24,9 +24,15 @@ pub fn load_summaries(dirs: &[PathBuf]) -> anyhow::Result<Vec<RunSummary>> {
     dirs.iter()
         .map(|dir| {
             let path = dir.join(SUMMARY_JSON);
-            let text = std::fs::read_to_string(&path)
-                .with_context(|| format!("{} has no finished run ({} missing)", dir.display(), path.display()))?;
-            serde_json::from_str(&text).with_context(|| format!("{} is not a run summary", path.display()))
+            let text = std::fs::read_to_string(&path).with_context(|| {
+                format!(
+                    "{} has no finished run ({} missing)",
+                    dir.display(),
+                    path.display()
+                )
+            })?;
+            serde_json::from_str(&text)
+                .with_context(|| format!("{} is not a run summary", path.display()))
         })
         .collect()
 }
@@ -46,22 +52,35 @@ fn cells(summaries: &[RunSummary]) -> (Vec<String>, BTreeMap<String, BTreeMap<St
             .entry(s.policy.clone())
             .or_default()
             .entry(s.env.clone())
-            .or_insert(Cell { mean: 0.0, std: 0.0, seeds: Vec::new() });
+            .or_insert(Cell {
+                mean: 0.0,
+                std: 0.0,
+                seeds: Vec::new(),
+            });
         cell.seeds.push((s.seed, s.final_return_mean));
     }
     for cell in table.values_mut().flat_map(|envs| envs.values_mut()) {
         cell.seeds.sort_by_key(|(seed, _)| *seed);
         let n = cell.seeds.len() as f64;
         cell.mean = cell.seeds.iter().map(|(_, r)| r).sum::<f64>() / n;
-        cell.std = (cell.seeds.iter().map(|(_, r)| (r - cell.mean).powi(2)).sum::<f64>() / n).sqrt();
+        cell.std = (cell
+            .seeds
+            .iter()
+            .map(|(_, r)| (r - cell.mean).powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt();
     }
     let mut envs: Vec<String> = PAPER_ENVS
         .iter()
         .filter(|e| summaries.iter().any(|s| s.env == **e))
         .map(|e| e.to_string())
         .collect();
-    let mut others: Vec<String> =
-        summaries.iter().map(|s| s.env.clone()).filter(|e| !envs.contains(e)).collect();
+    let mut others: Vec<String> = summaries
+        .iter()
+        .map(|s| s.env.clone())
+        .filter(|e| !envs.contains(e))
+        .collect();
     others.sort();
     others.dedup();
     envs.extend(others);
@@ -74,25 +93,44 @@ pub fn render(summaries: &[RunSummary], format: TableFormat) -> String {
     if format == TableFormat::Json {
         return serde_json::to_string_pretty(&table).expect("a table serialises") + "\n";
     }
-    let max_seeds = table.values().flat_map(|e| e.values()).map(|c| c.seeds.len()).max().unwrap_or(0);
+    let max_seeds = table
+        .values()
+        .flat_map(|e| e.values())
+        .map(|c| c.seeds.len())
+        .max()
+        .unwrap_or(0);
     let mut rows: Vec<Vec<String>> = Vec::new();
     for (policy, by_env) in &table {
         for k in 0..max_seeds {
             let mut row = vec![format!("{policy} run {}", k + 1)];
             for env in &envs {
-                row.push(by_env.get(env).and_then(|c| c.seeds.get(k)).map_or(String::new(), |(seed, r)| format!("{r:.1} (s{seed})")));
+                row.push(
+                    by_env
+                        .get(env)
+                        .and_then(|c| c.seeds.get(k))
+                        .map_or(String::new(), |(seed, r)| format!("{r:.1} (s{seed})")),
+                );
             }
             rows.push(row);
         }
         let mut row = vec![format!("{policy} mean ± std")];
         for env in &envs {
-            row.push(by_env.get(env).map_or(String::new(), |c| format!("{:.1} ± {:.1}", c.mean, c.std)));
+            row.push(
+                by_env
+                    .get(env)
+                    .map_or(String::new(), |c| format!("{:.1} ± {:.1}", c.mean, c.std)),
+            );
         }
         rows.push(row);
     }
-    let header: Vec<String> = std::iter::once("model".to_string()).chain(envs.iter().cloned()).collect();
+    let header: Vec<String> = std::iter::once("model".to_string())
+        .chain(envs.iter().cloned())
+        .collect();
     match format {
-        TableFormat::Csv => std::iter::once(&header).chain(&rows).map(|r| r.join(",") + "\n").collect(),
+        TableFormat::Csv => std::iter::once(&header)
+            .chain(&rows)
+            .map(|r| r.join(",") + "\n")
+            .collect(),
         _ => {
             let line = |r: &Vec<String>| format!("| {} |\n", r.join(" | "));
             let rule = format!("|{}\n", "---|".repeat(header.len()));
@@ -104,9 +142,4 @@ pub fn render(summaries: &[RunSummary], format: TableFormat) -> String {
 /// Loads and renders in one go.
 pub fn table_of(dirs: &[PathBuf], format: TableFormat) -> anyhow::Result<String> {
     Ok(render(&load_summaries(dirs)?, format))
-}
-
-/// Whether `dir` holds a finished run.
-pub fn is_finished_run(dir: &Path) -> bool {
-    dir.join(SUMMARY_JSON).is_file()
 }
