@@ -71,14 +71,14 @@ pub fn run(args: RolloutArgs) -> anyhow::Result<()> {
     // As the trainer does, the loop runs inside the pool: each step is then a fork-join among the pool's running
     // workers instead of a hand-off from this thread (a wake-up per step, and rayon's injector allocating a block
     // every 63 hand-offs), so the steps/s printed is the rate training sees.
-    let mut roll_out = || {
+    let mut run_episodes = || {
         let stdout = io::stdout();
         let mut out = stdout.lock();
         super::envs::stdout_closed_is_success(roll_out(&args, &mut envs, &mut out))
     };
     match pool {
-        Some(pool) => pool.install(roll_out),
-        None => roll_out(),
+        Some(pool) => pool.install(run_episodes),
+        None => run_episodes(),
     }
 }
 

@@ -433,10 +433,13 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("bad.ckpt");
         std::fs::write(&path, b"CGCK").unwrap();
-        let error = Checkpoint::load(&path).unwrap_err().to_string();
+        let error = Checkpoint::load(&path).unwrap_err();
+        assert!(error.to_string().ends_with("bad.ckpt"), "{error}");
+        // The cause is the source, not part of the message: `{:#}` (or ErrorChain) appends it once.
+        let message = crate::error_chain::ErrorChain(&error).to_string();
         assert!(
-            error.contains("bad.ckpt: truncated: the file ends inside the magic number"),
-            "{error}"
+            message.ends_with("bad.ckpt: truncated: the file ends inside the magic number"),
+            "{message}"
         );
     }
 
