@@ -619,6 +619,18 @@ impl<P: Policy> Trainer<P> {
         deterministic: bool,
         eval_index: u64,
     ) -> PpoResult<EvalResult> {
+        match self.pool.clone() {
+            Some(pool) => pool.install(|| self.evaluate_inner(episodes, deterministic, eval_index)),
+            None => self.evaluate_inner(episodes, deterministic, eval_index),
+        }
+    }
+
+    fn evaluate_inner(
+        &mut self,
+        episodes: usize,
+        deterministic: bool,
+        eval_index: u64,
+    ) -> PpoResult<EvalResult> {
         let seed = self.seed ^ EVAL_SEED_SALT ^ eval_index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
         let mut envs = VecEnv::with_pool(&self.maker, episodes, seed, self.pool.clone())?;
         let (d, a) = (self.rollout.input_dim, self.rollout.action_dim);

@@ -25,7 +25,6 @@ fn row(iteration: u64) -> MetricRow {
         .set(keys::CLIP_FRACTION, 0.0)
         .set(keys::EXPLAINED_VARIANCE, -0.0)
         .set(keys::LEARNING_RATE, 3e-4 * (1.0 - x / 100.0))
-        .set(keys::STEPS_PER_SECOND, 11234.5)
         .set(keys::GRAD_NORM, 1e300)
         .set(keys::KL_PENALTY, 0.0);
     if iteration > 1 {
