@@ -7,6 +7,7 @@
 use faer::{unzip, zip, Accum, MatMut, MatRef};
 use serde::{Deserialize, Serialize};
 
+use super::fastmath;
 use super::input_grad::InputGrad;
 use super::scalar::Scalar;
 
@@ -85,14 +86,44 @@ impl Activation {
 
     /// `y = f(x)`.
     #[track_caller]
-    pub fn forward<T: Scalar>(self, x: MatRef<'_, T>, y: MatMut<'_, T>) {
-        zip!(y, x).for_each(|unzip!(y, x)| *y = self.apply(*x));
+    pub fn forward<T: Scalar>(self, x: MatRef<'_, T>, mut y: MatMut<'_, T>) {
+        y.copy_from(x);
+        self.forward_in_place(y);
     }
 
     /// `y = f(y)`.
-    pub fn forward_in_place<T: Scalar>(self, y: MatMut<'_, T>) {
-        if !self.is_identity() {
-            zip!(y).for_each(|unzip!(y)| *y = self.apply(*y));
+    ///
+    /// Column-contiguous matrices (every workspace buffer) are processed a column slice at a time: tanh and
+    /// ELU through [`Scalar::tanh_slice`] / [`Scalar::elu_slice`], which vectorise in f32.
+    pub fn forward_in_place<T: Scalar>(self, mut y: MatMut<'_, T>) {
+        let Some(cols) = y.as_mut().try_as_col_major_mut() else {
+            if !self.is_identity() {
+                zip!(y).for_each(|unzip!(y)| *y = self.apply(*y));
+            }
+            return;
+        };
+        match self {
+            Self::Identity => {}
+            Self::Tanh => {
+                for col in cols.col_iter_mut() {
+                    T::tanh_slice(col.as_slice_mut());
+                }
+            }
+            Self::Elu { alpha } => {
+                let alpha = T::from_f64(alpha);
+                for col in cols.col_iter_mut() {
+                    T::elu_slice(col.as_slice_mut(), alpha);
+                }
+            }
+            // Deliberately not inside `fastmath::vectorize`: with AVX2, LLVM turns "keep v where v > 0" into a
+            // masked store (`vmaskmovps`), which is microcoded on AMD and 3-4x slower than this baseline loop.
+            Self::Relu => {
+                for col in cols.col_iter_mut() {
+                    for v in col.as_slice_mut() {
+                        *v = Self::Relu.apply(*v);
+                    }
+                }
+            }
         }
     }
 
@@ -102,19 +133,116 @@ impl Activation {
         let Some((dx, accum)) = dx.into_parts() else {
             return;
         };
-        match accum {
-            Accum::Replace => zip!(dx, y, dy)
-                .for_each(|unzip!(dx, y, dy)| *dx = *dy * self.derivative_from_output(*y)),
-            Accum::Add => zip!(dx, y, dy)
-                .for_each(|unzip!(dx, y, dy)| *dx += *dy * self.derivative_from_output(*y)),
+        match (accum, self) {
+            (Accum::Replace, Self::Identity) => map3(dx, y, dy, |_, _, g| g),
+            (Accum::Replace, Self::Tanh) => map3(dx, y, dy, |_, y, g| g * tanh_d(y)),
+            (Accum::Replace, Self::Relu) => map3(dx, y, dy, |_, y, g| g * relu_d(y)),
+            (Accum::Replace, Self::Elu { alpha }) => {
+                let alpha = T::from_f64(alpha);
+                map3(dx, y, dy, |_, y, g| g * elu_d(y, alpha))
+            }
+            (Accum::Add, Self::Identity) => map3(dx, y, dy, |d, _, g| d + g),
+            (Accum::Add, Self::Tanh) => map3(dx, y, dy, |d, y, g| d + g * tanh_d(y)),
+            (Accum::Add, Self::Relu) => map3(dx, y, dy, |d, y, g| d + g * relu_d(y)),
+            (Accum::Add, Self::Elu { alpha }) => {
+                let alpha = T::from_f64(alpha);
+                map3(dx, y, dy, |d, y, g| d + g * elu_d(y, alpha))
+            }
         }
     }
 
     /// `g = g ⊙ f'(x)` in place, given the forward output `y`: turns dL/dy into dL/dx.
     #[track_caller]
     pub fn backward_in_place<T: Scalar>(self, y: MatRef<'_, T>, g: MatMut<'_, T>) {
-        if !self.is_identity() {
-            zip!(g, y).for_each(|unzip!(g, y)| *g *= self.derivative_from_output(*y));
+        match self {
+            Self::Identity => {}
+            Self::Tanh => map2(g, y, |g, y| g * tanh_d(y)),
+            Self::Relu => map2(g, y, |g, y| g * relu_d(y)),
+            Self::Elu { alpha } => {
+                let alpha = T::from_f64(alpha);
+                map2(g, y, |g, y| g * elu_d(y, alpha))
+            }
         }
     }
+}
+
+// Each activation's derivative as a free function, so that the backward loops below are monomorphised per
+// activation (no `match` inside the element loop) and vectorise. They agree with
+// [`Activation::derivative_from_output`].
+
+#[inline(always)]
+fn tanh_d<T: Scalar>(y: T) -> T {
+    Activation::Tanh.derivative_from_output(y)
+}
+
+#[inline(always)]
+fn relu_d<T: Scalar>(y: T) -> T {
+    Activation::Relu.derivative_from_output(y)
+}
+
+#[inline(always)]
+fn elu_d<T: Scalar>(y: T, alpha: T) -> T {
+    if y > T::ZERO {
+        T::ONE
+    } else {
+        y + alpha
+    }
+}
+
+/// `out = f(out, y)` element-wise; column slices in one vectorised loop when both are column-contiguous.
+#[track_caller]
+#[inline(always)]
+fn map2<T: Scalar>(mut out: MatMut<'_, T>, y: MatRef<'_, T>, f: impl Fn(T, T) -> T) {
+    match (out.as_mut().try_as_col_major_mut(), y.try_as_col_major()) {
+        (Some(o), Some(y)) => {
+            assert_same_shape(o.nrows(), o.ncols(), y.nrows(), y.ncols());
+            fastmath::vectorize(|| {
+                for (o, y) in o.col_iter_mut().zip(y.col_iter()) {
+                    for (o, &y) in o.as_slice_mut().iter_mut().zip(y.as_slice()) {
+                        *o = f(*o, y);
+                    }
+                }
+            })
+        }
+        _ => zip!(out, y).for_each(|unzip!(o, y)| *o = f(*o, *y)),
+    }
+}
+
+/// `out = f(out, y, dy)` element-wise; column slices in one vectorised loop when all are column-contiguous.
+#[track_caller]
+#[inline(always)]
+fn map3<T: Scalar>(
+    mut out: MatMut<'_, T>,
+    y: MatRef<'_, T>,
+    dy: MatRef<'_, T>,
+    f: impl Fn(T, T, T) -> T,
+) {
+    match (
+        out.as_mut().try_as_col_major_mut(),
+        y.try_as_col_major(),
+        dy.try_as_col_major(),
+    ) {
+        (Some(o), Some(y), Some(dy)) => {
+            assert_same_shape(o.nrows(), o.ncols(), y.nrows(), y.ncols());
+            assert_same_shape(o.nrows(), o.ncols(), dy.nrows(), dy.ncols());
+            fastmath::vectorize(|| {
+                for ((o, y), dy) in o.col_iter_mut().zip(y.col_iter()).zip(dy.col_iter()) {
+                    let (y, dy) = (y.as_slice(), dy.as_slice());
+                    for ((o, &y), &g) in o.as_slice_mut().iter_mut().zip(y).zip(dy) {
+                        *o = f(*o, y, g);
+                    }
+                }
+            })
+        }
+        _ => zip!(out, y, dy).for_each(|unzip!(o, y, g)| *o = f(*o, *y, *g)),
+    }
+}
+
+#[track_caller]
+#[inline(always)]
+fn assert_same_shape(rows: usize, cols: usize, other_rows: usize, other_cols: usize) {
+    assert!(
+        rows == other_rows && cols == other_cols,
+        "Activation: shape mismatch, {rows}×{cols} vs {other_rows}×{other_cols}"
+    );
 }

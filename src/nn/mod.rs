@@ -65,6 +65,7 @@ pub mod adam;
 pub mod check;
 pub mod clip;
 pub mod error;
+pub mod fastmath;
 pub mod gradcheck;
 pub mod gru;
 pub mod init;

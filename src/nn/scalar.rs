@@ -2,6 +2,8 @@
 
 use faer::traits::RealField;
 
+use super::fastmath;
+
 /// A real floating-point scalar usable by every nn layer: `f32` for training, `f64` for gradient checks.
 ///
 /// faer's [`RealField`] gives the arithmetic and what `matmul` needs; the transcendental functions, conversions
@@ -50,10 +52,37 @@ pub trait Scalar:
             e / (Self::ONE + e)
         }
     }
+
+    /// `xs[i] = tanh(xs[i])`. f64 calls libm per element; f32 runs [`fastmath::tanh`] in one vectorised loop.
+    #[inline]
+    fn tanh_slice(xs: &mut [Self]) {
+        for x in xs {
+            *x = x.tanh();
+        }
+    }
+
+    /// `xs[i] = sigmoid(xs[i])`. f64 per element through libm's `exp`; f32 vectorised ([`fastmath::sigmoid`]).
+    #[inline]
+    fn sigmoid_slice(xs: &mut [Self]) {
+        for x in xs {
+            *x = x.sigmoid();
+        }
+    }
+
+    /// ELU in place: `xs[i] = xs[i] > 0 ? xs[i] : α (e^xs[i] - 1)`. f64 per element through libm's `exp_m1`;
+    /// f32 vectorised ([`fastmath::elu`]).
+    #[inline]
+    fn elu_slice(xs: &mut [Self], alpha: Self) {
+        for x in xs {
+            if *x <= Self::ZERO {
+                *x = alpha * x.exp_m1();
+            }
+        }
+    }
 }
 
 macro_rules! impl_scalar {
-    ($t:ty, $name:literal, tanh: $tanh:path, exp_m1: $exp_m1:path) => {
+    ($t:ty, $name:literal, tanh: $tanh:path, exp_m1: $exp_m1:path, { $($extra:item)* }) => {
         impl Scalar for $t {
             const DTYPE: &'static str = $name;
             const BYTES: usize = core::mem::size_of::<$t>();
@@ -102,43 +131,36 @@ macro_rules! impl_scalar {
                 raw.copy_from_slice(bytes);
                 <$t>::from_le_bytes(raw)
             }
+            $($extra)*
         }
     };
 }
 
 // f64 keeps libm's functions: it is the precision of gradient checks, where accuracy matters more than speed.
-impl_scalar!(f64, "f64", tanh: f64::tanh, exp_m1: f64::exp_m1);
-impl_scalar!(f32, "f32", tanh: tanh_f32, exp_m1: exp_m1_f32);
+impl_scalar!(f64, "f64", tanh: f64::tanh, exp_m1: f64::exp_m1, {});
 
-/// `tanh` for f32 through one f64 `exp`: glibc's `tanhf` costs ~28 ns, which made tanh the most expensive part
-/// of an MLP forward pass; this costs ~10 ns. `1 - 2/(e^{2|x|} + 1)` cancels for small `|x|`, but in f64 the
-/// absolute error (~1e-16) stays far below an f32 ulp of the result for `|x| ≥ 1e-4`; below that the Taylor
-/// polynomial is exact to f32 precision. Accuracy is tested against f64 (≤ 1 ulp after rounding).
-#[inline]
-fn tanh_f32(x: f32) -> f32 {
-    let a = x.abs();
-    if a < 1e-4 {
-        // Written as a product so that -0 stays -0.
-        return x * (1.0 - x * x / 3.0);
+// f32 is the training precision: tanh, exp_m1 and sigmoid are the branch-free approximations of `fastmath`
+// (≤ 2 ulp; tanh's absolute error ≤ 2e-7), which vectorise; the slice methods run them at the widest vector
+// width the CPU offers. `exp` stays glibc's `expf` (correctly rounded in practice): it is not on a hot
+// element-wise path.
+impl_scalar!(f32, "f32", tanh: fastmath::tanh, exp_m1: fastmath::exp_m1, {
+    #[inline]
+    fn sigmoid(self) -> Self {
+        fastmath::sigmoid(self)
     }
-    if a > 10.0 {
-        // tanh(10) rounds to 1 in f32.
-        return 1f32.copysign(x);
+    #[inline]
+    fn tanh_slice(xs: &mut [Self]) {
+        fastmath::tanh_slice(xs);
     }
-    let e = (2.0 * a as f64).exp();
-    ((1.0 - 2.0 / (e + 1.0)) as f32).copysign(x)
-}
-
-/// `exp(x) - 1` for f32 through one f64 `exp` (glibc's `expm1f` costs ~19 ns, `exp` in f64 ~8 ns); the
-/// subtraction's f64 rounding error is negligible at f32 precision for `|x| ≥ 1e-5`, and the Taylor polynomial
-/// covers smaller inputs.
-#[inline]
-fn exp_m1_f32(x: f32) -> f32 {
-    if x.abs() < 1e-5 {
-        return x * (1.0 + 0.5 * x);
+    #[inline]
+    fn sigmoid_slice(xs: &mut [Self]) {
+        fastmath::sigmoid_slice(xs);
     }
-    ((x as f64).exp() - 1.0) as f32
-}
+    #[inline]
+    fn elu_slice(xs: &mut [Self], alpha: Self) {
+        fastmath::elu_slice(xs, alpha);
+    }
+});
 
 #[cfg(test)]
 mod tests {
@@ -159,15 +181,17 @@ mod tests {
         (a.to_bits() as i64 - b.to_bits() as i64).unsigned_abs() as u32
     }
 
+    /// The f32 functions are `fastmath`'s approximations (≤ 2 ulp; `tests/nn_fastmath.rs` checks them densely,
+    /// with absolute and relative bounds); this pins the contract down through the trait.
     #[test]
     fn fast_f32_functions_are_accurate() {
         let mut worst_tanh = 0;
         let mut worst_expm1 = 0;
-        // Log-spaced magnitudes from 1e-9 to 20, both signs, plus the branch boundaries.
+        // Log-spaced magnitudes from 1e-9 to 20, both signs, plus the clamp points and zero.
         let mut xs: Vec<f32> = (0..20_000)
             .map(|i| 10f64.powf(-9.0 + 10.3 * i as f64 / 20_000.0) as f32)
             .collect();
-        xs.extend([1e-4, 1e-5, 10.0, 0.0]);
+        xs.extend([1e-8, 9.1, 18.0, 0.0]);
         for &m in &xs {
             for x in [m, -m] {
                 let t = Scalar::tanh(x);
@@ -178,8 +202,8 @@ mod tests {
                 worst_expm1 = worst_expm1.max(ulps(e, e_ref));
             }
         }
-        assert!(worst_tanh <= 1, "tanh: {worst_tanh} ulps");
-        assert!(worst_expm1 <= 1, "exp_m1: {worst_expm1} ulps");
+        assert!(worst_tanh <= 2, "tanh: {worst_tanh} ulps");
+        assert!(worst_expm1 <= 2, "exp_m1: {worst_expm1} ulps");
         assert_eq!(Scalar::tanh(f32::INFINITY), 1.0);
         assert_eq!(Scalar::tanh(f32::NEG_INFINITY), -1.0);
         assert!(Scalar::tanh(f32::NAN).is_nan());
