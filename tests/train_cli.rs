@@ -41,7 +41,8 @@ const SMALL: [&str; 12] = [
     "run.checkpoint_every=1",
 ];
 
-fn train(out: &Path, extra: &[&str]) -> String {
+/// `train --config configs/default.json --out OUT` at the small size, plus `extra`.
+fn small_train(out: &Path, extra: &[&str]) -> Output {
     let mut args = vec![
         "train",
         "--config",
@@ -50,9 +51,14 @@ fn train(out: &Path, extra: &[&str]) -> String {
         out.to_str().unwrap(),
     ];
     args.extend(SMALL);
-    args.extend(["--set", "run.final_eval_episodes=2"]);
     args.extend(extra);
-    ok(&coordigraph(&args))
+    coordigraph(&args)
+}
+
+fn train(out: &Path, extra: &[&str]) -> String {
+    let mut args = vec!["--set", "run.final_eval_episodes=2"];
+    args.extend(extra);
+    ok(&small_train(out, &args))
 }
 
 fn read(path: &Path) -> String {
@@ -182,21 +188,15 @@ fn config_errors_never_start_a_run() {
 fn a_diverging_run_stops_with_a_clear_error() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("nan");
-    let mut args = vec![
-        "train",
-        "--config",
-        "configs/default.json",
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend(SMALL);
-    args.extend([
-        "--set",
-        "ppo.lr=1e38",
-        "--set",
-        "ppo.lr_schedule=\"constant\"",
-    ]);
-    let output = coordigraph(&args);
+    let output = small_train(
+        &out,
+        &[
+            "--set",
+            "ppo.lr=1e38",
+            "--set",
+            "ppo.lr_schedule=\"constant\"",
+        ],
+    );
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(
         !output.status.success(),
