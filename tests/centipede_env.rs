@@ -5,7 +5,7 @@ mod common;
 
 use std::path::PathBuf;
 
-use common::{assert_close, floats, parity_fixture, repo_path, rows};
+use common::{assert_close, parity_fixture, replay_fixture, repo_path};
 use coordigraph::envs::centipede::{CentipedeConfig, CentipedeEnv};
 use coordigraph::envs::{Env, EnvError};
 use coordigraph::sim::ObjectKind;
@@ -56,71 +56,24 @@ fn replay(env: &mut CentipedeEnv, fixture: &str) -> (f64, f64) {
         Some(track)
     );
 
-    let mut worst = [0.0f64; 2];
-    let mut check = |what: &str, got: &[f64], want: &[f64]| {
-        assert_close(what, got, want, TOL);
-        let kind = usize::from(!(what.ends_with("obs") || what.contains("final")));
-        for (g, w) in got.iter().zip(want) {
-            worst[kind] = worst[kind].max((g - w).abs());
-        }
-    };
-    let mut obs = obs_buffer(env);
-    let mut steps = 0;
-    for (c, case) in doc["cases"].as_array().unwrap().iter().enumerate() {
-        env.set_state(&floats(&case["qpos"]), &floats(&case["qvel"]), &mut obs)
-            .unwrap();
-        check(
-            &format!("{fixture} case {c} initial obs"),
-            &obs,
-            &floats(&case["initial_obs"]),
-        );
-        let terminated: Vec<bool> = case["terminated"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|b| b.as_bool().unwrap())
-            .collect();
-        let (rewards, forward) = (floats(&case["rewards"]), floats(&case["forward"]));
-        let (ctrl, contact) = (floats(&case["ctrl_cost"]), floats(&case["contact_cost"]));
-        let want_obs = rows(&case["obs"]);
-        for (t, action) in rows(&case["actions"]).iter().enumerate() {
-            let tr = env.step(action, &mut obs).unwrap();
-            let at = format!("{fixture} case {c} step {t}");
-            check(&format!("{at} obs"), &obs, &want_obs[t]);
-            check(&format!("{at} reward"), &[tr.reward], &[rewards[t]]);
-            check(
-                &format!("{at} forward"),
-                &[tr.info.terms.forward],
-                &[forward[t]],
-            );
-            check(
-                &format!("{at} ctrl_cost"),
-                &[tr.info.terms.ctrl_cost],
-                &[ctrl[t]],
-            );
-            check(
-                &format!("{at} contact_cost"),
-                &[tr.info.terms.contact_cost],
-                &[contact[t]],
-            );
+    let mut terms =
+        |at: &str, case: &serde_json::Value, t: usize, tr: &coordigraph::envs::Transition| {
+            for (key, got) in [
+                ("forward", tr.info.terms.forward),
+                ("ctrl_cost", tr.info.terms.ctrl_cost),
+                ("contact_cost", tr.info.terms.contact_cost),
+            ] {
+                assert_close(
+                    &format!("{at} {key}"),
+                    &[got],
+                    &[case[key][t].as_f64().unwrap()],
+                    TOL,
+                );
+            }
             assert_eq!(tr.info.terms.alive, 1.0, "{at} alive");
-            assert_eq!(tr.terminated, terminated[t], "{at} terminated");
-            assert!(!tr.truncated, "{at} truncated");
-            steps += 1;
-        }
-        check(
-            &format!("{fixture} case {c} final qpos"),
-            env.data().qpos(),
-            &floats(&case["final_qpos"]),
-        );
-        check(
-            &format!("{fixture} case {c} final qvel"),
-            env.data().qvel(),
-            &floats(&case["final_qvel"]),
-        );
-    }
-    assert!(steps >= 300, "{fixture}: only {steps} steps compared");
-    (worst[0], worst[1])
+        };
+    let diffs = replay_fixture(env, &doc, TOL, &|_, _| 0.0, &mut terms);
+    (diffs.state, diffs.reward)
 }
 
 #[test]

@@ -10,7 +10,18 @@ const TOL: f64 = 1e-6;
 
 fn check(name: &str) {
     let mut env = make_env(name, &serde_json::Value::Null).unwrap();
-    replay_fixture(env.as_mut(), &parity_fixture(name), TOL, &|_, _| 0.0);
+    let diffs = replay_fixture(
+        env.as_mut(),
+        &parity_fixture(name),
+        TOL,
+        &|_, _| 0.0,
+        &mut |_, _, _, _| {},
+    );
+    // Same library, same model, same call sequence: the simulation matches bit for bit.
+    assert_eq!(
+        diffs.state, 0.0,
+        "{name}: observations and states are bit-identical"
+    );
 }
 
 #[test]
@@ -40,7 +51,7 @@ fn humanoid_v2_contact_cost_variant() {
     let mut env = make_env("humanoid", &json!({"contact_cost_weight": 5e-7})).unwrap();
     let offset =
         |case: &serde_json::Value, t: usize| -case["contact_cost_clipped"][t].as_f64().unwrap();
-    replay_fixture(env.as_mut(), &fixture, TOL, &offset);
+    replay_fixture(env.as_mut(), &fixture, TOL, &offset, &mut |_, _, _, _| {});
     let any_contact = fixture["cases"].as_array().unwrap().iter().any(|case| {
         case["contact_cost_clipped"]
             .as_array()

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use serde_json::Value;
 
-use coordigraph::envs::Env;
+use coordigraph::envs::{Env, Transition};
 
 pub fn repo_path(relative: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(relative)
@@ -56,27 +56,47 @@ pub fn assert_close(what: &str, got: &[f64], want: &[f64], tol: f64) {
     }
 }
 
+/// The largest absolute differences a replay saw: observations and states, and rewards.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ReplayDiffs {
+    pub state: f64,
+    pub reward: f64,
+}
+
+fn max_diff(got: &[f64], want: &[f64]) -> f64 {
+    got.iter()
+        .zip(want)
+        .map(|(g, w)| (g - w).abs())
+        .fold(0.0, f64::max)
+}
+
 /// Replays every case of `fixture` on `env`: initial observation, then per step observation, reward and
-/// termination, then the final state. `reward_offset(case, step)` is added to the reference reward (for variants).
+/// termination, then the final state, all to `tol`. `reward_offset(case, step)` is added to the reference reward
+/// (for variants); `per_step(at, case, step, transition)` adds checks of its own (e.g. reward terms).
 pub fn replay_fixture(
     env: &mut dyn Env,
     fixture: &Value,
     tol: f64,
     reward_offset: &dyn Fn(&Value, usize) -> f64,
-) {
+    per_step: &mut dyn FnMut(&str, &Value, usize, &Transition),
+) -> ReplayDiffs {
     let cases = fixture["cases"].as_array().expect("cases");
     assert!(!cases.is_empty(), "fixture has no cases");
     let name = env.spec().name.clone();
     let mut obs = vec![0.0; env.spec().obs_dim];
-    let mut steps = 0;
+    let (mut steps, mut diffs) = (0, ReplayDiffs::default());
+    let state = |what: &str, got: &[f64], want: &[f64], diffs: &mut ReplayDiffs| {
+        assert_close(what, got, want, tol);
+        diffs.state = diffs.state.max(max_diff(got, want));
+    };
     for (c, case) in cases.iter().enumerate() {
         env.set_state(&floats(&case["qpos"]), &floats(&case["qvel"]), &mut obs)
             .expect("set_state");
-        assert_close(
+        state(
             &format!("{name} case {c} initial obs"),
             &obs,
             &floats(&case["initial_obs"]),
-            tol,
+            &mut diffs,
         );
         let (actions, want_obs) = (rows(&case["actions"]), rows(&case["obs"]));
         let rewards = floats(&case["rewards"]);
@@ -89,7 +109,7 @@ pub fn replay_fixture(
         for (t, action) in actions.iter().enumerate() {
             let transition = env.step(action, &mut obs).expect("step");
             let at = format!("{name} case {c} step {t}");
-            assert_close(&format!("{at} obs"), &obs, &want_obs[t], tol);
+            state(&format!("{at} obs"), &obs, &want_obs[t], &mut diffs);
             let want_reward = rewards[t] + reward_offset(case, t);
             assert_close(
                 &format!("{at} reward"),
@@ -97,25 +117,28 @@ pub fn replay_fixture(
                 &[want_reward],
                 tol,
             );
+            diffs.reward = diffs.reward.max((transition.reward - want_reward).abs());
             assert_eq!(transition.terminated, terminated[t], "{at} terminated");
             assert!(
                 !transition.truncated,
                 "{at}: truncated before the time limit"
             );
+            per_step(&at, case, t, &transition);
             steps += 1;
         }
-        assert_close(
+        state(
             &format!("{name} case {c} final qpos"),
             env.data().qpos(),
             &floats(&case["final_qpos"]),
-            tol,
+            &mut diffs,
         );
-        assert_close(
+        state(
             &format!("{name} case {c} final qvel"),
             env.data().qvel(),
             &floats(&case["final_qvel"]),
-            tol,
+            &mut diffs,
         );
     }
     assert!(steps >= 100, "{name}: only {steps} steps compared");
+    diffs
 }
