@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::error::{NnError, NnResult};
-use super::io::{ByteReader, ByteWriter};
+use super::io::{load_record, record_bytes, ByteReader, ByteWriter};
 use super::params::ParamBuf;
 use super::scalar::Scalar;
 
@@ -164,18 +164,11 @@ impl<T: Scalar> Adam<T> {
 
     /// The whole state as a standalone record.
     pub fn to_bytes(&self) -> Vec<u8> {
-        let mut w = ByteWriter::new();
-        self.write_record(&mut w);
-        w.into_bytes()
+        record_bytes(|w| self.write_record(w))
     }
 
     /// Restores state saved by [`Adam::to_bytes`]; errors on any mismatch or trailing bytes.
     pub fn load_bytes(&mut self, bytes: &[u8]) -> NnResult<()> {
-        let mut r = ByteReader::new(bytes);
-        let mut tmp = self.clone();
-        tmp.read_record(&mut r)?;
-        r.finish()?;
-        *self = tmp;
-        Ok(())
+        load_record(self, bytes, Self::read_record)
     }
 }

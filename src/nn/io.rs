@@ -234,18 +234,33 @@ impl<T: Scalar> ParamBuf<T> {
 
     /// This buffer as a standalone checkpoint record.
     pub fn to_bytes(&self) -> Vec<u8> {
-        let mut w = ByteWriter::new();
-        self.write_record(&mut w);
-        w.into_bytes()
+        record_bytes(|w| self.write_record(w))
     }
 
     /// Loads a record produced by [`Self::to_bytes`]; errors on any manifest difference or trailing bytes.
     pub fn load_bytes(&mut self, bytes: &[u8]) -> NnResult<()> {
-        let mut r = ByteReader::new(bytes);
-        let mut tmp = self.clone();
-        tmp.read_record(&mut r)?;
-        r.finish()?;
-        self.copy_from(&tmp);
-        Ok(())
+        load_record(self, bytes, Self::read_record)
     }
+}
+
+/// The bytes of one standalone record written by `write`.
+pub fn record_bytes(write: impl FnOnce(&mut ByteWriter)) -> Vec<u8> {
+    let mut w = ByteWriter::new();
+    write(&mut w);
+    w.into_bytes()
+}
+
+/// Reads a standalone record (nothing may follow it) into a copy of `target` and keeps the copy only if the
+/// whole record decoded, so on error `target` is unchanged.
+pub fn load_record<S: Clone>(
+    target: &mut S,
+    bytes: &[u8],
+    read: impl FnOnce(&mut S, &mut ByteReader<'_>) -> NnResult<()>,
+) -> NnResult<()> {
+    let mut r = ByteReader::new(bytes);
+    let mut copy = target.clone();
+    read(&mut copy, &mut r)?;
+    r.finish()?;
+    *target = copy;
+    Ok(())
 }
