@@ -46,14 +46,9 @@ pub fn simple_actions(
     rng: &mut impl Rng,
     actions: &mut [f64],
 ) {
-    let dim = spec.action_dim;
-    for row in actions.chunks_mut(dim) {
-        for (a, value) in row.iter_mut().enumerate() {
-            *value = match policy {
-                SimplePolicy::Random => rng.random_range(spec.action_low[a]..=spec.action_high[a]),
-                SimplePolicy::Zero => 0.0,
-            };
-        }
+    match policy {
+        SimplePolicy::Random => spec.random_actions(rng, actions),
+        SimplePolicy::Zero => actions.fill(0.0),
     }
 }
 

@@ -36,6 +36,17 @@ pub struct EnvSpec {
     pub model_source: String,
 }
 
+impl EnvSpec {
+    /// Fills `actions` (rows of `action_dim`) with uniform draws inside the control range, row by row.
+    pub fn random_actions(&self, rng: &mut impl rand::Rng, actions: &mut [f64]) {
+        for row in actions.chunks_mut(self.action_dim) {
+            for (a, value) in row.iter_mut().enumerate() {
+                *value = rng.random_range(self.action_low[a]..=self.action_high[a]);
+            }
+        }
+    }
+}
+
 /// The parts a step's reward is made of (zero where a task has no such term).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct RewardTerms {

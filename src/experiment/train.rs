@@ -274,10 +274,7 @@ pub fn time_training(config: &TrainConfig, iterations: u64) -> anyhow::Result<Tr
     let mut actions = vec![0.0; envs.len() * spec.action_dim];
     let start = std::time::Instant::now();
     for _ in 0..steps / envs.len() as u64 {
-        for (i, a) in actions.iter_mut().enumerate() {
-            let j = i % spec.action_dim;
-            *a = rand::Rng::random_range(&mut rng, spec.action_low[j]..=spec.action_high[j]);
-        }
+        spec.random_actions(&mut rng, &mut actions);
         envs.step(&actions)?;
     }
     let env_steps_per_second = steps as f64 / start.elapsed().as_secs_f64();
