@@ -163,15 +163,7 @@ fn config_errors_never_start_a_run() {
         (&["--set", "policy.kind=transformer"], "transformer"),
     ];
     for (extra, needle) in cases {
-        let mut args = vec![
-            "train",
-            "--config",
-            "configs/default.json",
-            "--out",
-            out.to_str().unwrap(),
-        ];
-        args.extend(extra);
-        let output = coordigraph(&args);
+        let output = small_train(&out, extra);
         let stderr = String::from_utf8_lossy(&output.stderr);
         assert!(!output.status.success(), "{extra:?} should fail");
         assert!(
