@@ -8,6 +8,7 @@ pub mod cli;
 pub mod envs;
 pub mod error_chain;
 pub mod experiment;
+pub mod graph;
 pub mod nn;
 pub mod policy;
 pub mod ppo;

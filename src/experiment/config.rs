@@ -13,7 +13,7 @@ use serde_json::{Map, Value};
 use super::overrides::{apply_overrides, OverrideError};
 use crate::envs::{make_env, EnvError};
 use crate::error_chain::ErrorChain;
-use crate::policy::config::{MlpPolicyConfig, PolicyConfig};
+use crate::policy::config::{CoordigraphConfig, MlpPolicyConfig, NervenetConfig, PolicyConfig};
 use crate::ppo::config::PpoConfig;
 
 /// A whole training run's configuration; every key has a default except `env.name`.
@@ -276,6 +276,8 @@ fn policy_variant_error(policy: &Value) -> Option<String> {
     let fields = Value::Object(fields);
     match kind.as_str()? {
         "mlp" => typed_at::<MlpPolicyConfig>("policy", fields).err(),
+        "nervenet" => typed_at::<NervenetConfig>("policy", fields).err(),
+        "coordigraph" => typed_at::<CoordigraphConfig>("policy", fields).err(),
         _ => None,
     }
 }
@@ -408,7 +410,9 @@ mod tests {
             "policy": {"kind": "mlp", "activation": "elu"},
         }))
         .unwrap();
-        let PolicyConfig::Mlp(mlp) = &config.policy;
+        let PolicyConfig::Mlp(mlp) = &config.policy else {
+            panic!("expected an mlp policy")
+        };
         assert_eq!(mlp.activation, ActivationName::Elu);
     }
 
@@ -460,7 +464,9 @@ mod tests {
         assert_eq!(config.ppo.gamma, 0.995);
         assert_eq!(config.env.name, "walker2d");
         assert_eq!(config.env.settings, json!({"healthy_reward": 0.5}));
-        let PolicyConfig::Mlp(mlp) = &config.policy;
+        let PolicyConfig::Mlp(mlp) = &config.policy else {
+            panic!("expected an mlp policy")
+        };
         assert_eq!(mlp.actor_hidden, vec![128, 128]);
 
         let error = TrainConfig::from_value(minimal(), &["ppo.gamma=x".into()]).unwrap_err();

@@ -116,6 +116,10 @@ fn with_policy<R>(
             spec.action_dim,
             config.ppo.init_log_std,
         )?),
+        // Filled in by the graph-policy work (issue 4) in this session.
+        PolicyConfig::Nervenet(_) | PolicyConfig::Coordigraph(_) => {
+            anyhow::bail!("policy kind `{}` is not wired into training yet", config.policy.kind())
+        }
     }
 }
 

@@ -48,11 +48,166 @@ impl MlpPolicyConfig {
     }
 }
 
+/// Output networks of a graph policy: one shared by every actuated node, or one per node type.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OutputNetworks {
+    Shared,
+    Separate,
+}
+
+/// How CoordiGraph turns a node's state into its joint's torque (action mean).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TorqueHead {
+    /// An MLP on the node's invariant state.
+    Invariant,
+    /// An equivariant vector per node dotted with the joint's world-frame axis (SGRL's actor).
+    Axis,
+}
+
+/// The traditional graph (NerveNet, REFERENCE §4). Table 1 keys: `hidden` (hidden state), `node_hidden`,
+/// `network` (network shape), `output` (output network), `root_skip` (skip connection from/to root),
+/// `propagation_steps`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NervenetConfig {
+    /// Node state width (the GRU state).
+    pub hidden: usize,
+    /// Width of the learned node-type embedding that fills the last part of the initial state.
+    pub type_embedding: usize,
+    /// Hidden width of the per-node input and per-edge-type message networks.
+    pub node_hidden: usize,
+    /// Hidden widths of the output networks and of the value network.
+    pub network: Vec<usize>,
+    pub output: OutputNetworks,
+    /// Adds root↔node edges (a message network of their own) for every node.
+    pub root_skip: bool,
+    pub propagation_steps: usize,
+    pub activation: ActivationName,
+}
+
+impl Default for NervenetConfig {
+    fn default() -> Self {
+        NervenetConfig {
+            hidden: 64,
+            type_embedding: 32,
+            node_hidden: 64,
+            network: vec![64, 64],
+            output: OutputNetworks::Shared,
+            root_skip: false,
+            propagation_steps: 4,
+            activation: ActivationName::Tanh,
+        }
+    }
+}
+
+impl NervenetConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        check_graph_widths(self.hidden, self.node_hidden, &self.network, self.propagation_steps)?;
+        if self.type_embedding >= self.hidden {
+            return Err(format!(
+                "policy.type_embedding: must be smaller than policy.hidden ({}), got {}",
+                self.hidden, self.type_embedding
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// CoordiGraph, the subequivariant GNN (REFERENCE §5, the paper's eqs. 1-6). Table 1 keys as for
+/// [`NervenetConfig`], plus `matrix_embedding` (k of the k × k invariant Gram matrix).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CoordigraphConfig {
+    /// Node state width.
+    pub hidden: usize,
+    /// Hidden width of the per-node invariant and message networks.
+    pub node_hidden: usize,
+    /// Hidden widths of the output networks and of the value network.
+    pub network: Vec<usize>,
+    pub output: OutputNetworks,
+    /// Adds root↔node edges for every node (the paper's skip connection from/to root).
+    pub root_skip: bool,
+    pub propagation_steps: usize,
+    /// k: channels of the mixed vector stack Z' (including g and d), so the Gram matrix is k × k.
+    pub matrix_embedding: usize,
+    /// Off: the same vectors are fed as raw world-frame scalars and no Gram matrix is formed (ablation).
+    pub subequivariant: bool,
+    /// Off: the task direction d is left out of the global vectors (ablation).
+    pub directionality: bool,
+    pub torque: TorqueHead,
+    pub activation: ActivationName,
+}
+
+impl Default for CoordigraphConfig {
+    fn default() -> Self {
+        CoordigraphConfig {
+            hidden: 64,
+            node_hidden: 64,
+            network: vec![64, 64],
+            output: OutputNetworks::Shared,
+            root_skip: true,
+            propagation_steps: 4,
+            matrix_embedding: 32,
+            subequivariant: true,
+            directionality: true,
+            torque: TorqueHead::Invariant,
+            activation: ActivationName::Tanh,
+        }
+    }
+}
+
+impl CoordigraphConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        check_graph_widths(self.hidden, self.node_hidden, &self.network, self.propagation_steps)?;
+        if self.matrix_embedding < 3 {
+            return Err(format!(
+                "policy.matrix_embedding: must be at least 3 (g, d and one mixed channel), got {}",
+                self.matrix_embedding
+            ));
+        }
+        if !self.subequivariant && self.torque == TorqueHead::Axis {
+            return Err(
+                "policy.torque: `axis` needs policy.subequivariant = true (allowed with subequivariant = false: \
+                 `invariant`)"
+                    .to_string(),
+            );
+        }
+        Ok(())
+    }
+}
+
+fn check_graph_widths(
+    hidden: usize,
+    node_hidden: usize,
+    network: &[usize],
+    propagation_steps: usize,
+) -> Result<(), String> {
+    for (key, value) in [
+        ("hidden", hidden),
+        ("node_hidden", node_hidden),
+        ("propagation_steps", propagation_steps),
+    ] {
+        if value == 0 {
+            return Err(format!("policy.{key}: must be at least 1, got 0"));
+        }
+    }
+    if network.contains(&0) {
+        return Err(format!(
+            "policy.network: widths must be at least 1, got {network:?}"
+        ));
+    }
+    Ok(())
+}
+
 /// Which policy to train; `kind` selects the variant and the other keys are its settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum PolicyConfig {
     Mlp(MlpPolicyConfig),
+    Nervenet(NervenetConfig),
+    Coordigraph(CoordigraphConfig),
 }
 
 impl Default for PolicyConfig {
@@ -65,6 +220,8 @@ impl PolicyConfig {
     pub fn validate(&self) -> Result<(), String> {
         match self {
             PolicyConfig::Mlp(config) => config.validate(),
+            PolicyConfig::Nervenet(config) => config.validate(),
+            PolicyConfig::Coordigraph(config) => config.validate(),
         }
     }
 
@@ -72,6 +229,8 @@ impl PolicyConfig {
     pub fn kind(&self) -> &'static str {
         match self {
             PolicyConfig::Mlp(_) => "mlp",
+            PolicyConfig::Nervenet(_) => "nervenet",
+            PolicyConfig::Coordigraph(_) => "coordigraph",
         }
     }
 }
