@@ -45,7 +45,14 @@ pub fn train_new(config: TrainConfig, location: &RunLocation) -> anyhow::Result<
         &BuildRecord::current(threads),
     )?;
     eprintln!("run directory: {}", run_dir.path().display());
-    with_policy(&config, |policy| drive(&config, policy, &run_dir, None))
+    with_trainer(
+        &config,
+        Drive {
+            config: &config,
+            run_dir: &run_dir,
+            checkpoint: None,
+        },
+    )
 }
 
 /// Continues the run in `dir` from its latest valid checkpoint (or from the start if it has none).
@@ -73,9 +80,14 @@ pub fn train_resume(dir: &Path) -> anyhow::Result<RunSummary> {
         ),
     }
     let checkpoint = resume.checkpoint.map(|c| c.checkpoint);
-    with_policy(&config, |policy| {
-        drive(&config, policy, &resume.run_dir, checkpoint.as_ref())
-    })
+    with_trainer(
+        &config,
+        Drive {
+            config: &config,
+            run_dir: &resume.run_dir,
+            checkpoint: checkpoint.as_ref(),
+        },
+    )
 }
 
 /// Evaluates the latest checkpoint of the run in `dir`, with the normaliser it was trained with.
@@ -92,39 +104,48 @@ pub fn evaluate_run(
         bail!("{} has no checkpoint to evaluate", dir.display());
     };
     let config = resume.config;
-    with_policy(&config, |policy| {
-        let mut trainer = build_trainer(&config, policy)?;
-        restore(&mut trainer, &loaded.checkpoint)?;
-        Ok(trainer.evaluate(episodes, deterministic, u64::MAX)?)
-    })
+    with_trainer(
+        &config,
+        EvaluateCheckpoint {
+            checkpoint: &loaded.checkpoint,
+            episodes,
+            deterministic,
+        },
+    )
 }
 
-/// Builds the configured policy and runs `f` with it (static dispatch per policy kind).
-fn with_policy<R>(
-    config: &TrainConfig,
-    f: impl FnOnce(MlpPolicy) -> anyhow::Result<R>,
-) -> anyhow::Result<R> {
-    let spec = EnvMaker::new(&config.env.name)
-        .with_overrides(config.env.settings.clone())
-        .build()?
-        .spec()
-        .clone();
+/// Work that needs a trainer for the configured policy. A trait rather than a closure because it is generic over
+/// the policy type (training is statically dispatched per policy kind).
+trait TrainerJob {
+    type Output;
+    fn run<P: Policy>(self, trainer: Trainer<P>) -> anyhow::Result<Self::Output>;
+}
+
+/// Builds the configured policy, its environments and a trainer, and runs `job` with them.
+fn with_trainer<J: TrainerJob>(config: &TrainConfig, job: J) -> anyhow::Result<J::Output> {
+    let maker = EnvMaker::new(&config.env.name).with_overrides(config.env.settings.clone());
+    let init_log_std = config.ppo.init_log_std;
     match &config.policy {
-        PolicyConfig::Mlp(mlp) => f(MlpPolicy::new(
-            mlp,
-            spec.obs_dim,
-            spec.action_dim,
-            config.ppo.init_log_std,
-        )?),
+        PolicyConfig::Mlp(mlp) => {
+            let spec = maker.build()?.spec().clone();
+            let policy = MlpPolicy::new(mlp, spec.obs_dim, spec.action_dim, init_log_std)?;
+            job.run(build_trainer(config, policy, maker)?)
+        }
         // Filled in by the graph-policy work (issue 4) in this session.
         PolicyConfig::Nervenet(_) | PolicyConfig::Coordigraph(_) => {
-            anyhow::bail!("policy kind `{}` is not wired into training yet", config.policy.kind())
+            bail!(
+                "policy kind `{}` is not wired into training yet",
+                config.policy.kind()
+            )
         }
     }
 }
 
-fn build_trainer<P: Policy>(config: &TrainConfig, policy: P) -> anyhow::Result<Trainer<P>> {
-    let maker = EnvMaker::new(&config.env.name).with_overrides(config.env.settings.clone());
+fn build_trainer<P: Policy>(
+    config: &TrainConfig,
+    policy: P,
+    maker: EnvMaker,
+) -> anyhow::Result<Trainer<P>> {
     Ok(Trainer::new(
         config.ppo.clone(),
         policy,
@@ -132,6 +153,35 @@ fn build_trainer<P: Policy>(config: &TrainConfig, policy: P) -> anyhow::Result<T
         config.run.seed,
         config.run.resolved_threads(),
     )?)
+}
+
+/// `drive` as a [`TrainerJob`].
+struct Drive<'a> {
+    config: &'a TrainConfig,
+    run_dir: &'a RunDir,
+    checkpoint: Option<&'a Checkpoint>,
+}
+
+impl TrainerJob for Drive<'_> {
+    type Output = RunSummary;
+    fn run<P: Policy>(self, trainer: Trainer<P>) -> anyhow::Result<RunSummary> {
+        drive(self.config, trainer, self.run_dir, self.checkpoint)
+    }
+}
+
+/// Evaluation of a checkpoint as a [`TrainerJob`].
+struct EvaluateCheckpoint<'a> {
+    checkpoint: &'a Checkpoint,
+    episodes: usize,
+    deterministic: bool,
+}
+
+impl TrainerJob for EvaluateCheckpoint<'_> {
+    type Output = EvalResult;
+    fn run<P: Policy>(self, mut trainer: Trainer<P>) -> anyhow::Result<EvalResult> {
+        restore(&mut trainer, self.checkpoint)?;
+        Ok(trainer.evaluate(self.episodes, self.deterministic, u64::MAX)?)
+    }
 }
 
 fn restore<P: Policy>(trainer: &mut Trainer<P>, checkpoint: &Checkpoint) -> anyhow::Result<()> {
@@ -168,12 +218,11 @@ fn save<P: Policy>(
 /// The training loop: iterate, log, evaluate, checkpoint; then the final evaluation and summary.
 fn drive<P: Policy>(
     config: &TrainConfig,
-    policy: P,
+    mut trainer: Trainer<P>,
     run_dir: &RunDir,
     checkpoint: Option<&Checkpoint>,
 ) -> anyhow::Result<RunSummary> {
     let run = &config.run;
-    let mut trainer = build_trainer(config, policy)?;
     let metadata = run_dir.metadata()?;
     let mut logger = match checkpoint {
         Some(checkpoint) => {
@@ -282,17 +331,35 @@ pub fn time_training(config: &TrainConfig, iterations: u64) -> anyhow::Result<Tr
         envs.step(&actions)?;
     }
     let env_steps_per_second = steps as f64 / start.elapsed().as_secs_f64();
-    with_policy(config, |policy| {
-        let mut trainer = build_trainer(config, policy)?;
+    with_trainer(
+        config,
+        TimeIterations {
+            iterations,
+            steps,
+            env_steps_per_second,
+        },
+    )
+}
+
+/// The training half of [`time_training`] as a [`TrainerJob`].
+struct TimeIterations {
+    iterations: u64,
+    steps: u64,
+    env_steps_per_second: f64,
+}
+
+impl TrainerJob for TimeIterations {
+    type Output = TrainingSpeed;
+    fn run<P: Policy>(self, mut trainer: Trainer<P>) -> anyhow::Result<TrainingSpeed> {
         let (mut collect, start) = (0.0, std::time::Instant::now());
-        for _ in 0..iterations {
+        for _ in 0..self.iterations {
             collect += trainer.iteration()?.get("collect_seconds").unwrap_or(0.0);
         }
         let seconds = start.elapsed().as_secs_f64();
         Ok(TrainingSpeed {
-            env_steps_per_second,
-            train_steps_per_second: steps as f64 / seconds,
+            env_steps_per_second: self.env_steps_per_second,
+            train_steps_per_second: self.steps as f64 / seconds,
             collect_fraction: collect / seconds,
         })
-    })
+    }
 }
