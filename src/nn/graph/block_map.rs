@@ -1,0 +1,268 @@
+//! Sparse linear maps between block matrices: per-edge gathers of sender rows and (weighted) aggregation at
+//! receivers, with their adjoints for the backward pass.
+
+use faer::{Accum, MatMut, MatRef};
+
+use crate::nn::scalar::Scalar;
+
+/// One term `dst[to] += weight · src[from]`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BlockEntry {
+    /// Source block.
+    pub from: usize,
+    /// Destination block.
+    pub to: usize,
+    /// Scale of the term.
+    pub weight: f64,
+}
+
+/// `dst[to] = Σ weight · src[from]` over whole `batch`-row blocks of two matrices of equal width.
+///
+/// Block `k` of a matrix is its rows `k·batch .. (k+1)·batch` (a node's rows in a node-major matrix, or an
+/// edge's rows in an edge-major one). Typical maps:
+///
+/// - [`BlockMap::gather`]: per-edge copy of the sender's rows (node-major → edge-major);
+/// - [`BlockMap::scatter`]: per-edge messages summed at receivers with per-edge weights (edge-major →
+///   node-major), e.g. with [`mean_weights`] or [`symmetric_norm_weights`];
+/// - [`BlockMap::new`] with node-to-node entries: messages computed per node and aggregated along edges without
+///   materialising per-edge rows (NerveNet: `m_v = mean_{u→v} M(h_u)`).
+///
+/// The map is linear in `src`, so its backward pass is [`BlockMap::apply_transpose`]. Terms are applied in a
+/// fixed order, so results do not depend on threads.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BlockMap {
+    from_blocks: usize,
+    to_blocks: usize,
+    entries: Vec<BlockEntry>,
+}
+
+impl BlockMap {
+    /// A map from `from_blocks` source blocks to `to_blocks` destination blocks with `(from, to, weight)` terms.
+    ///
+    /// # Panics
+    /// If a block index is out of range or a weight is not finite.
+    #[track_caller]
+    pub fn new(
+        from_blocks: usize,
+        to_blocks: usize,
+        entries: impl IntoIterator<Item = (usize, usize, f64)>,
+    ) -> Self {
+        let entries: Vec<BlockEntry> = entries
+            .into_iter()
+            .map(|(from, to, weight)| {
+                assert!(
+                    from < from_blocks && to < to_blocks,
+                    "BlockMap: term {from} → {to} outside {from_blocks} → {to_blocks} blocks"
+                );
+                assert!(
+                    weight.is_finite(),
+                    "BlockMap: weight {weight} is not finite"
+                );
+                BlockEntry { from, to, weight }
+            })
+            .collect();
+        Self {
+            from_blocks,
+            to_blocks,
+            entries,
+        }
+    }
+
+    /// `dst[e] = src[indices[e]]`: e.g. every edge's sender (or receiver) rows.
+    #[track_caller]
+    pub fn gather(from_blocks: usize, indices: &[usize]) -> Self {
+        Self::new(
+            from_blocks,
+            indices.len(),
+            indices.iter().enumerate().map(|(e, &i)| (i, e, 1.0)),
+        )
+    }
+
+    /// `dst[indices[e]] += weights[e] · src[e]`: e.g. per-edge messages summed at their receivers.
+    ///
+    /// # Panics
+    /// If `weights` and `indices` differ in length.
+    #[track_caller]
+    pub fn scatter(to_blocks: usize, indices: &[usize], weights: &[f64]) -> Self {
+        assert_eq!(
+            indices.len(),
+            weights.len(),
+            "BlockMap::scatter: one weight per index"
+        );
+        Self::new(
+            indices.len(),
+            to_blocks,
+            indices
+                .iter()
+                .zip(weights)
+                .enumerate()
+                .map(|(e, (&i, &w))| (e, i, w)),
+        )
+    }
+
+    /// Number of source blocks.
+    pub fn from_blocks(&self) -> usize {
+        self.from_blocks
+    }
+    /// Number of destination blocks.
+    pub fn to_blocks(&self) -> usize {
+        self.to_blocks
+    }
+    /// The terms, in application order.
+    pub fn entries(&self) -> &[BlockEntry] {
+        &self.entries
+    }
+
+    /// `dst (=|+=) map(src)`: `src` is `(from_blocks · batch) × w`, `dst` `(to_blocks · batch) × w`. With
+    /// `Accum::Replace`, destination blocks no term reaches become zero.
+    #[track_caller]
+    pub fn apply<T: Scalar>(
+        &self,
+        src: MatRef<'_, T>,
+        batch: usize,
+        dst: MatMut<'_, T>,
+        accum: Accum,
+    ) {
+        assert_eq!(
+            src.nrows(),
+            self.from_blocks * batch,
+            "BlockMap::apply: source rows"
+        );
+        assert_eq!(
+            dst.nrows(),
+            self.to_blocks * batch,
+            "BlockMap::apply: destination rows"
+        );
+        run(
+            self.entries.iter().map(|e| (e.from, e.to, e.weight)),
+            src,
+            batch,
+            dst,
+            accum,
+        );
+    }
+
+    /// The adjoint: `dst (=|+=) mapᵀ(src)` with `src` `(to_blocks · batch) × w` and `dst`
+    /// `(from_blocks · batch) × w`. This is the backward pass of [`BlockMap::apply`]: given dL/d(output) it
+    /// gives dL/d(input).
+    #[track_caller]
+    pub fn apply_transpose<T: Scalar>(
+        &self,
+        src: MatRef<'_, T>,
+        batch: usize,
+        dst: MatMut<'_, T>,
+        accum: Accum,
+    ) {
+        assert_eq!(
+            src.nrows(),
+            self.to_blocks * batch,
+            "BlockMap::apply_transpose: source rows"
+        );
+        assert_eq!(
+            dst.nrows(),
+            self.from_blocks * batch,
+            "BlockMap::apply_transpose: destination rows"
+        );
+        run(
+            self.entries.iter().map(|e| (e.to, e.from, e.weight)),
+            src,
+            batch,
+            dst,
+            accum,
+        );
+    }
+}
+
+/// `dst[to] += w · src[from]` for every term, column by column (each block column is a contiguous slice in a
+/// column-major matrix).
+#[track_caller]
+fn run<T: Scalar>(
+    terms: impl Iterator<Item = (usize, usize, f64)> + Clone,
+    src: MatRef<'_, T>,
+    batch: usize,
+    mut dst: MatMut<'_, T>,
+    accum: Accum,
+) {
+    assert_eq!(
+        src.ncols(),
+        dst.ncols(),
+        "BlockMap: source and destination widths"
+    );
+    if accum == Accum::Replace {
+        dst.fill(T::ZERO);
+    }
+    for j in 0..src.ncols() {
+        let s = src.col(j);
+        let d = dst.as_mut().col_mut(j);
+        match (s.try_as_col_major(), d.try_as_col_major_mut()) {
+            (Some(s), Some(d)) => {
+                let (s, d) = (s.as_slice(), d.as_slice_mut());
+                for (from, to, w) in terms.clone() {
+                    let w = T::from_f64(w);
+                    let (s, d) = (&s[from * batch..][..batch], &mut d[to * batch..][..batch]);
+                    for (d, &s) in d.iter_mut().zip(s) {
+                        *d += w * s;
+                    }
+                }
+            }
+            _ => {
+                let mut d = dst.as_mut().col_mut(j);
+                for (from, to, w) in terms.clone() {
+                    let w = T::from_f64(w);
+                    for i in 0..batch {
+                        d[to * batch + i] += w * s[from * batch + i];
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Per-edge weight `1 / in-degree(receiver)`: with [`BlockMap::scatter`] (or node-to-node terms) the receiver
+/// gets the mean of its incoming messages. A node without incoming edges receives zero.
+pub fn mean_weights(receivers: &[usize], num_nodes: usize) -> Vec<f64> {
+    let deg = in_degrees(receivers, num_nodes);
+    receivers.iter().map(|&v| 1.0 / deg[v] as f64).collect()
+}
+
+/// Per-edge weight `1 / √(|N(u)| |N(v)|)` for edge `u → v` (the GCN normalisation), with `|N(n)|` the number of
+/// edges into `n`: for an undirected graph listed in both directions, its number of neighbours.
+///
+/// # Panics
+/// If `senders` and `receivers` differ in length, a node index is not below `num_nodes`, or a sender has no
+/// incoming edge.
+#[track_caller]
+pub fn symmetric_norm_weights(
+    senders: &[usize],
+    receivers: &[usize],
+    num_nodes: usize,
+) -> Vec<f64> {
+    assert_eq!(
+        senders.len(),
+        receivers.len(),
+        "symmetric_norm_weights: one sender per receiver"
+    );
+    let deg = in_degrees(receivers, num_nodes);
+    senders
+        .iter()
+        .zip(receivers)
+        .map(|(&u, &v)| {
+            assert!(u < num_nodes, "symmetric_norm_weights: sender {u} of {num_nodes} nodes");
+            assert!(
+                deg[u] > 0,
+                "symmetric_norm_weights: sender {u} has no incoming edge (list undirected links both ways)"
+            );
+            1.0 / ((deg[u] * deg[v]) as f64).sqrt()
+        })
+        .collect()
+}
+
+#[track_caller]
+fn in_degrees(receivers: &[usize], num_nodes: usize) -> Vec<usize> {
+    let mut deg = vec![0usize; num_nodes];
+    for &v in receivers {
+        assert!(v < num_nodes, "edge receiver {v} of {num_nodes} nodes");
+        deg[v] += 1;
+    }
+    deg
+}

@@ -1,0 +1,393 @@
+//! Per-group networks on a node-major matrix: network `g` runs on the rows of its slot range, one GEMM per layer
+//! over all of that group's nodes and samples.
+
+use core::ops::Range;
+
+use faer::{MatMut, MatRef, Par};
+use rand::Rng;
+
+use super::groups::block_rows;
+use crate::nn::gru::{Gru, GruWorkspace};
+use crate::nn::input_grad::InputGrad;
+use crate::nn::mlp::{Mlp, MlpWorkspace};
+use crate::nn::params::ParamBuf;
+use crate::nn::scalar::Scalar;
+
+/// Checks that `ranges` are disjoint and inside `0..num_slots`.
+#[track_caller]
+fn check_ranges(what: &str, num_slots: usize, ranges: &[Range<usize>]) {
+    for (g, r) in ranges.iter().enumerate() {
+        assert!(
+            r.start <= r.end && r.end <= num_slots,
+            "{what}: slots {r:?} of network {g} outside 0..{num_slots}"
+        );
+        for (h, q) in ranges.iter().enumerate().take(g) {
+            assert!(
+                r.is_empty() || q.is_empty() || r.end <= q.start || q.end <= r.start,
+                "{what}: slots {r:?} of network {g} overlap slots {q:?} of network {h}"
+            );
+        }
+    }
+}
+
+/// Splits an [`InputGrad`] over all rows into one per row range (same mode; ranges must be disjoint).
+fn split_grad<'a, T>(
+    dx: &'a mut Option<(MatMut<'_, T>, faer::Accum)>,
+    rows: Range<usize>,
+) -> InputGrad<'a, T> {
+    match dx {
+        None => InputGrad::Skip,
+        Some((d, accum)) => InputGrad::new(d.as_mut().subrows_mut(rows.start, rows.len()), *accum),
+    }
+}
+
+/// One [`Mlp`] per group of slots (e.g. per node type), all with the same input and output widths.
+///
+/// Slots covered by no network are left alone: their output rows and input-gradient rows are not touched.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GroupedMlp {
+    nets: Vec<Mlp>,
+    slots: Vec<Range<usize>>,
+    num_slots: usize,
+}
+
+impl GroupedMlp {
+    /// Networks and the slots each runs on, for node-major matrices of `num_slots` slots.
+    ///
+    /// # Panics
+    /// If there is no network, the widths differ, or the slot ranges overlap or leave `0..num_slots`.
+    #[track_caller]
+    pub fn new(num_slots: usize, nets: Vec<(Mlp, Range<usize>)>) -> Self {
+        assert!(!nets.is_empty(), "GroupedMlp: at least one network");
+        let (nets, slots): (Vec<Mlp>, Vec<Range<usize>>) = nets.into_iter().unzip();
+        for (g, n) in nets.iter().enumerate() {
+            assert!(
+                n.input() == nets[0].input() && n.output() == nets[0].output(),
+                "GroupedMlp: network {g} is {} → {}, network 0 is {} → {}",
+                n.input(),
+                n.output(),
+                nets[0].input(),
+                nets[0].output()
+            );
+        }
+        check_ranges("GroupedMlp", num_slots, &slots);
+        Self {
+            nets,
+            slots,
+            num_slots,
+        }
+    }
+
+    /// The networks, in group order.
+    pub fn nets(&self) -> &[Mlp] {
+        &self.nets
+    }
+    /// The slots network `g` runs on.
+    pub fn slots(&self, g: usize) -> Range<usize> {
+        self.slots[g].clone()
+    }
+    /// Slots of the node-major matrices this runs on.
+    pub fn num_slots(&self) -> usize {
+        self.num_slots
+    }
+    /// Input width.
+    pub fn input(&self) -> usize {
+        self.nets[0].input()
+    }
+    /// Output width.
+    pub fn output(&self) -> usize {
+        self.nets[0].output()
+    }
+
+    /// [`Mlp::init_orthogonal`] on every network.
+    pub fn init_orthogonal<T: Scalar>(
+        &self,
+        params: &mut ParamBuf<T>,
+        hidden_gain: f64,
+        output_gain: f64,
+        rng: &mut impl Rng,
+    ) {
+        for n in &self.nets {
+            n.init_orthogonal(params, hidden_gain, output_gain, rng);
+        }
+    }
+
+    /// Forward pass on the node-major `x` (`(num_slots · batch) × input`); network `g`'s output
+    /// (`(slots · batch) × output`) stays in `ws` ([`GroupedMlpWorkspace::output`]).
+    #[track_caller]
+    pub fn forward<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        ws: &mut GroupedMlpWorkspace<T>,
+        x: MatRef<'_, T>,
+        batch: usize,
+        par: Par,
+    ) {
+        assert_eq!(x.nrows(), self.num_slots * batch, "GroupedMlp: input rows");
+        assert_eq!(
+            ws.nets.len(),
+            self.nets.len(),
+            "GroupedMlp: workspace of another network"
+        );
+        for ((net, slots), w) in self.nets.iter().zip(&self.slots).zip(&mut ws.nets) {
+            if !slots.is_empty() {
+                let rows = block_rows(slots, batch);
+                net.forward(params, w, x.subrows(rows.start, rows.len()), par);
+            }
+        }
+    }
+
+    /// [`GroupedMlp::forward`], then copies every network's output into its rows of `out`
+    /// (`(num_slots · batch) × output`).
+    #[track_caller]
+    pub fn forward_into<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        ws: &mut GroupedMlpWorkspace<T>,
+        x: MatRef<'_, T>,
+        batch: usize,
+        mut out: MatMut<'_, T>,
+        par: Par,
+    ) {
+        assert_eq!(
+            out.shape(),
+            (self.num_slots * batch, self.output()),
+            "GroupedMlp: output shape"
+        );
+        self.forward(params, ws, x, batch, par);
+        for (slots, w) in self.slots.iter().zip(&ws.nets) {
+            if !slots.is_empty() {
+                let rows = block_rows(slots, batch);
+                out.as_mut()
+                    .subrows_mut(rows.start, rows.len())
+                    .copy_from(w.output());
+            }
+        }
+    }
+
+    /// Backward pass for the last forward on `ws`: `dy` is dL/d(output) over all rows (rows of uncovered slots
+    /// are ignored); parameter gradients accumulate, dL/dx goes to the covered rows of `dx`.
+    #[allow(clippy::too_many_arguments)]
+    #[track_caller]
+    pub fn backward<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        grads: &mut ParamBuf<T>,
+        ws: &mut GroupedMlpWorkspace<T>,
+        x: MatRef<'_, T>,
+        dy: MatRef<'_, T>,
+        batch: usize,
+        dx: InputGrad<'_, T>,
+        par: Par,
+    ) {
+        assert_eq!(x.nrows(), self.num_slots * batch, "GroupedMlp: input rows");
+        assert_eq!(dy.nrows(), self.num_slots * batch, "GroupedMlp: dy rows");
+        let mut dx = dx.into_parts();
+        for ((net, slots), w) in self.nets.iter().zip(&self.slots).zip(&mut ws.nets) {
+            if slots.is_empty() {
+                continue;
+            }
+            let rows = block_rows(slots, batch);
+            net.backward(
+                params,
+                grads,
+                w,
+                x.subrows(rows.start, rows.len()),
+                dy.subrows(rows.start, rows.len()),
+                split_grad(&mut dx, rows),
+                par,
+            );
+        }
+    }
+}
+
+/// Forward caches of a [`GroupedMlp`]: one [`MlpWorkspace`] per network.
+#[derive(Clone, Debug)]
+pub struct GroupedMlpWorkspace<T> {
+    nets: Vec<MlpWorkspace<T>>,
+}
+
+impl<T: Scalar> GroupedMlpWorkspace<T> {
+    /// Buffers for batches of up to `max_batch` samples (network `g` gets `slots · max_batch` rows).
+    pub fn new(mlp: &GroupedMlp, max_batch: usize) -> Self {
+        Self {
+            nets: mlp
+                .nets
+                .iter()
+                .zip(&mlp.slots)
+                .map(|(n, s)| MlpWorkspace::new(n, s.len() * max_batch))
+                .collect(),
+        }
+    }
+
+    /// Network `g`'s output of the last forward pass, `(slots · batch) × output`.
+    pub fn output(&self, g: usize) -> MatRef<'_, T> {
+        self.nets[g].output()
+    }
+}
+
+/// One [`Gru`] cell per group of slots (e.g. per node type), all with the same input and hidden widths.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct GroupedGru {
+    cells: Vec<Gru>,
+    slots: Vec<Range<usize>>,
+    num_slots: usize,
+}
+
+impl GroupedGru {
+    /// Cells and the slots each runs on, for node-major matrices of `num_slots` slots.
+    ///
+    /// # Panics
+    /// If there is no cell, the widths differ, or the slot ranges overlap or leave `0..num_slots`.
+    #[track_caller]
+    pub fn new(num_slots: usize, cells: Vec<(Gru, Range<usize>)>) -> Self {
+        assert!(!cells.is_empty(), "GroupedGru: at least one cell");
+        let (cells, slots): (Vec<Gru>, Vec<Range<usize>>) = cells.into_iter().unzip();
+        for (g, c) in cells.iter().enumerate() {
+            assert!(
+                c.input() == cells[0].input() && c.hidden() == cells[0].hidden(),
+                "GroupedGru: cell {g} is {} → {}, cell 0 is {} → {}",
+                c.input(),
+                c.hidden(),
+                cells[0].input(),
+                cells[0].hidden()
+            );
+        }
+        check_ranges("GroupedGru", num_slots, &slots);
+        Self {
+            cells,
+            slots,
+            num_slots,
+        }
+    }
+
+    /// The cells, in group order.
+    pub fn cells(&self) -> &[Gru] {
+        &self.cells
+    }
+    /// The slots cell `g` runs on.
+    pub fn slots(&self, g: usize) -> Range<usize> {
+        self.slots[g].clone()
+    }
+    /// Input width.
+    pub fn input(&self) -> usize {
+        self.cells[0].input()
+    }
+    /// Hidden width.
+    pub fn hidden(&self) -> usize {
+        self.cells[0].hidden()
+    }
+
+    /// [`Gru::init_orthogonal`] on every cell.
+    pub fn init_orthogonal<T: Scalar>(
+        &self,
+        params: &mut ParamBuf<T>,
+        gain: f64,
+        rng: &mut impl Rng,
+    ) {
+        for c in &self.cells {
+            c.init_orthogonal(params, gain, rng);
+        }
+    }
+
+    /// One step on node-major `x` (`(num_slots · batch) × input`) and `h` (`… × hidden`); writes `h'` into the
+    /// covered rows of `out`.
+    #[allow(clippy::too_many_arguments)]
+    #[track_caller]
+    pub fn forward_into<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        ws: &mut GroupedGruWorkspace<T>,
+        x: MatRef<'_, T>,
+        h: MatRef<'_, T>,
+        batch: usize,
+        mut out: MatMut<'_, T>,
+        par: Par,
+    ) {
+        let n = self.num_slots * batch;
+        assert_eq!(x.nrows(), n, "GroupedGru: x rows");
+        assert_eq!(h.nrows(), n, "GroupedGru: h rows");
+        assert_eq!(out.shape(), (n, self.hidden()), "GroupedGru: output shape");
+        assert_eq!(
+            ws.cells.len(),
+            self.cells.len(),
+            "GroupedGru: workspace of another cell set"
+        );
+        for ((cell, slots), w) in self.cells.iter().zip(&self.slots).zip(&mut ws.cells) {
+            if slots.is_empty() {
+                continue;
+            }
+            let rows = block_rows(slots, batch);
+            let (x, h) = (
+                x.subrows(rows.start, rows.len()),
+                h.subrows(rows.start, rows.len()),
+            );
+            let y = cell.forward(params, w, x, h, par);
+            out.as_mut()
+                .subrows_mut(rows.start, rows.len())
+                .copy_from(y);
+        }
+    }
+
+    /// Backward pass for the last forward on `ws`, given `dh_new` = dL/dh' over all rows. Parameter gradients
+    /// accumulate; dL/dx and dL/dh go to the covered rows of `dx` and `dh`.
+    #[allow(clippy::too_many_arguments)]
+    #[track_caller]
+    pub fn backward<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        grads: &mut ParamBuf<T>,
+        ws: &mut GroupedGruWorkspace<T>,
+        x: MatRef<'_, T>,
+        h: MatRef<'_, T>,
+        dh_new: MatRef<'_, T>,
+        batch: usize,
+        dx: InputGrad<'_, T>,
+        dh: InputGrad<'_, T>,
+        par: Par,
+    ) {
+        let n = self.num_slots * batch;
+        assert_eq!(x.nrows(), n, "GroupedGru: x rows");
+        assert_eq!(h.nrows(), n, "GroupedGru: h rows");
+        assert_eq!(dh_new.nrows(), n, "GroupedGru: dh' rows");
+        let (mut dx, mut dh) = (dx.into_parts(), dh.into_parts());
+        for ((cell, slots), w) in self.cells.iter().zip(&self.slots).zip(&mut ws.cells) {
+            if slots.is_empty() {
+                continue;
+            }
+            let rows = block_rows(slots, batch);
+            let (start, len) = (rows.start, rows.len());
+            cell.backward(
+                params,
+                grads,
+                w,
+                x.subrows(start, len),
+                h.subrows(start, len),
+                dh_new.subrows(start, len),
+                split_grad(&mut dx, rows.clone()),
+                split_grad(&mut dh, rows.clone()),
+                par,
+            );
+        }
+    }
+}
+
+/// Forward caches of a [`GroupedGru`]: one [`GruWorkspace`] per cell.
+#[derive(Clone, Debug)]
+pub struct GroupedGruWorkspace<T> {
+    cells: Vec<GruWorkspace<T>>,
+}
+
+impl<T: Scalar> GroupedGruWorkspace<T> {
+    /// Buffers for batches of up to `max_batch` samples.
+    pub fn new(gru: &GroupedGru, max_batch: usize) -> Self {
+        Self {
+            cells: gru
+                .cells
+                .iter()
+                .zip(&gru.slots)
+                .map(|(c, s)| GruWorkspace::new(c, s.len() * max_batch))
+                .collect(),
+        }
+    }
+}
