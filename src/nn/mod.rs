@@ -67,6 +67,7 @@ pub mod clip;
 pub mod error;
 pub mod fastmath;
 pub mod gradcheck;
+pub mod graph;
 pub mod gru;
 pub mod init;
 pub mod input_grad;
