@@ -56,6 +56,7 @@ impl MujocoCore {
             action_low: (0..nu).map(|a| bound(a, 0)).collect(),
             action_high: (0..nu).map(|a| bound(a, 1)).collect(),
             model_source,
+            obs_groups: None,
         };
         let init_qpos = model.qpos0().to_vec();
         let init_qvel = vec![0.0; model.nv()];

@@ -29,6 +29,13 @@ pub enum EnvError {
     Config { env: String, message: String },
     #[error("{env}: {message}")]
     Model { env: String, message: String },
+    /// An observer (see `envs::observer`) that does not fit the environment it was given.
+    #[error("{env}: {observer}: {message}")]
+    Observer {
+        env: String,
+        observer: String,
+        message: String,
+    },
     #[error("{env}: no healthy initial state after {attempts} draws")]
     ResetFailed { env: String, attempts: usize },
     /// A file the environment layer writes (a generated model) could not be written; `action` says what was

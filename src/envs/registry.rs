@@ -1,5 +1,7 @@
 //! Environment names → constructors with typed configs.
 
+use std::sync::Arc;
+
 use serde_json::Value;
 
 use super::centipede::{CentipedeConfig, CentipedeEnv};
@@ -8,6 +10,7 @@ use super::error::{EnvError, EnvResult};
 use super::gym::{
     half_cheetah, hopper, humanoid, walker2d, HalfCheetahConfig, HumanoidConfig, PlanarConfig,
 };
+use super::observer::{ObservedEnv, Observer};
 use super::spec::Env;
 
 /// The paper's seven agents, in the order of its tables' columns where it has one.
@@ -81,10 +84,12 @@ pub fn make_env(name: &str, overrides: &Value) -> EnvResult<Box<dyn Env>> {
 }
 
 /// A recipe for identical environments: what a vectorised environment builds one of per slot.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Clone)]
 pub struct EnvMaker {
     pub name: String,
     pub overrides: Value,
+    /// When set, every environment is wrapped in an [`ObservedEnv`] emitting this observer's features.
+    pub observer: Option<Arc<dyn Observer>>,
 }
 
 impl EnvMaker {
@@ -92,6 +97,7 @@ impl EnvMaker {
         EnvMaker {
             name: name.into(),
             overrides: Value::Null,
+            observer: None,
         }
     }
 
@@ -100,7 +106,37 @@ impl EnvMaker {
         self
     }
 
+    /// Environments built by this maker observe through `observer` (one shared instance for all of them).
+    pub fn with_observer(mut self, observer: Arc<dyn Observer>) -> EnvMaker {
+        self.observer = Some(observer);
+        self
+    }
+
     pub fn build(&self) -> EnvResult<Box<dyn Env>> {
-        make_env(&self.name, &self.overrides)
+        let env = make_env(&self.name, &self.overrides)?;
+        Ok(match &self.observer {
+            None => env,
+            Some(observer) => Box::new(ObservedEnv::new(env, observer.clone())?),
+        })
+    }
+}
+
+/// Observers are compared by their descriptions, which name everything that determines their output.
+impl PartialEq for EnvMaker {
+    fn eq(&self, other: &EnvMaker) -> bool {
+        self.name == other.name
+            && self.overrides == other.overrides
+            && self.observer.as_ref().map(|o| o.describe())
+                == other.observer.as_ref().map(|o| o.describe())
+    }
+}
+
+impl std::fmt::Debug for EnvMaker {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EnvMaker")
+            .field("name", &self.name)
+            .field("overrides", &self.overrides)
+            .field("observer", &self.observer.as_ref().map(|o| o.describe()))
+            .finish()
     }
 }

@@ -5,6 +5,7 @@ use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
 use super::error::EnvResult;
+use super::obs_groups::ObsGroups;
 use crate::sim::{Data, DataSnapshot};
 
 /// The random stream an environment draws its reset noise from. One per environment, derived from a master seed.
@@ -34,6 +35,8 @@ pub struct EnvSpec {
     pub action_high: Vec<f64>,
     /// Where the model came from: a path under `models/`, a user's file, or the Centipede generator.
     pub model_source: String,
+    /// Which observation coordinates share normalisation statistics; `None`: each coordinate has its own.
+    pub obs_groups: Option<ObsGroups>,
 }
 
 impl EnvSpec {

@@ -324,6 +324,10 @@ impl Model {
         /// Reference configuration (`qpos0`), the state `reset` returns to.
         qpos0: f64, nq * 1);
     model_slice!(body_parentid: i32, nbody * 1);
+    model_slice!(
+        /// The child of the world that each body's kinematic tree hangs from (0 for the world itself): the body
+        /// whose `subtree_com` is the reference point of the body's `cvel` and `cfrc_ext`.
+        body_rootid: i32, nbody * 1);
     model_slice!(body_jntnum: i32, nbody * 1);
     model_slice!(body_jntadr: i32, nbody * 1);
     model_slice!(body_geomnum: i32, nbody * 1);
@@ -369,6 +373,27 @@ impl Model {
         let kind = unsafe { *self.raw().actuator_trntype.add(a) } as u32;
         let is_joint = kind == sys::mjtTrn__mjTRN_JOINT || kind == sys::mjtTrn__mjTRN_JOINTINPARENT;
         is_joint.then(|| self.actuator_trnid()[2 * a] as usize)
+    }
+
+    /// Integrates positions along velocities for `dt` seconds in place (`mj_integratePos`): joint by joint, with
+    /// quaternions of free and ball joints rotated on the unit sphere.
+    pub fn integrate_pos(&self, qpos: &mut [f64], qvel: &[f64], dt: f64) -> SimResult<()> {
+        for (what, expected, got) in [
+            ("qpos", self.nq(), qpos.len()),
+            ("qvel", self.nv(), qvel.len()),
+        ] {
+            if expected != got {
+                return Err(SimError::Shape {
+                    what,
+                    expected,
+                    got,
+                });
+            }
+        }
+        // SAFETY: the model is valid, `qpos` has nq and `qvel` nv elements (checked above), which is what
+        // mj_integratePos reads and writes; it keeps no pointer after returning.
+        unsafe { sys::mj_integratePos(self.as_ptr(), qpos.as_mut_ptr(), qvel.as_ptr(), dt) };
+        Ok(())
     }
 
     /// Name of object `id` of `kind`, if it has one.
