@@ -77,6 +77,7 @@ pub mod mlp;
 pub mod params;
 pub mod scalar;
 pub mod scratch;
+pub mod subequivariant;
 
 pub use activation::Activation;
 pub use adam::{Adam, AdamConfig};
