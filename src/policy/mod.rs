@@ -4,7 +4,9 @@ pub mod checkpoint;
 pub mod config;
 pub mod error;
 pub mod gaussian;
+pub mod graph_common;
 pub mod mlp;
+pub mod nervenet;
 pub mod traits;
 
 pub use checkpoint::{load_policy, read_policy, save_policy, write_policy, PolicySpec};
@@ -12,4 +14,5 @@ pub use config::{ActivationName, MlpPolicyConfig, PolicyConfig};
 pub use error::{PolicyError, PolicyResult};
 pub use gaussian::{DiagGaussian, LogStd};
 pub use mlp::{MlpPolicy, MlpPolicyWorkspace};
+pub use nervenet::{NervenetPolicy, NervenetWorkspace, NERVENET_KIND};
 pub use traits::{OutputGrads, Policy, PolicyOutput};

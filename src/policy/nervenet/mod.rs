@@ -1,0 +1,263 @@
+//! NerveNet, the "traditional graph" policy (`kind: "nervenet"`), exactly as `docs/graph-policies.md` defines it.
+//!
+//! With H = `hidden`, E = `type_embedding`, T = `propagation_steps`, per node n of type t:
+//!
+//! 1. `x_n = [scalars_n, vectors_n (3·7, raw world-frame coordinates)]`,
+//!    `h0_n = [act(W_in,t x_n + b_in,t) (H − E), e_t (E)]`;
+//! 2. T times: `m_v = mean_{u→v} M_{k(u→v)}(h_u)` with one message MLP `M_k(h) = W2 act(W1 h + b1) + b2` per
+//!    edge kind (`tree`, and `root_skip` when enabled), then `h_v ← GRU_t(m_v, h_v)` per node type;
+//! 3. action mean of actuated node v = `MLP_out(h_v^T)` (`shared`, or one per node type with `separate`);
+//! 4. value = `MLP_value(mean_n h_n^T)`; log σ is one state-independent parameter per action.
+//!
+//! # Parameters
+//!
+//! Named by node-type and edge-kind name, never by node index, so one config on two Centipedes gives one
+//! [`ParamLayout`]: `input.{type}.l0`, `embedding.{type}` (1 × E), `message.{tree|root_skip}.l{0,1}`,
+//! `gru.{type}.{ih,hh}`, `output.l*` or `output.{type}.l*`, `value.l*`, `log_std`. The `root_skip` network is
+//! registered whenever the config enables it, even for a graph whose nodes are all tree-linked to the root.
+//!
+//! Initialisation (CleanRL's conventions where they apply): orthogonal weights with gain √2 in the input and
+//! hidden layers, 1 for message outputs and GRU blocks, 0.01 for the action heads and 1 for the value head;
+//! zero biases; type embeddings N(0, 1) (PyTorch's `nn.Embedding` default).
+//!
+//! # Computation
+//!
+//! Node states are node-major matrices (`nn::graph`): the slots sort nodes by type, so every per-type network
+//! is one GEMM over `(batch · nodes of the type)` rows and each message MLP one GEMM over all
+//! `batch · nodes` rows; messages are computed per node and averaged along edges by a [`BlockMap`].
+
+mod pass;
+mod workspace;
+
+use std::sync::Arc;
+
+use rand::Rng;
+use rand_distr::StandardNormal;
+
+use super::checkpoint::PolicySpec;
+use super::config::NervenetConfig;
+use super::error::{PolicyError, PolicyResult};
+use super::gaussian::LogStd;
+use super::graph_common::{activation, output_heads, value_head, GraphIndex};
+use crate::graph::{EdgeKind, Morphology, NUM_VECTOR_CHANNELS};
+use crate::nn::graph::{BlockMap, GroupedColumns, GroupedGru, NodeHeads, PooledHead};
+use crate::nn::{Gru, Mlp, MlpConfig, Param, ParamBuf, ParamLayout, Scalar};
+
+pub use workspace::NervenetWorkspace;
+
+/// The `kind` of a NerveNet policy in [`PolicySpec`] and [`PolicyConfig`](super::PolicyConfig).
+pub const NERVENET_KIND: &str = "nervenet";
+
+/// Gain of orthogonal init in input and hidden layers.
+const HIDDEN_GAIN: f64 = std::f64::consts::SQRT_2;
+/// Gain of the message networks' output layers and of the GRU blocks.
+const UNIT_GAIN: f64 = 1.0;
+/// Gain of the action heads' output layers (initial means near zero).
+const ACTOR_HEAD_GAIN: f64 = 0.01;
+/// Gain of the value head's output layer.
+const CRITIC_HEAD_GAIN: f64 = 1.0;
+
+/// One message network and the edges it sends along.
+#[derive(Clone, Debug, PartialEq)]
+struct MessageKind {
+    mlp: Mlp,
+    /// sender slot → receiver slot with weight `1 / in-degree(receiver)` (over all kinds).
+    edges: BlockMap,
+}
+
+/// The NerveNet policy on one morphology.
+#[derive(Clone, Debug)]
+pub struct NervenetPolicy {
+    config: NervenetConfig,
+    morphology: Arc<Morphology>,
+    index: GraphIndex,
+    init_log_std: f64,
+    /// Per node type: the flat-row columns its nodes read (scalars, then vectors).
+    inputs: GroupedColumns,
+    /// Per node type: `act(W_in x + b_in)` to H − E.
+    input_nets: Vec<Mlp>,
+    /// Per node type: its embedding (1 × E), `None` when E = 0.
+    embeddings: Vec<Option<Param>>,
+    /// Per edge kind present in the config (tree, then root_skip).
+    messages: Vec<MessageKind>,
+    gru: GroupedGru,
+    heads: NodeHeads,
+    value: PooledHead,
+    log_std: LogStd,
+    layout: Arc<ParamLayout>,
+}
+
+impl NervenetPolicy {
+    /// A NerveNet for `morphology`, log σ initialised to `init_log_std`. Its input is the morphology's
+    /// [`FeatureLayout`](crate::graph::FeatureLayout) row.
+    pub fn new(
+        config: &NervenetConfig,
+        morphology: Arc<Morphology>,
+        init_log_std: f64,
+    ) -> PolicyResult<Self> {
+        config.validate().map_err(PolicyError::InvalidConfig)?;
+        if !init_log_std.is_finite() {
+            return Err(PolicyError::InvalidConfig(format!(
+                "init_log_std must be finite, got {init_log_std}"
+            )));
+        }
+        let m = &*morphology;
+        let index = GraphIndex::new(m)?;
+        let (h, e) = (config.hidden, config.type_embedding);
+        let act = activation(config.activation);
+        let num_nodes = index.num_nodes();
+        let mut layout = ParamLayout::new();
+
+        let node_columns: Vec<Vec<usize>> = (0..num_nodes)
+            .map(|n| {
+                index
+                    .scalar_columns(n)
+                    .chain(index.vector_columns(n))
+                    .collect()
+            })
+            .collect();
+        let inputs = GroupedColumns::new(&index.groups, &node_columns);
+        let mut input_nets = Vec::with_capacity(m.node_types.len());
+        let mut embeddings = Vec::with_capacity(m.node_types.len());
+        for (t, ty) in m.node_types.iter().enumerate() {
+            // A type's nodes read their scalars and the 3·7 vector coordinates.
+            let width = ty.scalar_dim + 3 * NUM_VECTOR_CHANNELS;
+            debug_assert!(index.groups.slots(t).is_empty() || inputs.width(t) == width);
+            let config = MlpConfig::new(width, &[], h - e).with_output_activation(act);
+            input_nets.push(Mlp::new(
+                &mut layout,
+                &format!("input.{}", ty.name),
+                &config,
+            ));
+            embeddings.push((e > 0).then(|| layout.add(format!("embedding.{}", ty.name), 1, e)));
+        }
+
+        let edges = m.edges(config.root_skip);
+        let receivers: Vec<usize> = edges.iter().map(|e| e.to).collect();
+        let mut in_degree = vec![0usize; num_nodes];
+        for &v in &receivers {
+            in_degree[v] += 1;
+        }
+        let mut kinds = vec![EdgeKind::Tree];
+        if config.root_skip {
+            kinds.push(EdgeKind::RootSkip);
+        }
+        let messages = kinds
+            .into_iter()
+            .map(|kind| {
+                let name = match kind {
+                    EdgeKind::Tree => "tree",
+                    EdgeKind::RootSkip => "root_skip",
+                };
+                let mlp = Mlp::new(
+                    &mut layout,
+                    &format!("message.{name}"),
+                    &MlpConfig::new(h, &[config.node_hidden], h).with_activation(act),
+                );
+                let terms = edges.iter().filter(|e| e.kind == kind).map(|e| {
+                    let (u, v) = (index.groups.slot(e.from), index.groups.slot(e.to));
+                    (u, v, 1.0 / in_degree[e.to] as f64)
+                });
+                MessageKind {
+                    mlp,
+                    edges: BlockMap::new(num_nodes, num_nodes, terms),
+                }
+            })
+            .collect();
+
+        let cells = m
+            .node_types
+            .iter()
+            .enumerate()
+            .map(|(t, ty)| {
+                let gru = Gru::new(&mut layout, &format!("gru.{}", ty.name), h, h);
+                (gru, index.groups.slots(t))
+            })
+            .collect();
+        let gru = GroupedGru::new(num_nodes, cells);
+        let heads = output_heads(
+            &mut layout,
+            "output",
+            m,
+            &index,
+            config.output,
+            h,
+            &config.network,
+            config.activation,
+        );
+        let value = value_head(&mut layout, "value", h, &config.network, config.activation);
+        let log_std = LogStd::new(&mut layout, "log_std", m.action_dim);
+        Ok(Self {
+            config: config.clone(),
+            morphology,
+            index,
+            init_log_std,
+            inputs,
+            input_nets,
+            embeddings,
+            messages,
+            gru,
+            heads,
+            value,
+            log_std,
+            layout: Arc::new(layout),
+        })
+    }
+
+    /// Rebuilds the policy a [`PolicySpec`] describes (e.g. one read from a checkpoint) on `morphology`.
+    pub fn from_spec(spec: &PolicySpec, morphology: Arc<Morphology>) -> PolicyResult<Self> {
+        if spec.kind != NERVENET_KIND {
+            return Err(PolicyError::BadSpec(format!(
+                "expected kind `{NERVENET_KIND}`, got `{}`",
+                spec.kind
+            )));
+        }
+        let config: NervenetConfig = serde_json::from_value(spec.config.clone())
+            .map_err(|e| PolicyError::BadSpec(format!("nervenet config: {e}")))?;
+        let policy = Self::new(&config, morphology, spec.init_log_std)?;
+        let (input_dim, action_dim) = (policy.index.features.dim, policy.morphology.action_dim);
+        if (spec.input_dim, spec.action_dim) != (input_dim, action_dim) {
+            return Err(PolicyError::BadSpec(format!(
+                "the spec is for input {} and {} actions, the morphology of `{}` has input {input_dim} and \
+                 {action_dim} actions",
+                spec.input_dim, spec.action_dim, policy.morphology.env_name
+            )));
+        }
+        Ok(policy)
+    }
+
+    /// The architecture settings.
+    pub fn config(&self) -> &NervenetConfig {
+        &self.config
+    }
+    /// The morphology the policy runs on.
+    pub fn morphology(&self) -> &Arc<Morphology> {
+        &self.morphology
+    }
+    /// The node-major indexing (slot order by node type).
+    pub fn index(&self) -> &GraphIndex {
+        &self.index
+    }
+
+    fn init<T: Scalar>(&self, params: &mut ParamBuf<T>, rng: &mut impl Rng) {
+        for net in &self.input_nets {
+            net.init_orthogonal(params, HIDDEN_GAIN, HIDDEN_GAIN, rng);
+        }
+        for p in self.embeddings.iter().flatten() {
+            for v in params.slice_mut(*p) {
+                *v = T::from_f64(rng.sample::<f64, _>(StandardNormal));
+            }
+        }
+        for kind in &self.messages {
+            kind.mlp
+                .init_orthogonal(params, HIDDEN_GAIN, UNIT_GAIN, rng);
+        }
+        self.gru.init_orthogonal(params, UNIT_GAIN, rng);
+        self.heads
+            .init_orthogonal(params, HIDDEN_GAIN, ACTOR_HEAD_GAIN, rng);
+        self.value
+            .mlp()
+            .init_orthogonal(params, HIDDEN_GAIN, CRITIC_HEAD_GAIN, rng);
+        self.log_std.init(params, self.init_log_std);
+    }
+}

@@ -1,0 +1,83 @@
+//! Forward caches and backward scratch of a [`NervenetPolicy`](super::NervenetPolicy).
+
+use crate::nn::graph::{GroupedGruWorkspace, NodeHeadsWorkspace, PooledHeadWorkspace};
+use crate::nn::{MlpWorkspace, Scalar, Scratch};
+
+use super::NervenetPolicy;
+
+/// Everything one forward pass keeps for its backward pass, sized for a maximum batch (a larger batch grows
+/// it once; afterwards nothing allocates with `Par::Seq`).
+#[derive(Clone, Debug)]
+pub struct NervenetWorkspace<T> {
+    /// Samples in the last forward pass.
+    pub(super) batch: usize,
+    /// Per node type: its nodes' gathered inputs, `(batch · nodes) × width`.
+    pub(super) inputs: Vec<Scratch<T>>,
+    /// Per node type: the input network's caches.
+    pub(super) input_nets: Vec<MlpWorkspace<T>>,
+    /// Node states h⁰ … h^T, node-major `(batch · nodes) × H`.
+    pub(super) states: Vec<Scratch<T>>,
+    /// Per step, per edge kind: the message network's caches (its output is `M_k(h)` for every node).
+    pub(super) messages: Vec<Vec<MlpWorkspace<T>>>,
+    /// Per step: the aggregated messages `m`, node-major.
+    pub(super) aggregated: Vec<Scratch<T>>,
+    /// Per step: the GRU cells' caches.
+    pub(super) gru: Vec<GroupedGruWorkspace<T>>,
+    pub(super) heads: NodeHeadsWorkspace<T>,
+    pub(super) value: PooledHeadWorkspace<T>,
+    /// dL/dh of the step being back-propagated.
+    pub(super) d_state: Scratch<T>,
+    /// dL/dh of the step before it.
+    pub(super) d_prev: Scratch<T>,
+    /// dL/dm.
+    pub(super) d_aggregated: Scratch<T>,
+    /// dL/dM_k(h).
+    pub(super) d_message: Scratch<T>,
+}
+
+impl<T: Scalar> NervenetWorkspace<T> {
+    /// Buffers for batches of up to `max_batch` samples.
+    pub fn new(p: &NervenetPolicy, max_batch: usize) -> Self {
+        let h = p.config.hidden;
+        let steps = p.config.propagation_steps;
+        let rows = p.index.num_nodes() * max_batch;
+        let node_major = || Scratch::new(rows, h);
+        let groups = &p.index.groups;
+        Self {
+            batch: 0,
+            inputs: (0..groups.num_groups())
+                .map(|t| Scratch::new(groups.slots(t).len() * max_batch, p.inputs.width(t)))
+                .collect(),
+            input_nets: p
+                .input_nets
+                .iter()
+                .enumerate()
+                .map(|(t, net)| MlpWorkspace::new(net, groups.slots(t).len() * max_batch))
+                .collect(),
+            states: (0..=steps).map(|_| node_major()).collect(),
+            messages: (0..steps)
+                .map(|_| {
+                    p.messages
+                        .iter()
+                        .map(|k| MlpWorkspace::new(&k.mlp, rows))
+                        .collect()
+                })
+                .collect(),
+            aggregated: (0..steps).map(|_| node_major()).collect(),
+            gru: (0..steps)
+                .map(|_| GroupedGruWorkspace::new(&p.gru, max_batch))
+                .collect(),
+            heads: NodeHeadsWorkspace::new(&p.heads, max_batch),
+            value: PooledHeadWorkspace::new(&p.value, max_batch),
+            d_state: node_major(),
+            d_prev: node_major(),
+            d_aggregated: node_major(),
+            d_message: node_major(),
+        }
+    }
+
+    /// Samples in the last forward pass.
+    pub fn batch(&self) -> usize {
+        self.batch
+    }
+}
