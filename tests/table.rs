@@ -2,7 +2,7 @@
 
 use std::process::Command;
 
-use coordigraph::experiment::table::{render, TableFormat};
+use coordigraph::experiment::table::{render, TableFormat, TableOptions};
 use coordigraph::experiment::RunSummary;
 
 fn summary(env: &str, policy: &str, seed: u64, ret: f64) -> RunSummary {
@@ -20,6 +20,10 @@ fn summary(env: &str, policy: &str, seed: u64, ret: f64) -> RunSummary {
     }
 }
 
+fn md(runs: &[RunSummary]) -> String {
+    render(runs, &TableOptions::new(TableFormat::Md)).unwrap()
+}
+
 #[test]
 fn rows_per_seed_and_a_mean_row_per_model_columns_in_paper_order() {
     let runs = [
@@ -28,28 +32,128 @@ fn rows_per_seed_and_a_mean_row_per_model_columns_in_paper_order() {
         summary("hopper", "mlp", 1, 200.0),
         summary("centipede_four", "mlp", 0, 50.0),
     ];
-    let md = render(&runs, TableFormat::Md);
+    let md = md(&runs);
     let lines: Vec<&str> = md.lines().collect();
+    // Table 2's column order: Centipede-Four, Humanoid, HalfCheetah, Centipede-Six, Walker2D, Hopper, Centipede-Ten.
     assert_eq!(
-        lines[0], "| model | hopper | walker2d | centipede_four |",
+        lines[0], "| model | centipede_four | walker2d | hopper |",
         "{md}"
     );
     assert_eq!(
-        lines[2], "| mlp run 1 | 100.0 (s0) | 300.0 (s1) | 50.0 (s0) |",
+        lines[2], "| MLP run 1 | 50.0 (s0) | 300.0 (s1) | 100.0 (s0) |",
         "{md}"
     );
-    assert_eq!(lines[3], "| mlp run 2 | 200.0 (s1) |  |  |", "{md}");
+    assert_eq!(lines[3], "| MLP run 2 |  |  | 200.0 (s1) |", "{md}");
     assert_eq!(
-        lines[4], "| mlp mean ± std | 150.0 ± 50.0 | 300.0 ± 0.0 | 50.0 ± 0.0 |",
+        lines[4], "| MLP mean ± std | 50.0 ± 0.0 | 300.0 ± 0.0 | 150.0 ± 50.0 |",
         "{md}"
     );
-    let csv = render(&runs, TableFormat::Csv);
+    assert_eq!(lines.len(), 5, "{md}");
+    let csv = render(&runs, &TableOptions::new(TableFormat::Csv)).unwrap();
     assert!(
-        csv.starts_with("model,hopper,walker2d,centipede_four\n"),
+        csv.starts_with("model,centipede_four,walker2d,hopper\n"),
         "{csv}"
     );
-    let json: serde_json::Value = serde_json::from_str(&render(&runs, TableFormat::Json)).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&render(&runs, &TableOptions::new(TableFormat::Json)).unwrap())
+            .unwrap();
     assert_eq!(json["mlp"]["hopper"]["mean"], 150.0);
+    assert!(json["mlp"]["hopper"].get("paper").is_none());
+}
+
+#[test]
+fn models_come_in_the_paper_order_with_a_row_per_seed() {
+    let runs = [
+        summary("hopper", "mlp", 0, 100.0),
+        summary("hopper", "nervenet", 0, 200.0),
+        summary("hopper", "coordigraph", 4, 300.0),
+        summary("hopper", "coordigraph", 2, 500.0),
+    ];
+    let md = md(&runs);
+    let labels: Vec<&str> = md
+        .lines()
+        .skip(2)
+        .map(|l| l.split(" | ").next().unwrap().trim_start_matches("| "))
+        .collect();
+    assert_eq!(
+        labels,
+        [
+            "CoordiGraph run 1",
+            "CoordiGraph run 2",
+            "CoordiGraph mean ± std",
+            "Traditional graph run 1",
+            "Traditional graph mean ± std",
+            "MLP run 1",
+            "MLP mean ± std"
+        ],
+        "{md}"
+    );
+    assert!(md.contains("| CoordiGraph run 1 | 500.0 (s2) |"), "{md}");
+    assert!(
+        md.contains("| CoordiGraph mean ± std | 400.0 ± 100.0 |"),
+        "{md}"
+    );
+}
+
+#[test]
+fn paper_numbers_sit_beside_ours() {
+    let runs = [
+        summary("hopper", "coordigraph", 0, 3599.0 / 2.0),
+        summary("centipede_four", "mlp", 0, 10.0),
+    ];
+    let options = TableOptions {
+        format: TableFormat::Md,
+        paper: true,
+    };
+    let md = render(&runs, &options).unwrap();
+    let lines: Vec<&str> = md.lines().collect();
+    assert_eq!(lines[0], "| model | centipede_four | hopper |", "{md}");
+    assert_eq!(
+        lines[3], "| CoordiGraph mean ± std |  | 1799.5 ± 0.0 |",
+        "{md}"
+    );
+    assert_eq!(
+        lines[4], "| CoordiGraph paper (mean of 5) | 5850 | 3599 |",
+        "{md}"
+    );
+    assert_eq!(lines[5], "| CoordiGraph ours / paper |  | 0.50 |", "{md}");
+    // No traditional-graph runs: the paper's row still shows, for comparison.
+    assert_eq!(
+        lines[6], "| Traditional graph paper (mean of 5) | 3969 | 2671 |",
+        "{md}"
+    );
+    assert_eq!(lines[7], "| MLP run 1 | 10.0 (s0) |  |", "{md}");
+    assert_eq!(lines.len(), 9, "the paper has no MLP row:\n{md}");
+    let json: serde_json::Value = serde_json::from_str(
+        &render(
+            &runs,
+            &TableOptions {
+                format: TableFormat::Json,
+                paper: true,
+            },
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(json["coordigraph"]["hopper"]["paper"], 3599.0);
+    assert_eq!(json["nervenet"]["centipede_four"]["paper"], 3969.0);
+    assert!(json["mlp"]["centipede_four"].get("paper").is_none());
+}
+
+#[test]
+fn two_runs_in_one_slot_are_refused() {
+    let mut twin = summary("hopper", "mlp", 0, 1.0);
+    twin.run_dir = "runs/other".into();
+    let error = render(
+        &[summary("hopper", "mlp", 0, 2.0), twin],
+        &TableOptions::new(TableFormat::Md),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        error.contains("two mlp runs on hopper with seed 0: runs/hopper-mlp-0 and runs/other"),
+        "{error}"
+    );
 }
 
 #[test]

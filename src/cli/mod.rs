@@ -5,6 +5,8 @@ mod envs;
 mod gen;
 mod replay;
 mod rollout;
+mod sweep;
+mod table;
 mod train;
 
 use clap::{Parser, Subcommand};
@@ -33,22 +35,15 @@ enum Command {
     /// Evaluate a trained run's latest checkpoint.
     Eval(train::EvalArgs),
     /// Results table (the paper's Table 2 shape) from finished run directories.
-    Table(TableArgs),
+    Table(table::TableArgs),
+    /// Train many runs from a sweep file (grid or random sample × seeds), locally or on Slurm.
+    Sweep(sweep::SweepArgs),
     /// Generate a model file.
     #[command(subcommand)]
     Gen(gen::GenCommand),
     /// Benchmarks that print a ratio against a baseline timed in the same run.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
-}
-
-#[derive(Debug, clap::Args)]
-struct TableArgs {
-    /// Run directories (each with a summary.json).
-    #[arg(required = true)]
-    runs: Vec<std::path::PathBuf>,
-    #[arg(long, value_enum, default_value = "md")]
-    format: crate::experiment::table::TableFormat,
 }
 
 /// Parses the command line and runs the command.
@@ -60,13 +55,8 @@ pub fn run() -> anyhow::Result<()> {
         Command::Rollout(args) => rollout::run(args),
         Command::Train(args) => train::run(args),
         Command::Eval(args) => train::eval(args),
-        Command::Table(args) => {
-            print!(
-                "{}",
-                crate::experiment::table::table_of(&args.runs, args.format)?
-            );
-            Ok(())
-        }
+        Command::Table(args) => table::run(args),
+        Command::Sweep(args) => sweep::run(args),
         Command::Gen(command) => gen::run(command),
         Command::Bench(command) => bench::run(command),
     }

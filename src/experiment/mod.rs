@@ -7,8 +7,11 @@ pub mod checkpoint;
 pub mod config;
 pub mod metrics;
 pub mod overrides;
+pub mod paper;
 pub mod progress;
 pub mod run_dir;
+pub mod stats;
+pub mod sweep;
 pub mod table;
 pub mod train;
 

@@ -27,7 +27,7 @@ use crate::build_info;
 use crate::error_chain::ErrorChain;
 use crate::sim;
 
-const CONFIG_JSON: &str = "config.json";
+pub const CONFIG_JSON: &str = "config.json";
 const COMMAND_JSON: &str = "command.json";
 const BUILD_JSON: &str = "build.json";
 const RESUMES_JSONL: &str = "resumes.jsonl";

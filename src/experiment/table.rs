@@ -1,15 +1,19 @@
-//! Results tables shaped like the paper's Table 2: a row per seed and a mean ± std row for each model, a column
-//! per agent. The cell value is a run's "average reward": the mean return of its final evaluation episodes
-//! (`final_return_mean` in `summary.json`).
+//! Results tables shaped like the paper's Table 2: for each model (CoordiGraph, traditional graph, MLP, in the
+//! paper's order) a row per seed and a mean ± std row, a column per agent in the paper's column order. The cell
+//! value is a run's "average reward": the mean return of its final evaluation episodes (`final_return_mean` in
+//! `summary.json`). With `paper`, the paper's published means (and ours as a fraction of them) follow each model.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
-use anyhow::Context;
+use anyhow::{bail, Context};
 use serde::Serialize;
 
+use super::paper::{
+    env_rank, model_name, model_rank, paper_mean, PAPER_RUNS_PER_MEAN, TABLE2_MEANS,
+};
+use super::stats::mean_std;
 use super::train::{RunSummary, SUMMARY_JSON};
-use crate::envs::PAPER_ENVS;
 
 /// Output formats of [`render`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -19,127 +23,174 @@ pub enum TableFormat {
     Json,
 }
 
+/// What to render.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TableOptions {
+    pub format: TableFormat,
+    /// Add the paper's Table 2 means beside ours.
+    pub paper: bool,
+}
+
+impl TableOptions {
+    pub fn new(format: TableFormat) -> TableOptions {
+        TableOptions {
+            format,
+            paper: false,
+        }
+    }
+}
+
 /// Reads `summary.json` of each run directory.
 pub fn load_summaries(dirs: &[PathBuf]) -> anyhow::Result<Vec<RunSummary>> {
-    dirs.iter()
-        .map(|dir| {
-            let path = dir.join(SUMMARY_JSON);
-            let text = std::fs::read_to_string(&path).with_context(|| {
-                format!(
-                    "{} has no finished run ({} missing)",
-                    dir.display(),
-                    path.display()
-                )
-            })?;
-            serde_json::from_str(&text)
-                .with_context(|| format!("{} is not a run summary", path.display()))
-        })
-        .collect()
+    dirs.iter().map(|dir| load_summary(dir)).collect()
 }
 
-#[derive(Debug, Serialize)]
+/// Reads one run directory's `summary.json`.
+pub fn load_summary(dir: &std::path::Path) -> anyhow::Result<RunSummary> {
+    let path = dir.join(SUMMARY_JSON);
+    let text = std::fs::read_to_string(&path).with_context(|| {
+        format!(
+            "{} has no finished run ({} missing)",
+            dir.display(),
+            path.display()
+        )
+    })?;
+    serde_json::from_str(&text).with_context(|| format!("{} is not a run summary", path.display()))
+}
+
+/// One agent's results for one model.
+#[derive(Debug, Default, Serialize)]
 struct Cell {
-    mean: f64,
-    std: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    mean: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    std: Option<f64>,
+    /// (seed, average reward), by seed.
     seeds: Vec<(u64, f64)>,
+    /// The paper's mean, when asked for and published.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    paper: Option<f64>,
 }
 
-/// Policy → env → cell, with envs in the paper's order then any others alphabetically.
-fn cells(summaries: &[RunSummary]) -> (Vec<String>, BTreeMap<String, BTreeMap<String, Cell>>) {
-    let mut table: BTreeMap<String, BTreeMap<String, Cell>> = BTreeMap::new();
+/// The table's content: models in the paper's order, each with its cells by agent, and the agent columns.
+struct Grid {
+    envs: Vec<String>,
+    models: Vec<(String, BTreeMap<String, Cell>)>,
+}
+
+fn grid(summaries: &[RunSummary], paper: bool) -> anyhow::Result<Grid> {
+    let mut by_model: BTreeMap<String, BTreeMap<String, Cell>> = BTreeMap::new();
+    let mut seen: BTreeMap<(&str, &str, u64), &PathBuf> = BTreeMap::new();
     for s in summaries {
-        let cell = table
+        if let Some(first) = seen.insert((&s.policy, &s.env, s.seed), &s.run_dir) {
+            bail!(
+                "two {} runs on {} with seed {}: {} and {} (a table takes one run per model, agent and seed; \
+                 for a sweep, pass the runs of one setting, e.g. from `coordigraph sweep best`)",
+                s.policy,
+                s.env,
+                s.seed,
+                first.display(),
+                s.run_dir.display()
+            );
+        }
+        by_model
             .entry(s.policy.clone())
             .or_default()
             .entry(s.env.clone())
-            .or_insert(Cell {
-                mean: 0.0,
-                std: 0.0,
-                seeds: Vec::new(),
-            });
-        cell.seeds.push((s.seed, s.final_return_mean));
-    }
-    for cell in table.values_mut().flat_map(|envs| envs.values_mut()) {
-        cell.seeds.sort_by_key(|(seed, _)| *seed);
-        let n = cell.seeds.len() as f64;
-        cell.mean = cell.seeds.iter().map(|(_, r)| r).sum::<f64>() / n;
-        cell.std = (cell
+            .or_default()
             .seeds
-            .iter()
-            .map(|(_, r)| (r - cell.mean).powi(2))
-            .sum::<f64>()
-            / n)
-            .sqrt();
+            .push((s.seed, s.final_return_mean));
     }
-    let mut envs: Vec<String> = PAPER_ENVS
-        .iter()
-        .filter(|e| summaries.iter().any(|s| s.env == **e))
-        .map(|e| e.to_string())
-        .collect();
-    let mut others: Vec<String> = summaries
-        .iter()
-        .map(|s| s.env.clone())
-        .filter(|e| !envs.contains(e))
-        .collect();
-    others.sort();
-    others.dedup();
-    envs.extend(others);
-    (envs, table)
+    let mut envs: Vec<String> = summaries.iter().map(|s| s.env.clone()).collect();
+    envs.sort_by(|a, b| env_rank(a).cmp(&env_rank(b)));
+    envs.dedup();
+    if paper {
+        for (kind, _) in TABLE2_MEANS {
+            by_model.entry(kind.to_string()).or_default();
+        }
+    }
+    for (policy, cells) in &mut by_model {
+        for cell in cells.values_mut() {
+            cell.seeds.sort_by_key(|(seed, _)| *seed);
+            let returns: Vec<f64> = cell.seeds.iter().map(|(_, r)| *r).collect();
+            if let Some((mean, std)) = mean_std(&returns) {
+                (cell.mean, cell.std) = (Some(mean), Some(std));
+            }
+        }
+        if paper {
+            for env in &envs {
+                if let Some(value) = paper_mean(policy, env) {
+                    cells.entry(env.clone()).or_default().paper = Some(value);
+                }
+            }
+        }
+    }
+    let mut models: Vec<(String, BTreeMap<String, Cell>)> = by_model.into_iter().collect();
+    models.sort_by(|(a, _), (b, _)| model_rank(a).cmp(&model_rank(b)));
+    Ok(Grid { envs, models })
 }
 
-/// Renders the table of `summaries`.
-pub fn render(summaries: &[RunSummary], format: TableFormat) -> String {
-    let (envs, table) = cells(summaries);
-    if format == TableFormat::Json {
-        return serde_json::to_string_pretty(&table).expect("a table serialises") + "\n";
+/// Renders the table of `summaries`; fails when two runs fill the same (model, agent, seed) slot.
+pub fn render(summaries: &[RunSummary], options: &TableOptions) -> anyhow::Result<String> {
+    let Grid { envs, models } = grid(summaries, options.paper)?;
+    if options.format == TableFormat::Json {
+        let object: BTreeMap<&str, &BTreeMap<String, Cell>> = models
+            .iter()
+            .map(|(p, cells)| (p.as_str(), cells))
+            .collect();
+        return Ok(serde_json::to_string_pretty(&object).expect("a table serialises") + "\n");
     }
-    let max_seeds = table
-        .values()
-        .flat_map(|e| e.values())
-        .map(|c| c.seeds.len())
-        .max()
-        .unwrap_or(0);
     let mut rows: Vec<Vec<String>> = Vec::new();
-    for (policy, by_env) in &table {
-        for k in 0..max_seeds {
-            let mut row = vec![format!("{policy} run {}", k + 1)];
-            for env in &envs {
-                row.push(
-                    by_env
-                        .get(env)
-                        .and_then(|c| c.seeds.get(k))
-                        .map_or(String::new(), |(seed, r)| format!("{r:.1} (s{seed})")),
-                );
+    for (policy, cells) in &models {
+        let name = model_name(policy);
+        let row = |label: String, cell_text: &dyn Fn(&Cell) -> Option<String>| {
+            std::iter::once(label)
+                .chain(
+                    envs.iter()
+                        .map(|env| cells.get(env).and_then(cell_text).unwrap_or_default()),
+                )
+                .collect::<Vec<String>>()
+        };
+        let seeds = cells.values().map(|c| c.seeds.len()).max().unwrap_or(0);
+        for k in 0..seeds {
+            rows.push(row(format!("{name} run {}", k + 1), &|c| {
+                c.seeds.get(k).map(|(seed, r)| format!("{r:.1} (s{seed})"))
+            }));
+        }
+        if seeds > 0 {
+            rows.push(row(format!("{name} mean ± std"), &|c| {
+                Some(format!("{:.1} ± {:.1}", c.mean?, c.std?))
+            }));
+        }
+        if options.paper && cells.values().any(|c| c.paper.is_some()) {
+            rows.push(row(
+                format!("{name} paper (mean of {PAPER_RUNS_PER_MEAN})"),
+                &|c| c.paper.map(|p| format!("{p:.0}")),
+            ));
+            if seeds > 0 {
+                rows.push(row(format!("{name} ours / paper"), &|c| {
+                    Some(format!("{:.2}", c.mean? / c.paper?))
+                }));
             }
-            rows.push(row);
         }
-        let mut row = vec![format!("{policy} mean ± std")];
-        for env in &envs {
-            row.push(
-                by_env
-                    .get(env)
-                    .map_or(String::new(), |c| format!("{:.1} ± {:.1}", c.mean, c.std)),
-            );
-        }
-        rows.push(row);
     }
     let header: Vec<String> = std::iter::once("model".to_string())
         .chain(envs.iter().cloned())
         .collect();
-    match format {
+    Ok(match options.format {
         TableFormat::Csv => std::iter::once(&header)
             .chain(&rows)
             .map(|r| r.join(",") + "\n")
             .collect(),
-        _ => {
+        TableFormat::Md | TableFormat::Json => {
             let line = |r: &Vec<String>| format!("| {} |\n", r.join(" | "));
             let rule = format!("|{}\n", "---|".repeat(header.len()));
             line(&header) + &rule + &rows.iter().map(line).collect::<String>()
         }
-    }
+    })
 }
 
 /// Loads and renders in one go.
-pub fn table_of(dirs: &[PathBuf], format: TableFormat) -> anyhow::Result<String> {
-    Ok(render(&load_summaries(dirs)?, format))
+pub fn table_of(dirs: &[PathBuf], options: &TableOptions) -> anyhow::Result<String> {
+    render(&load_summaries(dirs)?, options)
 }
