@@ -247,7 +247,13 @@ impl<P: Policy> Trainer<P> {
             iteration: 0,
             global_step: 0,
             lr: LrState::new(&config),
-            obs_norm: ObsNormalizer::new(d, config.obs_clip, config.norm_obs),
+            obs_norm: ObsNormalizer::with_groups(
+                d,
+                spec.obs_groups.as_ref(),
+                config.obs_clip,
+                config.norm_obs,
+            )
+            .map_err(|e| PpoError::Config(format!("{}: observation groups: {e}", spec.name)))?,
             reward_scaler: RewardScaler::new(
                 n,
                 config.gamma,
@@ -709,11 +715,17 @@ impl<P: Policy> Trainer<P> {
         let envs: VecEnvSnapshot = bincode::deserialize(&get("envs")?)
             .map_err(|e| PpoError::State(format!("envs section: {e}")))?;
         self.envs.restore(&envs)?;
-        if state.obs_norm.stats.dim() != self.rollout.input_dim
+        if state.obs_norm.dim() != self.rollout.input_dim
+            || state.obs_norm.stats.dim() != self.state.obs_norm.stats.dim()
             || state.reward_scaler.returns.len() != self.rollout.num_envs
         {
             return Err(PpoError::State(
                 "normaliser sizes do not match this environment".into(),
+            ));
+        }
+        if state.obs_norm.groups != self.state.obs_norm.groups {
+            return Err(PpoError::State(
+                "the checkpoint's observation groups are not this environment's".into(),
             ));
         }
         self.params = params;
