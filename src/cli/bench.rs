@@ -1,9 +1,12 @@
 use std::time::Instant;
 
+use anyhow::{bail, Context};
 use clap::{Args, Subcommand};
 
+use super::python_bench::PythonArgs;
 use super::rollout::{simple_actions, SimplePolicy};
 use crate::envs::{env_rng, EnvMaker, VecEnv};
+use crate::policy::{ActivationName, PolicyConfig};
 use crate::sim::time_raw_steps;
 
 #[derive(Debug, Subcommand)]
@@ -25,10 +28,74 @@ pub struct TrainBenchArgs {
     /// PPO iterations to time.
     #[arg(long, default_value_t = 20)]
     iterations: u64,
+    /// Then time Stable-Baselines3's PPO on the gymnasium twin of the env for the same number of steps, same
+    /// threads and network (scripts/bench/python/sb3_ppo_bench.py), and print the ratio.
+    #[arg(long)]
+    compare_sb3: bool,
+    #[command(flatten)]
+    python: PythonArgs,
+}
+
+/// The gymnasium id of the v4 environment our env reproduces (Stable-Baselines3 trains on it).
+fn gymnasium_id(env: &str) -> Option<&'static str> {
+    Some(match env {
+        "hopper" => "Hopper-v4",
+        "walker2d" => "Walker2d-v4",
+        "half_cheetah" => "HalfCheetah-v4",
+        "humanoid" => "Humanoid-v4",
+        _ => return None,
+    })
+}
+
+/// Checks that SB3 can run the config's setup, and gives its arguments (env, network, steps, threads, seed).
+fn sb3_arguments(
+    config: &crate::experiment::TrainConfig,
+    steps: u64,
+) -> anyhow::Result<Vec<String>> {
+    let env = gymnasium_id(&config.env.name).with_context(|| {
+        format!(
+            "--compare-sb3: env `{}` has no gymnasium twin (allowed: hopper, walker2d, half_cheetah, humanoid)",
+            config.env.name
+        )
+    })?;
+    let PolicyConfig::Mlp(mlp) = &config.policy else {
+        bail!(
+            "--compare-sb3 compares the MLP policy (SB3's MlpPolicy); the config's policy.kind is `{}`",
+            config.policy.kind()
+        );
+    };
+    let widths = |w: &[usize]| w.iter().map(usize::to_string).collect::<Vec<_>>().join(",");
+    let activation = match mlp.activation {
+        ActivationName::Tanh => "tanh",
+        ActivationName::Relu => "relu",
+        ActivationName::Elu => "elu",
+    };
+    Ok([
+        ("--env", env.to_string()),
+        ("--actor-hidden", widths(&mlp.actor_hidden)),
+        ("--critic-hidden", widths(&mlp.critic_hidden)),
+        ("--activation", activation.to_string()),
+        ("--steps", steps.to_string()),
+        ("--threads", config.run.resolved_threads().to_string()),
+        ("--seed", config.run.seed.to_string()),
+    ]
+    .into_iter()
+    .flat_map(|(flag, value)| [flag.to_string(), value])
+    .collect())
 }
 
 fn bench_train(args: TrainBenchArgs) -> anyhow::Result<()> {
     let config = crate::experiment::TrainConfig::from_file(&args.config, &args.overrides)?;
+    // Checked before the (long) timing of ours, so a setup error shows at once.
+    let steps = args.iterations * config.ppo.batch_size() as u64;
+    let sb3 = if args.compare_sb3 {
+        Some((
+            args.python.script("sb3_ppo_bench.py")?,
+            sb3_arguments(&config, steps)?,
+        ))
+    } else {
+        None
+    };
     let speed = crate::experiment::train::time_training(&config, args.iterations)?;
     println!(
         "{} {} ({} threads, {} envs × {} steps, {} iterations): env {:.0} steps/s (random actions), \
@@ -44,6 +111,30 @@ fn bench_train(args: TrainBenchArgs) -> anyhow::Result<()> {
         speed.train_steps_per_second / speed.env_steps_per_second,
         100.0 * speed.collect_fraction
     );
+    if let Some((script, sb3_args)) = sb3 {
+        let sb3 = script.run_json(&sb3_args, None)?;
+        let sb3_rate = sb3.number("steps_per_second")?;
+        println!(
+            "{} on {} ({} threads, {} env × {} steps, minibatch {}, {} epochs, torch {}, MuJoCo library {}): \
+             training {:.0} steps/s over {} steps; {:.0}% of training time collecting rollouts",
+            sb3.label("implementation"),
+            sb3.label("env"),
+            sb3.label("threads"),
+            sb3.label("n_envs"),
+            sb3.label("n_steps"),
+            sb3.label("batch_size"),
+            sb3.label("n_epochs"),
+            sb3.label("torch"),
+            sb3.label("mujoco_libraries"),
+            sb3_rate,
+            sb3.label("steps"),
+            100.0 * sb3.number("collect_fraction")?
+        );
+        println!(
+            "training speed ours / Stable-Baselines3 = {:.2}",
+            speed.train_steps_per_second / sb3_rate
+        );
+    }
     Ok(())
 }
 

@@ -3,6 +3,7 @@
 mod bench;
 mod envs;
 mod gen;
+mod python_bench;
 mod replay;
 mod rollout;
 mod sweep;
