@@ -164,7 +164,9 @@ def build(args, graph):
     unpermute = [grouped.index(i) for i in range(num_nodes)]
 
     edges = message_edges(graph, args.root_skip)
-    kinds = sorted({kind for _, _, kind in edges})
+    # One message network per edge kind the config enables, as ours registers them (even one with no edges).
+    kinds = ["tree"] + (["root_skip"] if args.root_skip else [])
+    sending_kinds = [k for k in kinds if any(kind == k for _, _, kind in edges)]
     in_degree = [0] * num_nodes
     for _, to, _ in edges:
         in_degree[to] += 1
@@ -173,20 +175,23 @@ def build(args, graph):
         if n.get("action") is not None:
             action_nodes[n["action"]] = i
     actuated_types = sorted({nodes[i]["node_type"] for i in action_nodes})
+    all_types = range(len(types))
 
     class NerveNet(nn.Module):
         def __init__(self):
             super().__init__()
+            # Registered for every node type (and every non-root type's output), with or without nodes, as
+            # ours does, so both have the same parameters; only types with nodes are computed.
             self.input = nn.ModuleDict(
-                {str(t): nn.Linear(types[t]["scalar_dim"] + VECTOR_CHANNELS * 3, hidden - embed) for t in used_types}
+                {str(t): nn.Linear(types[t]["scalar_dim"] + VECTOR_CHANNELS * 3, hidden - embed) for t in all_types}
             )
-            self.embedding = nn.ParameterDict({str(t): nn.Parameter(0.1 * torch.randn(embed)) for t in used_types})
+            self.embedding = nn.ParameterDict({str(t): nn.Parameter(torch.randn(embed)) for t in all_types})
             self.message = nn.ModuleDict({k: mlp(hidden, [args.node_hidden], hidden) for k in kinds})
-            self.gru = nn.ModuleDict({str(t): nn.GRUCell(hidden, hidden) for t in used_types})
+            self.gru = nn.ModuleDict({str(t): nn.GRUCell(hidden, hidden) for t in all_types})
             if args.output == "shared":
                 self.out = nn.ModuleDict({"shared": mlp(hidden, args.network, 1)})
             else:
-                self.out = nn.ModuleDict({str(t): mlp(hidden, args.network, 1) for t in actuated_types})
+                self.out = nn.ModuleDict({str(t): mlp(hidden, args.network, 1) for t in all_types if t != 0})
             self.value = mlp(hidden, args.network, 1)
             self.log_std = nn.Parameter(torch.zeros(action_dim))
             # Index tensors (buffers: not parameters).
@@ -195,7 +200,7 @@ def build(args, graph):
                 self.register_buffer(f"inputs_{t}", rows.reshape(-1))
                 self.register_buffer(f"nodes_{t}", torch.tensor(type_nodes[t]))
             self.register_buffer("unpermute", torch.tensor(unpermute))
-            for k in kinds:
+            for k in sending_kinds:
                 senders = sorted({u for u, _, kind in edges if kind == k})
                 self.register_buffer(f"senders_{k}", torch.tensor(senders))
                 self.register_buffer(f"from_{k}", torch.tensor([senders.index(u) for u, _, kind in edges if kind == k]))
@@ -226,7 +231,7 @@ def build(args, graph):
             h = self.per_type(initial)  # nodes x batch x hidden
             for _ in range(args.propagation_steps):
                 aggregate = torch.zeros_like(h)
-                for k in kinds:
+                for k in sending_kinds:
                     senders = h.index_select(0, getattr(self, f"senders_{k}"))
                     sent = self.message[k](senders.reshape(-1, hidden)).reshape(senders.shape)
                     per_edge = sent.index_select(0, getattr(self, f"from_{k}"))
