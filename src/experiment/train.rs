@@ -2,6 +2,7 @@
 //! evaluation and progress output. Used by `coordigraph train` and `coordigraph eval`.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use anyhow::{bail, Context};
 use serde::{Deserialize, Serialize};
@@ -12,7 +13,8 @@ use super::metrics::{keys, MetricRow, MetricsLogger};
 use super::progress::{Progress, ProgressUpdate};
 use super::run_dir::{BuildRecord, CommandRecord, RunDir, RunLocation};
 use crate::envs::EnvMaker;
-use crate::policy::{MlpPolicy, Policy, PolicyConfig};
+use crate::graph::{GraphObserver, Morphology};
+use crate::policy::{CoordigraphPolicy, MlpPolicy, NervenetPolicy, Policy, PolicyConfig};
 use crate::ppo::{EvalResult, IterationMetrics, PpoError, Trainer};
 
 /// The result file of a finished run.
@@ -131,14 +133,26 @@ fn with_trainer<J: TrainerJob>(config: &TrainConfig, job: J) -> anyhow::Result<J
             let policy = MlpPolicy::new(mlp, spec.obs_dim, spec.action_dim, init_log_std)?;
             job.run(build_trainer(config, policy, maker)?)
         }
-        // Filled in by the graph-policy work (issue 4) in this session.
-        PolicyConfig::Nervenet(_) | PolicyConfig::Coordigraph(_) => {
-            bail!(
-                "policy kind `{}` is not wired into training yet",
-                config.policy.kind()
-            )
+        PolicyConfig::Nervenet(nervenet) => {
+            let (morphology, maker) = observe_graph(maker)?;
+            let policy = NervenetPolicy::new(nervenet, morphology, init_log_std)?;
+            job.run(build_trainer(config, policy, maker)?)
+        }
+        PolicyConfig::Coordigraph(coordigraph) => {
+            let (morphology, maker) = observe_graph(maker)?;
+            let policy = CoordigraphPolicy::new(coordigraph, morphology, init_log_std)?;
+            job.run(build_trainer(config, policy, maker)?)
         }
     }
+}
+
+/// The agent's morphology graph, and a maker whose environments observe its graph features (what graph
+/// policies read instead of the flat observation).
+fn observe_graph(maker: EnvMaker) -> anyhow::Result<(Arc<Morphology>, EnvMaker)> {
+    let observer = GraphObserver::for_maker(&maker)
+        .with_context(|| format!("cannot build the morphology graph of `{}`", maker.name))?;
+    let morphology = observer.morphology().clone();
+    Ok((morphology, maker.with_observer(Arc::new(observer))))
 }
 
 fn build_trainer<P: Policy>(
