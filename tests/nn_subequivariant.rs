@@ -8,8 +8,8 @@ use std::sync::Arc;
 
 use coordigraph::nn::gradcheck::{check_input, check_params, weighted_sum, GradCheck};
 use coordigraph::nn::subequivariant::{
-    AxisTorque, ChannelMix, EquivariantUpdate, EquivariantUpdateWorkspace, GramWorkspace,
-    NormalizedGram,
+    packed_index, AxisTorque, ChannelMix, EquivariantUpdate, EquivariantUpdateWorkspace,
+    GramWorkspace, NormalizedGram,
 };
 use coordigraph::nn::{init, InputGrad, ParamBuf, ParamLayout};
 use faer::{Mat, MatRef, Par};
@@ -124,7 +124,7 @@ fn channel_mix_is_equivariant() {
     assert!(max_abs_diff(moved.as_ref(), transform(&m, plain.as_ref()).as_ref()) < 1e-12);
 }
 
-/// `Q_r` by the definition, one row at a time.
+/// `Q_r` by the definition, one row at a time: the full k × k matrix, entry (i, j) at `i + j·k`.
 fn naive_gram(zp: MatRef<'_, f64>, r: usize) -> Vec<f64> {
     let (rows, k) = (zp.nrows() / 3, zp.ncols());
     let mut p = vec![0.0; k * k];
@@ -143,24 +143,36 @@ fn naive_gram(zp: MatRef<'_, f64>, r: usize) -> Vec<f64> {
 fn gram_matches_definition_is_invariant_and_checks_gradients() {
     let (rows, k) = (5, 4);
     let gram = NormalizedGram::new(k);
-    assert_eq!(gram.output(), 16);
+    let packed = k * (k + 1) / 2;
+    assert_eq!(gram.output(), packed);
+    let order: Vec<(usize, usize)> = (0..k).flat_map(|j| (0..=j).map(move |i| (i, j))).collect();
+    assert!(order
+        .iter()
+        .enumerate()
+        .all(|(c, &(i, j))| packed_index(i, j) == c));
     let mut g = init::rng(6);
     let zp = init::gaussian::<f64>(3 * rows, k, 1.0, &mut g);
     let mut ws = GramWorkspace::new(2);
-    let mut q = Mat::<f64>::zeros(rows, k * k);
+    let mut q = Mat::<f64>::zeros(rows, packed);
     gram.forward(zp.as_ref(), q.as_mut(), &mut ws);
     for r in 0..rows {
-        for (c, v) in naive_gram(zp.as_ref(), r).iter().enumerate() {
-            assert!((q[(r, c)] - v).abs() < 1e-13, "row {r} entry {c}");
+        let full = naive_gram(zp.as_ref(), r);
+        for &(i, j) in &order {
+            let v = q[(r, packed_index(i, j))];
+            assert!(
+                (v - full[i + j * k]).abs() < 1e-13,
+                "row {r} entry ({i}, {j})"
+            );
+            assert!((v - full[j + i * k]).abs() < 1e-13, "symmetric");
         }
     }
 
     let m = orthogonal_map(7);
-    let mut moved = Mat::<f64>::zeros(rows, k * k);
+    let mut moved = Mat::<f64>::zeros(rows, packed);
     gram.forward(transform(&m, zp.as_ref()).as_ref(), moved.as_mut(), &mut ws);
     assert!(max_abs_diff(moved.as_ref(), q.as_ref()) < 1e-13);
 
-    let c = init::gaussian::<f64>(rows, k * k, 1.0, &mut g);
+    let c = init::gaussian::<f64>(rows, packed, 1.0, &mut g);
     gram.forward(zp.as_ref(), q.as_mut(), &mut ws);
     let mut dz = init::gaussian::<f64>(3 * rows, k, 1.0, &mut g);
     let before = dz.clone();
@@ -191,7 +203,7 @@ fn gram_matches_definition_is_invariant_and_checks_gradients() {
         "z_prime",
         GradCheck::default(),
         |z| {
-            let mut out = Mat::<f64>::zeros(rows, k * k);
+            let mut out = Mat::<f64>::zeros(rows, packed);
             gram.forward(z, out.as_mut(), &mut ws_check);
             weighted_sum(c.as_ref(), out.as_ref())
         },
@@ -205,10 +217,10 @@ fn gram_of_a_zero_stack_is_zero_with_finite_gradients() {
     let gram = NormalizedGram::new(k);
     let zp = Mat::<f64>::zeros(3 * rows, k);
     let mut ws = GramWorkspace::new(rows);
-    let mut q = Mat::<f64>::from_fn(rows, k * k, |_, _| 7.0);
+    let mut q = Mat::<f64>::from_fn(rows, gram.output(), |_, _| 7.0);
     gram.forward(zp.as_ref(), q.as_mut(), &mut ws);
     assert!(q.as_ref().col_iter().all(|c| c.iter().all(|&v| v == 0.0)));
-    let dq = Mat::<f64>::from_fn(rows, k * k, |i, j| (i + j) as f64);
+    let dq = Mat::<f64>::from_fn(rows, gram.output(), |i, j| (i + j) as f64);
     let mut dz = Mat::<f64>::zeros(3 * rows, k);
     gram.backward(
         zp.as_ref(),

@@ -2,6 +2,7 @@
 
 pub mod checkpoint;
 pub mod config;
+pub mod coordigraph;
 pub mod error;
 pub mod gaussian;
 pub mod graph_common;
@@ -11,6 +12,7 @@ pub mod traits;
 
 pub use checkpoint::{load_policy, read_policy, save_policy, write_policy, PolicySpec};
 pub use config::{ActivationName, MlpPolicyConfig, PolicyConfig};
+pub use coordigraph::{CoordigraphPolicy, CoordigraphWorkspace, COORDIGRAPH_KIND};
 pub use error::{PolicyError, PolicyResult};
 pub use gaussian::{DiagGaussian, LogStd};
 pub use mlp::{MlpPolicy, MlpPolicyWorkspace};

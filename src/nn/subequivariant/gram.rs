@@ -1,4 +1,5 @@
-//! The normalised Gram invariant `Q = Z'ᵀZ' / (‖Z'ᵀZ'‖_F + 1)` of every row of a vector stack, flattened.
+//! The normalised Gram invariant `Q = Z'ᵀZ' / (‖Z'ᵀZ'‖_F + 1)` of every row of a vector stack, as its upper
+//! triangle.
 
 use faer::{MatMut, MatRef};
 
@@ -8,8 +9,16 @@ use crate::nn::input_grad::InputGrad;
 use crate::nn::scalar::Scalar;
 use crate::nn::scratch::Scratch;
 
+/// Column of entry `(i, j)`, `i ≤ j`, in the upper-triangle packing: `j(j+1)/2 + i` (column after column of
+/// the triangle: (0,0), (0,1), (1,1), (0,2), …).
+pub fn packed_index(i: usize, j: usize) -> usize {
+    debug_assert!(i <= j, "packed_index: ({i}, {j}) is below the diagonal");
+    j * (j + 1) / 2 + i
+}
+
 /// For a `3·rows × k` stack `Z'`, row `r`'s `Q_r = P_r / (‖P_r‖_F + 1)` with `P_r = Z'_rᵀ Z'_r` (`k × k`),
-/// written as `k²` columns: entry `(i, j)` in column `i + j·k`.
+/// written as the `k(k+1)/2` entries on and above the diagonal ([`packed_index`]). `Q_r` is symmetric, so they
+/// are all of it; the norm is the Frobenius norm of the whole matrix.
 ///
 /// `Q_r` is unchanged by any orthogonal map of the coordinates (it only sees dot products); it is the
 /// invariant a policy reads from equivariant vectors. The normalisation keeps it bounded (`‖Q_r‖_F < 1`)
@@ -56,12 +65,12 @@ impl NormalizedGram {
     pub fn channels(&self) -> usize {
         self.channels
     }
-    /// Output width k².
+    /// Output width k(k+1)/2.
     pub fn output(&self) -> usize {
-        self.channels * self.channels
+        self.channels * (self.channels + 1) / 2
     }
 
-    /// `q = vec(Q_r)` per row (`rows × k²`) of the stack `z_prime` (`3·rows × k`).
+    /// `q = Q_r`'s upper triangle per row (`rows × k(k+1)/2`) of the stack `z_prime` (`3·rows × k`).
     #[track_caller]
     pub fn forward<T: Scalar>(
         &self,
@@ -72,19 +81,19 @@ impl NormalizedGram {
         let k = self.channels;
         let rows = stack_rows(z_prime.nrows(), "NormalizedGram z_prime");
         assert_eq!(z_prime.ncols(), k, "NormalizedGram: z_prime width");
-        assert_eq!(q.shape(), (rows, k * k), "NormalizedGram: q shape");
+        assert_eq!(q.shape(), (rows, self.output()), "NormalizedGram: q shape");
         ws.norms.resize(rows, 1);
         ws.scales.resize(rows, 1);
         let norms = ws.norms.as_mut_slice();
         norms.fill(T::ZERO);
         let two = T::from_f64(2.0);
         fastmath::vectorize(|| {
-            // Upper triangle first, accumulating ‖P_r‖² (off-diagonal entries count twice).
+            // ‖P_r‖²: off-diagonal entries count twice.
             for j in 0..k {
                 let (xj, yj, zj) = xyz(col(z_prime, j), rows);
                 for i in 0..=j {
                     let (xi, yi, zi) = xyz(col(z_prime, i), rows);
-                    let out = &mut col_mut(q.as_mut(), i + j * k)[..rows];
+                    let out = &mut col_mut(q.as_mut(), packed_index(i, j))[..rows];
                     let weight = if i == j { T::ONE } else { two };
                     for r in 0..rows {
                         let p = xi[r] * xj[r] + yi[r] * yj[r] + zi[r] * zj[r];
@@ -101,18 +110,10 @@ impl NormalizedGram {
         }
         let scales = ws.scales.as_slice();
         fastmath::vectorize(|| {
-            for j in 0..k {
-                for i in 0..=j {
-                    let upper = &mut col_mut(q.as_mut(), i + j * k)[..rows];
-                    for (v, &s) in upper.iter_mut().zip(scales) {
-                        *v *= s;
-                    }
-                    if i != j {
-                        // The lower entry (j, i) sits in an earlier column than the upper one (i, j).
-                        let (lower, upper) = q.as_mut().split_at_col_mut(i + j * k);
-                        let src = &col(upper.as_ref(), 0)[..rows];
-                        col_mut(lower, j + i * k)[..rows].copy_from_slice(src);
-                    }
+            for c in 0..self.output() {
+                let out = &mut col_mut(q.as_mut(), c)[..rows];
+                for (v, &s) in out.iter_mut().zip(scales) {
+                    *v *= s;
                 }
             }
         });
@@ -121,8 +122,9 @@ impl NormalizedGram {
     /// Backward pass for the last forward on `ws`: `dz_prime (=|+=) dL/dZ'` from `dq = dL/dq`. `z_prime` and `q`
     /// must be that forward's input and output.
     ///
-    /// With `n = ‖P‖_F`: `dP = (dQ − c·Q) / (n + 1)`, `c = (n + 1)/n · Σ dQ ⊙ Q` (0 when `n = 0`), and
-    /// `dZ'_i = Σ_j (dP_ij + dP_ji) Z'_j`.
+    /// Each packed entry `q_ij` (`i ≤ j`) depends on `Z'_i·Z'_j` and, through `n = ‖P‖_F`, on all of `P`. With
+    /// `c = (n + 1)/n · Σ_{i≤j} dq_ij q_ij` (0 when `n = 0`): `dZ'_i = Σ_j s_ij Z'_j` with
+    /// `s_ij = (dq_ij − 2c·q_ij)/(n + 1)` off the diagonal (`s` symmetric) and `s_ii = 2 (dq_ii − c·q_ii)/(n + 1)`.
     #[track_caller]
     pub fn backward<T: Scalar>(
         &self,
@@ -138,8 +140,12 @@ impl NormalizedGram {
         let k = self.channels;
         let rows = stack_rows(z_prime.nrows(), "NormalizedGram z_prime");
         assert_eq!(z_prime.ncols(), k, "NormalizedGram: z_prime width");
-        assert_eq!(q.shape(), (rows, k * k), "NormalizedGram: q shape");
-        assert_eq!(dq.shape(), (rows, k * k), "NormalizedGram: dq shape");
+        assert_eq!(q.shape(), (rows, self.output()), "NormalizedGram: q shape");
+        assert_eq!(
+            dq.shape(),
+            (rows, self.output()),
+            "NormalizedGram: dq shape"
+        );
         assert_eq!(
             dz.shape(),
             z_prime.shape(),
@@ -157,7 +163,7 @@ impl NormalizedGram {
         let dots = ws.dots.as_mut_slice();
         dots.fill(T::ZERO);
         fastmath::vectorize(|| {
-            for c in 0..k * k {
+            for c in 0..self.output() {
                 let (qc, dqc) = (&col(q, c)[..rows], &col(dq, c)[..rows]);
                 for r in 0..rows {
                     dots[r] += qc[r] * dqc[r];
@@ -181,11 +187,12 @@ impl NormalizedGram {
                 let (oy, oz) = rest.split_at_mut(rows);
                 for j in 0..k {
                     let (xj, yj, zj) = xyz(col(z_prime, j), rows);
-                    let qij = &col(q, i + j * k)[..rows];
-                    let dqij = &col(dq, i + j * k)[..rows];
-                    let dqji = &col(dq, j + i * k)[..rows];
+                    let c = packed_index(i.min(j), i.max(j));
+                    let (qij, dqij) = (&col(q, c)[..rows], &col(dq, c)[..rows]);
+                    // s_ij = a·(dq − b·c·q)/(n + 1): (a, b) = (2, 1) on the diagonal, (1, 2) off it.
+                    let (a, b) = if i == j { (two, T::ONE) } else { (T::ONE, two) };
                     for r in 0..rows {
-                        let s = scales[r] * (dqij[r] + dqji[r] - two * coef[r] * qij[r]);
+                        let s = a * scales[r] * (dqij[r] - b * coef[r] * qij[r]);
                         ox[r] += s * xj[r];
                         oy[r] += s * yj[r];
                         oz[r] += s * zj[r];

@@ -19,7 +19,7 @@ pub mod mix;
 pub mod update;
 
 pub use axis_torque::AxisTorque;
-pub use gram::{GramWorkspace, NormalizedGram};
+pub use gram::{packed_index, GramWorkspace, NormalizedGram};
 pub use mix::ChannelMix;
 pub use update::{EquivariantUpdate, EquivariantUpdateWorkspace};
 

@@ -1,0 +1,271 @@
+//! The backward pass of [`CoordigraphPolicy`]: heads, then the layers in reverse, then the input networks.
+
+use faer::{Accum, MatMut, MatRef, Par};
+
+use super::workspace::{CoordigraphWorkspace, TorqueCache};
+use super::{CoordigraphPolicy, Torque};
+use crate::graph::{JOINT_AXIS_CHANNEL, SHAPE_DIM};
+use crate::nn::graph::block_rows;
+use crate::nn::{InputGrad, ParamBuf, Scalar};
+use crate::policy::traits::OutputGrads;
+
+/// `dst += src`.
+fn add_into<T: Scalar>(dst: MatMut<'_, T>, src: MatRef<'_, T>) {
+    faer::zip!(dst, src).for_each(|faer::unzip!(d, s)| *d += *s);
+}
+
+impl CoordigraphPolicy {
+    pub(super) fn backward_pass<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        grads: &mut ParamBuf<T>,
+        ws: &mut CoordigraphWorkspace<T>,
+        dout: OutputGrads<'_, T>,
+        par: Par,
+    ) {
+        let b = ws.batch;
+        let (h, tau) = (self.config.hidden, self.config.propagation_steps);
+        let rows = self.index.num_nodes() * b;
+        let q = self.q_width();
+        let subeq = self.config.subequivariant;
+        assert_eq!(
+            dout.mean.shape(),
+            (b, self.morphology.action_dim),
+            "CoordigraphPolicy: dmean shape"
+        );
+        assert_eq!(
+            dout.value.shape(),
+            (b, 1),
+            "CoordigraphPolicy: dvalue shape"
+        );
+        let CoordigraphWorkspace {
+            inputs,
+            input_nets,
+            shape,
+            states,
+            vectors,
+            layers,
+            invariant_input,
+            dinvariant_input,
+            gram,
+            message,
+            torque,
+            value,
+            dstate,
+            dvectors,
+            dz_prime,
+            daggregated,
+            dinvariants,
+            ..
+        } = ws;
+        self.log_std.backward(grads, dout.log_std);
+
+        let [dstate_a, dstate_b] = dstate;
+        let (mut dh_next, mut dh_cur) = (dstate_a, dstate_b);
+        let [dvec_a, dvec_b] = dvectors;
+        let (mut dz_next, mut dz_cur) = (dvec_a, dvec_b);
+        for d in [&mut *dh_next, &mut *dh_cur] {
+            d.resize(rows, h);
+        }
+        if subeq {
+            for d in [&mut *dz_next, &mut *dz_cur] {
+                d.resize(3 * rows, crate::graph::NUM_VECTOR_CHANNELS);
+            }
+            dz_prime.resize(3 * rows, self.config.matrix_embedding);
+            dz_prime.view_mut().fill(T::ZERO);
+        }
+        dinvariant_input.resize(rows, q + h + SHAPE_DIM);
+
+        // Value and torque heads: dL/dh^τ into dh_next (and dL/dQ, dL/dZ' of the last layer).
+        self.value.backward(
+            params,
+            grads,
+            value,
+            dout.value,
+            InputGrad::Write(dh_next.view_mut()),
+            par,
+        );
+        let last = states[tau].view();
+        let mut head_dq_pending = false;
+        match (&self.torque, torque) {
+            (Torque::Invariant(heads), TorqueCache::Invariant(hws)) => {
+                // The forward left [vech(Q), h^τ] in the invariant input; the root's rows get no head gradient.
+                let mut dx = dinvariant_input.view_mut();
+                dx.as_mut().subrows_mut(0, b).fill(T::ZERO);
+                heads.backward(
+                    params,
+                    grads,
+                    hws,
+                    invariant_input.view().subcols(0, q + h),
+                    dout.mean,
+                    b,
+                    InputGrad::Write(dx.as_mut().subcols_mut(0, q + h)),
+                    par,
+                );
+                add_into(dh_next.view_mut(), dx.as_ref().subcols(q, h));
+                // Keep dL/dQ for the last layer, which adds its own.
+                dx.subcols_mut(q, h + SHAPE_DIM).fill(T::ZERO);
+                head_dq_pending = q > 0;
+            }
+            (
+                Torque::Axis { nets, head },
+                TorqueCache::Axis {
+                    nets: nws,
+                    weights,
+                    dweights,
+                    dtorques,
+                    ..
+                },
+            ) => {
+                dtorques.resize(rows - b, 1);
+                let mut dt = dtorques.view_mut();
+                for (s, a) in self.index.action_of_slot.iter().enumerate().skip(1) {
+                    let a = a.expect("every slot after the root drives an action");
+                    dt.as_mut()
+                        .col_mut(0)
+                        .subrows_mut((s - 1) * b, b)
+                        .copy_from(dout.mean.col(a));
+                }
+                let k = self.config.matrix_embedding;
+                dweights.resize(rows, k);
+                let mut dw = dweights.view_mut();
+                dw.as_mut().subrows_mut(0, b).fill(T::ZERO);
+                head.backward(
+                    layers[tau - 1].z_prime.view(),
+                    vectors[0].view().subcols(JOINT_AXIS_CHANNEL, 1),
+                    b..rows,
+                    weights.view().subrows(b, rows - b),
+                    dtorques.view(),
+                    InputGrad::Write(dw.subrows_mut(b, rows - b)),
+                    InputGrad::Add(dz_prime.view_mut()),
+                );
+                nets.backward(
+                    params,
+                    grads,
+                    nws,
+                    last,
+                    dweights.view(),
+                    b,
+                    InputGrad::Add(dh_next.view_mut()),
+                    par,
+                );
+            }
+            _ => unreachable!("the workspace was built for this policy's torque head"),
+        }
+
+        // Layers in reverse: dh_next = dL/dh^{l+1}, dz_next = dL/dZ^{l+1} on entry.
+        for l in (0..tau).rev() {
+            let (layer, cache) = (&self.layers[l], &mut layers[l]);
+            let mut dz_cur_written = false;
+            if let (Some(update), Some(uws)) = (&layer.update, cache.update.as_mut()) {
+                update.backward(
+                    params,
+                    grads,
+                    uws,
+                    states[l + 1].view(),
+                    cache.z_prime.view(),
+                    dz_next.view(),
+                    InputGrad::Add(dh_next.view_mut()),
+                    InputGrad::Add(dz_prime.view_mut()),
+                    if l > 0 {
+                        InputGrad::Write(dz_cur.view_mut())
+                    } else {
+                        InputGrad::Skip
+                    },
+                    par,
+                );
+                dz_cur_written = true;
+            }
+
+            daggregated.resize(rows, h);
+            layer.gru.backward(
+                params,
+                grads,
+                &mut cache.gru,
+                cache.aggregated.view(),
+                states[l].view(),
+                dh_next.view(),
+                InputGrad::Write(daggregated.view_mut()),
+                InputGrad::Write(dh_cur.view_mut()),
+                par,
+            );
+
+            dinvariants.resize(rows, self.config.node_hidden);
+            layer.messages.backward(
+                params,
+                grads,
+                message,
+                cache.invariants.view(),
+                cache.messages.view(),
+                daggregated.view(),
+                b,
+                InputGrad::Write(dinvariants.view_mut()),
+                par,
+            );
+            self.act
+                .backward_in_place(cache.invariants.view(), dinvariants.view_mut());
+
+            // Recompute this layer's [vech(Q), h, s] (the forward pass keeps only the last one).
+            let mut x = invariant_input.view_mut();
+            if subeq {
+                self.gram
+                    .forward(cache.z_prime.view(), x.as_mut().subcols_mut(0, q), gram);
+            }
+            x.as_mut().subcols_mut(q, h).copy_from(states[l].view());
+            x.subcols_mut(q + h, SHAPE_DIM).copy_from(shape.view());
+            let accum = if head_dq_pending && l + 1 == tau {
+                Accum::Add
+            } else {
+                Accum::Replace
+            };
+            layer.invariant.backward(
+                params,
+                grads,
+                invariant_input.view(),
+                dinvariants.view(),
+                InputGrad::new(dinvariant_input.view_mut(), accum),
+                par,
+            );
+            let dx = dinvariant_input.view();
+            add_into(dh_cur.view_mut(), dx.subcols(q, h));
+
+            if let Some(mix) = &layer.mix {
+                self.gram.backward(
+                    cache.z_prime.view(),
+                    invariant_input.view().subcols(0, q),
+                    dx.subcols(0, q),
+                    gram,
+                    InputGrad::Add(dz_prime.view_mut()),
+                );
+                let dz = match (l > 0, dz_cur_written) {
+                    (false, _) => InputGrad::Skip,
+                    (true, true) => InputGrad::Add(dz_cur.view_mut()),
+                    (true, false) => InputGrad::Write(dz_cur.view_mut()),
+                };
+                mix.backward(params, grads, vectors[l].view(), dz_prime.view(), dz, par);
+                dz_prime.view_mut().fill(T::ZERO);
+            }
+            core::mem::swap(&mut dh_next, &mut dh_cur);
+            core::mem::swap(&mut dz_next, &mut dz_cur);
+        }
+
+        // dh_next = dL/dh⁰: the input networks (their inputs are observations).
+        let groups = &self.index.groups;
+        for t in 0..groups.num_groups() {
+            let slots = groups.slots(t);
+            if slots.is_empty() {
+                continue;
+            }
+            let r = block_rows(&slots, b);
+            self.input_nets[t].backward(
+                params,
+                grads,
+                &mut input_nets[t],
+                inputs[t].view(),
+                dh_next.view().subrows(r.start, r.len()),
+                InputGrad::Skip,
+                par,
+            );
+        }
+    }
+}

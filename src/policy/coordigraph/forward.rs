@@ -1,0 +1,282 @@
+//! The [`Policy`] implementation of [`CoordigraphPolicy`] and its forward pass.
+
+use std::sync::Arc;
+
+use faer::{MatRef, Par};
+use rand::Rng;
+
+use super::workspace::{CoordigraphWorkspace, TorqueCache};
+use super::{CoordigraphPolicy, Torque, COORDIGRAPH_KIND};
+use crate::graph::{JOINT_AXIS_CHANNEL, NUM_VECTOR_CHANNELS, SHAPE_DIM};
+use crate::nn::graph::block_rows;
+use crate::nn::{Param, ParamBuf, ParamLayout, Scalar};
+use crate::policy::checkpoint::PolicySpec;
+use crate::policy::traits::{OutputGrads, Policy, PolicyOutput};
+
+impl Policy for CoordigraphPolicy {
+    type Workspace<T: Scalar> = CoordigraphWorkspace<T>;
+
+    fn input_dim(&self) -> usize {
+        self.index.features.dim
+    }
+    fn action_dim(&self) -> usize {
+        self.morphology.action_dim
+    }
+    fn layout(&self) -> &Arc<ParamLayout> {
+        &self.layout
+    }
+    /// `1 × joint node types` (one log σ per type, shared by its actions), not `1 × action_dim`.
+    fn log_std(&self) -> Param {
+        self.log_std.param()
+    }
+
+    fn spec(&self) -> PolicySpec {
+        PolicySpec {
+            kind: COORDIGRAPH_KIND.to_string(),
+            config: serde_json::to_value(&self.config)
+                .expect("CoordigraphConfig serialises to JSON"),
+            input_dim: self.input_dim(),
+            action_dim: self.action_dim(),
+            init_log_std: self.init_log_std,
+        }
+    }
+
+    fn init_params<T: Scalar>(&self, params: &mut ParamBuf<T>, rng: &mut impl Rng) {
+        self.init(params, rng);
+    }
+
+    fn workspace<T: Scalar>(&self, max_batch: usize) -> CoordigraphWorkspace<T> {
+        CoordigraphWorkspace::new(self, max_batch)
+    }
+
+    #[track_caller]
+    fn forward<'a, T: Scalar>(
+        &self,
+        params: &'a ParamBuf<T>,
+        ws: &'a mut CoordigraphWorkspace<T>,
+        input: MatRef<'_, T>,
+        par: Par,
+    ) -> PolicyOutput<'a, T> {
+        assert_eq!(
+            input.ncols(),
+            self.input_dim(),
+            "CoordigraphPolicy: input width"
+        );
+        self.forward_pass(params, ws, input, par);
+        let CoordigraphWorkspace {
+            batch,
+            states,
+            torque,
+            value,
+            log_std,
+            ..
+        } = ws;
+        let last = states[self.config.propagation_steps].view();
+        let value = self.value.forward(params, value, last, *batch, par);
+        let torque: &'a TorqueCache<T> = torque;
+        let mean = match torque {
+            TorqueCache::Invariant(heads) => heads.output(),
+            TorqueCache::Axis { mean, .. } => mean.view(),
+        };
+        PolicyOutput {
+            mean,
+            log_std: log_std.view(),
+            value,
+        }
+    }
+
+    #[track_caller]
+    fn backward<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        grads: &mut ParamBuf<T>,
+        ws: &mut CoordigraphWorkspace<T>,
+        input: MatRef<'_, T>,
+        dout: OutputGrads<'_, T>,
+        par: Par,
+    ) {
+        assert_eq!(
+            input.nrows(),
+            ws.batch,
+            "CoordigraphPolicy: input rows differ from the forward batch"
+        );
+        self.backward_pass(params, grads, ws, dout, par);
+    }
+}
+
+impl CoordigraphPolicy {
+    /// Everything up to the action means and log σ; the value head runs in [`Policy::forward`], which returns
+    /// its output.
+    fn forward_pass<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        ws: &mut CoordigraphWorkspace<T>,
+        input: MatRef<'_, T>,
+        par: Par,
+    ) {
+        let b = input.nrows();
+        let (h, tau) = (self.config.hidden, self.config.propagation_steps);
+        let rows = self.index.num_nodes() * b;
+        let q = self.q_width();
+        let CoordigraphWorkspace {
+            batch,
+            inputs,
+            input_nets,
+            globals,
+            shape,
+            states,
+            vectors,
+            layers,
+            invariant_input,
+            gram,
+            message,
+            torque,
+            log_std,
+            ..
+        } = ws;
+        *batch = b;
+        for s in states.iter_mut() {
+            s.resize(rows, h);
+        }
+        shape.resize(rows, SHAPE_DIM);
+        self.inputs.shape_rows(b, shape.view_mut());
+        if self.config.subequivariant {
+            globals.resize(3 * b, self.globals);
+            self.inputs.globals(input, globals.view_mut());
+            for z in vectors.iter_mut() {
+                z.resize(3 * rows, NUM_VECTOR_CHANNELS);
+            }
+        } else {
+            vectors[0].resize(3 * rows, NUM_VECTOR_CHANNELS);
+        }
+        // Z⁰ is read by the axis head even without subequivariant layers (validation forbids that pairing).
+        self.inputs.vectors(input, vectors[0].view_mut());
+
+        // h⁰ = act(W_in,t [x, s] + b_in,t) per node type.
+        let groups = &self.index.groups;
+        for t in 0..groups.num_groups() {
+            let slots = groups.slots(t);
+            if slots.is_empty() {
+                continue;
+            }
+            let r = block_rows(&slots, b);
+            inputs[t].resize(r.len(), self.inputs.width(t) + SHAPE_DIM);
+            self.inputs.gather_type(t, input, inputs[t].view_mut());
+            let y = self.input_nets[t].forward(params, &mut input_nets[t], inputs[t].view(), par);
+            states[0]
+                .view_mut()
+                .subrows_mut(r.start, r.len())
+                .copy_from(y);
+        }
+
+        invariant_input.resize(rows, q + h + SHAPE_DIM);
+        for (l, (layer, cache)) in self.layers.iter().zip(layers.iter_mut()).enumerate() {
+            let (done, next) = states.split_at_mut(l + 1);
+            let state = done[l].view();
+            let mut x = invariant_input.view_mut();
+            if let Some(mix) = &layer.mix {
+                cache.z_prime.resize(3 * rows, self.config.matrix_embedding);
+                mix.forward(
+                    params,
+                    vectors[l].view(),
+                    globals.view(),
+                    cache.z_prime.view_mut(),
+                    par,
+                );
+                self.gram
+                    .forward(cache.z_prime.view(), x.as_mut().subcols_mut(0, q), gram);
+            }
+            x.as_mut().subcols_mut(q, h).copy_from(state);
+            x.as_mut()
+                .subcols_mut(q + h, SHAPE_DIM)
+                .copy_from(shape.view());
+
+            cache.invariants.resize(rows, self.config.node_hidden);
+            layer.invariant.forward(
+                params,
+                invariant_input.view(),
+                cache.invariants.view_mut(),
+                par,
+            );
+            self.act.forward_in_place(cache.invariants.view_mut());
+
+            cache.aggregated.resize(rows, h);
+            layer.messages.forward(
+                params,
+                message,
+                cache.invariants.view(),
+                b,
+                &mut cache.messages,
+                cache.aggregated.view_mut(),
+                par,
+            );
+            let new_state =
+                layer
+                    .gru
+                    .forward(params, &mut cache.gru, cache.aggregated.view(), state, par);
+            next[0].view_mut().copy_from(new_state);
+
+            if let (Some(update), Some(uws)) = (&layer.update, cache.update.as_mut()) {
+                let (zl, zn) = vectors.split_at_mut(l + 1);
+                update.forward(
+                    params,
+                    uws,
+                    next[0].view(),
+                    cache.z_prime.view(),
+                    zl[l].view(),
+                    zn[0].view_mut(),
+                    par,
+                );
+            }
+        }
+
+        let last = states[tau].view();
+        match (&self.torque, torque) {
+            (Torque::Invariant(heads), TorqueCache::Invariant(hws)) => {
+                // The head reads [vech(Q), h^τ]: the last layer's Q is still in the invariant input.
+                invariant_input.view_mut().subcols_mut(q, h).copy_from(last);
+                heads.forward(
+                    params,
+                    hws,
+                    invariant_input.view().subcols(0, q + h),
+                    b,
+                    par,
+                );
+            }
+            (
+                Torque::Axis { nets, head },
+                TorqueCache::Axis {
+                    nets: nws,
+                    weights,
+                    torques,
+                    mean,
+                    ..
+                },
+            ) => {
+                let k = self.config.matrix_embedding;
+                weights.resize(rows, k);
+                nets.forward_into(params, nws, last, b, weights.view_mut(), par);
+                torques.resize(rows - b, 1);
+                let z_prime = layers[tau - 1].z_prime.view();
+                head.forward(
+                    z_prime,
+                    vectors[0].view().subcols(JOINT_AXIS_CHANNEL, 1),
+                    b..rows,
+                    weights.view().subrows(b, rows - b),
+                    torques.view_mut(),
+                );
+                mean.resize(b, self.morphology.action_dim);
+                let mut mean = mean.view_mut();
+                for (s, a) in self.index.action_of_slot.iter().enumerate().skip(1) {
+                    let a = a.expect("every slot after the root drives an action");
+                    mean.as_mut()
+                        .col_mut(a)
+                        .copy_from(torques.view().col(0).subrows((s - 1) * b, b));
+                }
+            }
+            _ => unreachable!("the workspace was built for this policy's torque head"),
+        }
+        log_std.resize(1, self.morphology.action_dim);
+        self.log_std.expand(params, log_std.view_mut());
+    }
+}

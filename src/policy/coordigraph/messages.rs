@@ -1,0 +1,180 @@
+//! CoordiGraph's object-aware messages (the paper's eqs. 2-3): `m_uv = act(W_s a_u + W_r a_v + b)` per edge
+//! `u → v`, summed at the receiver with weight `1/√(|N(u)| |N(v)|)`.
+
+use faer::{Accum, MatMut, MatRef, Par};
+use rand::Rng;
+
+use crate::nn::graph::{symmetric_norm_weights, BlockMap};
+use crate::nn::{Activation, InputGrad, Linear, Param, ParamBuf, ParamLayout, Scalar, Scratch};
+
+/// The message network of one layer and the edges it sends along.
+///
+/// `{prefix}.weight` (`node_hidden × 2H`) holds `[W_s | W_r]`, so the sender and receiver projections of every
+/// node are one GEMM; `{prefix}.bias` (`1 × H`) is added once per edge.
+#[derive(Clone, Debug, PartialEq)]
+pub(super) struct Messages {
+    projection: Linear,
+    bias: Param,
+    activation: Activation,
+    /// Node-major → edge-major: every edge's sender rows.
+    senders: BlockMap,
+    /// Node-major → edge-major: every edge's receiver rows.
+    receivers: BlockMap,
+    /// Edge-major → node-major: `Σ_e w_e · msg_e` at every receiver.
+    aggregate: BlockMap,
+}
+
+/// Scratch shared by the layers: the node projections `[S | R]` and the backward buffers.
+#[derive(Clone, Debug)]
+pub(super) struct MessageScratch<T> {
+    projections: Scratch<T>,
+    dprojections: Scratch<T>,
+    dmessages: Scratch<T>,
+}
+
+impl<T: Scalar> MessageScratch<T> {
+    pub(super) fn new(rows: usize, edge_rows: usize, hidden: usize) -> Self {
+        Self {
+            projections: Scratch::new(rows, 2 * hidden),
+            dprojections: Scratch::new(rows, 2 * hidden),
+            dmessages: Scratch::new(edge_rows, hidden),
+        }
+    }
+}
+
+impl Messages {
+    /// Messages from `node_hidden`-wide invariants to `hidden`-wide node inputs along the `(sender, receiver)`
+    /// slot pairs `edges` of a graph of `num_nodes` nodes (every link listed in both directions).
+    pub(super) fn new(
+        layout: &mut ParamLayout,
+        prefix: &str,
+        node_hidden: usize,
+        hidden: usize,
+        activation: Activation,
+        edges: &[(usize, usize)],
+        num_nodes: usize,
+    ) -> Self {
+        let (senders, receivers): (Vec<usize>, Vec<usize>) = edges.iter().copied().unzip();
+        let weights = symmetric_norm_weights(&senders, &receivers, num_nodes);
+        Self {
+            projection: Linear::new_no_bias(layout, prefix, node_hidden, 2 * hidden),
+            bias: layout.add(format!("{prefix}.bias"), 1, hidden),
+            activation,
+            senders: BlockMap::gather(num_nodes, &senders),
+            receivers: BlockMap::gather(num_nodes, &receivers),
+            aggregate: BlockMap::scatter(num_nodes, &receivers, &weights),
+        }
+    }
+
+    fn hidden(&self) -> usize {
+        self.bias.cols()
+    }
+
+    /// Number of edges.
+    pub(super) fn num_edges(&self) -> usize {
+        self.senders.to_blocks()
+    }
+
+    /// Orthogonal projection with `gain`, zero bias.
+    pub(super) fn init_orthogonal<T: Scalar>(
+        &self,
+        params: &mut ParamBuf<T>,
+        gain: f64,
+        rng: &mut impl Rng,
+    ) {
+        self.projection.init_orthogonal(params, gain, rng);
+        params.slice_mut(self.bias).fill(T::ZERO);
+    }
+
+    /// `out = m` (node-major `rows × H`) from the invariants `a` (`rows × node_hidden`); the per-edge messages
+    /// stay in `messages` (`(edges · batch) × H`) for the backward pass.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn forward<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        scratch: &mut MessageScratch<T>,
+        a: MatRef<'_, T>,
+        batch: usize,
+        messages: &mut Scratch<T>,
+        out: MatMut<'_, T>,
+        par: Par,
+    ) {
+        let h = self.hidden();
+        scratch.projections.resize(a.nrows(), 2 * h);
+        self.projection
+            .forward(params, a, scratch.projections.view_mut(), par);
+        let projections = scratch.projections.view();
+        messages.resize(self.num_edges() * batch, h);
+        let mut msg = messages.view_mut();
+        self.senders.apply(
+            projections.subcols(0, h),
+            batch,
+            msg.as_mut(),
+            Accum::Replace,
+        );
+        self.receivers
+            .apply(projections.subcols(h, h), batch, msg.as_mut(), Accum::Add);
+        let bias = params.slice(self.bias);
+        for (j, &b) in bias.iter().enumerate() {
+            for v in msg.as_mut().col_mut(j).iter_mut() {
+                *v += b;
+            }
+        }
+        self.activation.forward_in_place(msg);
+        self.aggregate
+            .apply(messages.view(), batch, out, Accum::Replace);
+    }
+
+    /// Backward pass for the forward that left `messages`: `dm` is dL/d(out); accumulates the parameters'
+    /// gradients and writes or adds dL/da into `da`.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn backward<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        grads: &mut ParamBuf<T>,
+        scratch: &mut MessageScratch<T>,
+        a: MatRef<'_, T>,
+        messages: MatRef<'_, T>,
+        dm: MatRef<'_, T>,
+        batch: usize,
+        da: InputGrad<'_, T>,
+        par: Par,
+    ) {
+        let h = self.hidden();
+        let MessageScratch {
+            dprojections,
+            dmessages,
+            ..
+        } = scratch;
+        dmessages.resize(messages.nrows(), h);
+        self.aggregate
+            .apply_transpose(dm, batch, dmessages.view_mut(), Accum::Replace);
+        self.activation
+            .backward_in_place(messages, dmessages.view_mut());
+        let dpre = dmessages.view();
+        let db = grads.slice_mut(self.bias);
+        for (j, db) in db.iter_mut().enumerate() {
+            let mut s = T::ZERO;
+            for &v in dpre.col(j).iter() {
+                s += v;
+            }
+            *db += s;
+        }
+        dprojections.resize(a.nrows(), 2 * h);
+        let mut dproj = dprojections.view_mut();
+        self.senders.apply_transpose(
+            dpre,
+            batch,
+            dproj.as_mut().subcols_mut(0, h),
+            Accum::Replace,
+        );
+        self.receivers.apply_transpose(
+            dpre,
+            batch,
+            dproj.as_mut().subcols_mut(h, h),
+            Accum::Replace,
+        );
+        self.projection
+            .backward(params, grads, a, dprojections.view(), da, par);
+    }
+}

@@ -1,0 +1,367 @@
+//! CoordiGraph, the subequivariant GNN policy (`kind: "coordigraph"`), exactly as `docs/graph-policies.md`
+//! defines it (REFERENCE §5, the paper's eqs. 1-6).
+//!
+//! With H = `hidden`, k = `matrix_embedding`, τ = `propagation_steps`, m = 7 vector channels and the globals
+//! G = [g, d] (only [g] without `directionality`), per node n of type t with scalars x_n, shape s_n and vectors
+//! Z_n (3 × m):
+//!
+//! 1. `h⁰_n = act(W_in,t [x_n, s_n] + b_in,t)`, `Z⁰_n = Z_n`;
+//! 2. layer l = 0..τ−1: `Z'_n = [Z_n W_z, G]`, `Q_n = Z'ᵀZ'/(‖Z'ᵀZ'‖_F + 1)`,
+//!    `a_n = act(W_a [vech(Q_n), h_n, s_n] + b_a)` with `vech` the k(k+1)/2 entries on and above the diagonal
+//!    (Q is symmetric: they are all of it, at half the width of `vec`); messages `m_uv = act(W_s a_u + W_r a_v + b_m)` summed at v
+//!    with weight `1/√(|N(u)||N(v)|)`; `h_v ← GRU(m_v, h_v)`; `Z_v ← Z_v + Z'_v C_v`, `C_v = reshape(W_c h_v + b_c)`
+//!    (not in the last layer, whose vectors nothing reads);
+//! 3. `torque: invariant`: action mean = `MLP_out([vech(Q_v), h_v])` with the last layer's Q; `torque: axis`:
+//!    `⟨Z'_v MLP_out(h_v), axis_v⟩` with the last layer's Z';
+//! 4. value = `MLP_value(mean_n h_n)`; log σ one parameter per joint node type.
+//!
+//! `subequivariant: false` drops Z', Q and the vector updates; each node's input is then
+//! `[x_n, vec(Z_n), vec(G), s_n]` (raw world-frame coordinates) and `a_n = act(W_a [h_n, s_n] + b_a)`.
+//!
+//! # Parameters
+//!
+//! Named by node-type name and layer, never by node index, so one config gives one [`ParamLayout`] on every
+//! agent with the same node types (all Centipedes): `input.{type}.l0`, `layer{l}.mix` (W_z),
+//! `layer{l}.invariant` (W_a, input rows `[vech(Q), h, s]`), `layer{l}.message` (`[W_s | W_r]`, and b_m),
+//! `layer{l}.gru.{ih,hh}`, `layer{l}.update` (W_c, b_c), `output.l*` or `output.{type}.l*`, `value.l*`,
+//! `log_std` (`1 × joint types`).
+//!
+//! Initialisation: orthogonal weights with gain √2 in input, invariant, message and hidden output layers, 1 for
+//! the channel mixing and the GRU blocks, [`UPDATE_GAIN`] for the vector update, 0.01 for the action heads and
+//! 1 for the value head; zero biases.
+//!
+//! # Computation
+//!
+//! Node-major rows (`slot · batch + sample`, slots grouped by node type, `nn::graph`); vectors as stacks
+//! `3·rows × channels` (`nn::subequivariant`), so channel mixing is one GEMM per layer and the Gram matrices,
+//! vector updates and torques are tight loops over contiguous columns. The backward pass recomputes each
+//! layer's `[vech(Q), h, s]` rather than keeping τ copies of that `rows × (k(k+1)/2 + H + 9)` matrix.
+
+mod backward;
+mod forward;
+mod inputs;
+mod log_std;
+mod messages;
+mod workspace;
+
+use std::sync::Arc;
+
+use rand::Rng;
+
+use self::inputs::NodeInputs;
+use self::log_std::TypeLogStd;
+use self::messages::Messages;
+use super::checkpoint::PolicySpec;
+use super::config::{CoordigraphConfig, OutputNetworks, TorqueHead};
+use super::error::{PolicyError, PolicyResult};
+use super::graph_common::{activation, output_heads, value_head, GraphIndex};
+use crate::graph::{Morphology, NUM_VECTOR_CHANNELS, SHAPE_DIM};
+use crate::nn::graph::{GroupedMlp, NodeHeads, PooledHead};
+use crate::nn::subequivariant::{AxisTorque, ChannelMix, EquivariantUpdate, NormalizedGram};
+use crate::nn::{Activation, Gru, Linear, Mlp, MlpConfig, ParamBuf, ParamLayout, Scalar};
+
+pub use workspace::CoordigraphWorkspace;
+
+/// The `kind` of a CoordiGraph policy in [`PolicySpec`] and [`PolicyConfig`](super::PolicyConfig).
+pub const COORDIGRAPH_KIND: &str = "coordigraph";
+
+/// Gain of orthogonal init in input, invariant, message and hidden layers.
+const HIDDEN_GAIN: f64 = std::f64::consts::SQRT_2;
+/// Gain of the channel mixing and the GRU blocks.
+const UNIT_GAIN: f64 = 1.0;
+/// Gain of the vector-update coefficients: small, so at initialisation each update is a perturbation of the
+/// identity and the vectors' scale does not grow with depth.
+pub const UPDATE_GAIN: f64 = 0.1;
+/// Gain of the action heads' output layers (initial means near zero).
+const ACTOR_HEAD_GAIN: f64 = 0.01;
+/// Gain of the value head's output layer.
+const CRITIC_HEAD_GAIN: f64 = 1.0;
+
+/// One propagation layer.
+#[derive(Clone, Debug, PartialEq)]
+struct Layer {
+    /// `Z' = [Z W_z, G]` (subequivariant only).
+    mix: Option<ChannelMix>,
+    /// `a = act(W_a [vech(Q), h, s] + b_a)`.
+    invariant: Linear,
+    messages: Messages,
+    gru: Gru,
+    /// `Z ← Z + Z' C(h)` (subequivariant, every layer but the last).
+    update: Option<EquivariantUpdate>,
+}
+
+/// How node states become action means.
+#[derive(Clone, Debug, PartialEq)]
+enum Torque {
+    /// One scalar head per actuated node on `[vech(Q), h]`.
+    Invariant(NodeHeads),
+    /// Per actuated node `w = MLP_out(h)` (k wide), torque `⟨Z' w, axis⟩`.
+    Axis { nets: GroupedMlp, head: AxisTorque },
+}
+
+/// The CoordiGraph policy on one morphology.
+#[derive(Clone, Debug)]
+pub struct CoordigraphPolicy {
+    config: CoordigraphConfig,
+    morphology: Arc<Morphology>,
+    index: GraphIndex,
+    init_log_std: f64,
+    act: Activation,
+    /// Number of global vectors (2 with `directionality`, else 1).
+    globals: usize,
+    inputs: NodeInputs,
+    /// Per node type: `act(W_in [x, s] + b_in)` to H.
+    input_nets: Vec<Mlp>,
+    layers: Vec<Layer>,
+    gram: NormalizedGram,
+    torque: Torque,
+    value: PooledHead,
+    log_std: TypeLogStd,
+    layout: Arc<ParamLayout>,
+}
+
+impl CoordigraphPolicy {
+    /// A CoordiGraph policy for `morphology`, log σ initialised to `init_log_std`. Its input is the morphology's
+    /// [`FeatureLayout`](crate::graph::FeatureLayout) row.
+    pub fn new(
+        config: &CoordigraphConfig,
+        morphology: Arc<Morphology>,
+        init_log_std: f64,
+    ) -> PolicyResult<Self> {
+        config.validate().map_err(PolicyError::InvalidConfig)?;
+        if !init_log_std.is_finite() {
+            return Err(PolicyError::InvalidConfig(format!(
+                "init_log_std must be finite, got {init_log_std}"
+            )));
+        }
+        let m = &*morphology;
+        let index = GraphIndex::new(m)?;
+        check_links_both_ways(m)?;
+        let (h, k, tau) = (
+            config.hidden,
+            config.matrix_embedding,
+            config.propagation_steps,
+        );
+        let subequivariant = config.subequivariant;
+        let globals = if config.directionality { 2 } else { 1 };
+        let act = activation(config.activation);
+        let num_nodes = index.num_nodes();
+        let mut layout = ParamLayout::new();
+
+        let inputs = NodeInputs::new(m, &index, globals, !subequivariant);
+        let input_nets = m
+            .node_types
+            .iter()
+            .enumerate()
+            .map(|(t, ty)| {
+                let raw = if subequivariant {
+                    0
+                } else {
+                    3 * (NUM_VECTOR_CHANNELS + globals)
+                };
+                let width = ty.scalar_dim + raw;
+                debug_assert!(index.groups.slots(t).is_empty() || inputs.width(t) == width);
+                let config = MlpConfig::new(width + SHAPE_DIM, &[], h).with_output_activation(act);
+                Mlp::new(&mut layout, &format!("input.{}", ty.name), &config)
+            })
+            .collect();
+
+        let gram = NormalizedGram::new(k);
+        let q_width = if subequivariant { gram.output() } else { 0 };
+        let edges = index.edge_slots(&m.edges(config.root_skip));
+        let layers = (0..tau)
+            .map(|l| {
+                let p = format!("layer{l}");
+                let mix = subequivariant.then(|| {
+                    ChannelMix::new(
+                        &mut layout,
+                        &format!("{p}.mix"),
+                        NUM_VECTOR_CHANNELS,
+                        k,
+                        globals,
+                    )
+                });
+                let invariant = Linear::new(
+                    &mut layout,
+                    &format!("{p}.invariant"),
+                    q_width + h + SHAPE_DIM,
+                    config.node_hidden,
+                );
+                let messages = Messages::new(
+                    &mut layout,
+                    &format!("{p}.message"),
+                    config.node_hidden,
+                    h,
+                    act,
+                    &edges,
+                    num_nodes,
+                );
+                let gru = Gru::new(&mut layout, &format!("{p}.gru"), h, h);
+                let update = (subequivariant && l + 1 < tau).then(|| {
+                    EquivariantUpdate::new(
+                        &mut layout,
+                        &format!("{p}.update"),
+                        h,
+                        k,
+                        NUM_VECTOR_CHANNELS,
+                    )
+                });
+                Layer {
+                    mix,
+                    invariant,
+                    messages,
+                    gru,
+                    update,
+                }
+            })
+            .collect();
+
+        let torque = match config.torque {
+            TorqueHead::Invariant => Torque::Invariant(output_heads(
+                &mut layout,
+                "output",
+                m,
+                &index,
+                config.output,
+                q_width + h,
+                &config.network,
+                config.activation,
+            )),
+            TorqueHead::Axis => Torque::Axis {
+                nets: axis_weight_nets(&mut layout, m, &index, config, act),
+                head: AxisTorque::new(k),
+            },
+        };
+        let value = value_head(&mut layout, "value", h, &config.network, config.activation);
+        let log_std = TypeLogStd::new(&mut layout, "log_std", m);
+        Ok(Self {
+            config: config.clone(),
+            morphology,
+            index,
+            init_log_std,
+            act,
+            globals,
+            inputs,
+            input_nets,
+            layers,
+            gram,
+            torque,
+            value,
+            log_std,
+            layout: Arc::new(layout),
+        })
+    }
+
+    /// Rebuilds the policy a [`PolicySpec`] describes (e.g. one read from a checkpoint) on `morphology`.
+    pub fn from_spec(spec: &PolicySpec, morphology: Arc<Morphology>) -> PolicyResult<Self> {
+        if spec.kind != COORDIGRAPH_KIND {
+            return Err(PolicyError::BadSpec(format!(
+                "expected kind `{COORDIGRAPH_KIND}`, got `{}`",
+                spec.kind
+            )));
+        }
+        let config: CoordigraphConfig = serde_json::from_value(spec.config.clone())
+            .map_err(|e| PolicyError::BadSpec(format!("coordigraph config: {e}")))?;
+        let policy = Self::new(&config, morphology, spec.init_log_std)?;
+        let (input_dim, action_dim) = (policy.index.features.dim, policy.morphology.action_dim);
+        if (spec.input_dim, spec.action_dim) != (input_dim, action_dim) {
+            return Err(PolicyError::BadSpec(format!(
+                "the spec is for input {} and {} actions, the morphology of `{}` has input {input_dim} and \
+                 {action_dim} actions",
+                spec.input_dim, spec.action_dim, policy.morphology.env_name
+            )));
+        }
+        Ok(policy)
+    }
+
+    /// The architecture settings.
+    pub fn config(&self) -> &CoordigraphConfig {
+        &self.config
+    }
+    /// The morphology the policy runs on.
+    pub fn morphology(&self) -> &Arc<Morphology> {
+        &self.morphology
+    }
+    /// The node-major indexing (slot order by node type).
+    pub fn index(&self) -> &GraphIndex {
+        &self.index
+    }
+
+    /// Width of the Gram block of the invariant inputs: k(k+1)/2 (0 without `subequivariant`).
+    fn q_width(&self) -> usize {
+        if self.config.subequivariant {
+            self.gram.output()
+        } else {
+            0
+        }
+    }
+
+    fn init<T: Scalar>(&self, params: &mut ParamBuf<T>, rng: &mut impl Rng) {
+        for net in &self.input_nets {
+            net.init_orthogonal(params, HIDDEN_GAIN, HIDDEN_GAIN, rng);
+        }
+        for layer in &self.layers {
+            if let Some(mix) = &layer.mix {
+                mix.init_orthogonal(params, UNIT_GAIN, rng);
+            }
+            layer.invariant.init_orthogonal(params, HIDDEN_GAIN, rng);
+            layer.messages.init_orthogonal(params, HIDDEN_GAIN, rng);
+            layer.gru.init_orthogonal(params, UNIT_GAIN, rng);
+            if let Some(update) = &layer.update {
+                update.init_orthogonal(params, UPDATE_GAIN, rng);
+            }
+        }
+        match &self.torque {
+            Torque::Invariant(heads) => {
+                heads.init_orthogonal(params, HIDDEN_GAIN, ACTOR_HEAD_GAIN, rng)
+            }
+            Torque::Axis { nets, .. } => {
+                nets.init_orthogonal(params, HIDDEN_GAIN, ACTOR_HEAD_GAIN, rng)
+            }
+        }
+        self.value
+            .mlp()
+            .init_orthogonal(params, HIDDEN_GAIN, CRITIC_HEAD_GAIN, rng);
+        self.log_std.init(params, self.init_log_std);
+    }
+}
+
+/// The axis head's weight networks `w = MLP_out(h)` (k wide): `output.l*` for every actuated node, or
+/// `output.{type}.l*` per joint type, with the slots each runs on.
+fn axis_weight_nets(
+    layout: &mut ParamLayout,
+    m: &Morphology,
+    index: &GraphIndex,
+    config: &CoordigraphConfig,
+    act: Activation,
+) -> GroupedMlp {
+    let net = MlpConfig::new(config.hidden, &config.network, config.matrix_embedding)
+        .with_activation(act);
+    let nets = match config.output {
+        OutputNetworks::Shared => vec![(Mlp::new(layout, "output", &net), index.actuated_slots())],
+        OutputNetworks::Separate => (1..m.node_types.len())
+            .map(|t| {
+                let name = format!("output.{}", m.node_types[t].name);
+                (Mlp::new(layout, &name, &net), index.groups.slots(t))
+            })
+            .collect(),
+    };
+    GroupedMlp::new(index.num_nodes(), nets)
+}
+
+/// Messages are normalised by the degrees of both ends, so every link must be listed in both directions.
+fn check_links_both_ways(m: &Morphology) -> PolicyResult<()> {
+    for e in &m.tree_edges {
+        if !m
+            .tree_edges
+            .iter()
+            .any(|r| r.from == e.to && r.to == e.from)
+        {
+            return Err(PolicyError::InvalidConfig(format!(
+                "morphology of `{}`: tree edge {} → {} has no reverse edge (links must be listed both ways)",
+                m.env_name, e.from, e.to
+            )));
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,164 @@
+//! Forward caches and backward scratch of a [`CoordigraphPolicy`](super::CoordigraphPolicy).
+
+use crate::graph::{NUM_VECTOR_CHANNELS, SHAPE_DIM};
+use crate::nn::graph::{GroupedMlpWorkspace, NodeHeadsWorkspace, PooledHeadWorkspace};
+use crate::nn::subequivariant::{EquivariantUpdateWorkspace, GramWorkspace};
+use crate::nn::{GruWorkspace, MlpWorkspace, Scalar, Scratch};
+
+use super::messages::MessageScratch;
+use super::{CoordigraphPolicy, Torque};
+
+/// What one propagation layer keeps for the backward pass.
+#[derive(Clone, Debug)]
+pub(super) struct LayerCache<T> {
+    /// `Z'` (`3·rows × k`; empty without `subequivariant`).
+    pub(super) z_prime: Scratch<T>,
+    /// The invariants `a` (`rows × node_hidden`).
+    pub(super) invariants: Scratch<T>,
+    /// Per-edge messages after the activation (`(edges · batch) × H`).
+    pub(super) messages: Scratch<T>,
+    /// Aggregated messages `m` (`rows × H`), the GRU's input.
+    pub(super) aggregated: Scratch<T>,
+    pub(super) gru: GruWorkspace<T>,
+    pub(super) update: Option<EquivariantUpdateWorkspace<T>>,
+}
+
+/// The torque head's caches.
+#[derive(Clone, Debug)]
+pub(super) enum TorqueCache<T> {
+    Invariant(NodeHeadsWorkspace<T>),
+    Axis {
+        nets: GroupedMlpWorkspace<T>,
+        /// `w` of every slot (`rows × k`; the root's rows unused) and its gradient.
+        weights: Scratch<T>,
+        dweights: Scratch<T>,
+        /// Torques of the actuated slots (`(rows − batch) × 1`) and their gradient.
+        torques: Scratch<T>,
+        dtorques: Scratch<T>,
+        /// Action means, `batch × action_dim`.
+        mean: Scratch<T>,
+    },
+}
+
+/// Everything one forward pass keeps for its backward pass, sized for a maximum batch (a larger batch grows
+/// it once; afterwards nothing allocates with `Par::Seq`).
+#[derive(Clone, Debug)]
+pub struct CoordigraphWorkspace<T> {
+    /// Samples in the last forward pass.
+    pub(super) batch: usize,
+    /// Per node type: its nodes' invariant inputs `[x, s]`, `(batch · nodes) × width`.
+    pub(super) inputs: Vec<Scratch<T>>,
+    pub(super) input_nets: Vec<MlpWorkspace<T>>,
+    /// The globals stack G (`3·batch × |G|`).
+    pub(super) globals: Scratch<T>,
+    /// Node-major shape rows (`rows × 9`).
+    pub(super) shape: Scratch<T>,
+    /// Node states h⁰ … h^τ (`rows × H`).
+    pub(super) states: Vec<Scratch<T>>,
+    /// Vector stacks Z⁰ … Z^{τ−1} (`3·rows × 7`; only Z⁰ without `subequivariant`).
+    pub(super) vectors: Vec<Scratch<T>>,
+    pub(super) layers: Vec<LayerCache<T>>,
+    /// `[vech(Q), h, s]` of the layer being computed (`rows × (q + H + 9)`), and its gradient.
+    pub(super) invariant_input: Scratch<T>,
+    pub(super) dinvariant_input: Scratch<T>,
+    pub(super) gram: GramWorkspace<T>,
+    pub(super) message: MessageScratch<T>,
+    pub(super) torque: TorqueCache<T>,
+    pub(super) value: PooledHeadWorkspace<T>,
+    /// log σ per action (`1 × action_dim`).
+    pub(super) log_std: Scratch<T>,
+    /// Backward: dL/dh of the layer's output and input, dL/dZ likewise, dL/dZ', dL/dm and dL/da.
+    pub(super) dstate: [Scratch<T>; 2],
+    pub(super) dvectors: [Scratch<T>; 2],
+    pub(super) dz_prime: Scratch<T>,
+    pub(super) daggregated: Scratch<T>,
+    pub(super) dinvariants: Scratch<T>,
+}
+
+impl<T: Scalar> CoordigraphWorkspace<T> {
+    /// Buffers for batches of up to `max_batch` samples.
+    pub fn new(p: &CoordigraphPolicy, max_batch: usize) -> Self {
+        let c = &p.config;
+        let (h, k, nh) = (c.hidden, c.matrix_embedding, c.node_hidden);
+        let rows = p.index.num_nodes() * max_batch;
+        let subeq = c.subequivariant;
+        let k_rows = if subeq { 3 * rows } else { 0 };
+        let groups = &p.index.groups;
+        let edge_rows = p.layers.first().map_or(0, |l| l.messages.num_edges()) * max_batch;
+        let m = NUM_VECTOR_CHANNELS;
+        let layers = p
+            .layers
+            .iter()
+            .map(|l| LayerCache {
+                z_prime: Scratch::new(k_rows, k),
+                invariants: Scratch::new(rows, nh),
+                messages: Scratch::new(edge_rows, h),
+                aggregated: Scratch::new(rows, h),
+                gru: GruWorkspace::new(&l.gru, rows),
+                update: l
+                    .update
+                    .as_ref()
+                    .map(|u| EquivariantUpdateWorkspace::new(u, rows)),
+            })
+            .collect();
+        let vector_stacks = if subeq { c.propagation_steps } else { 1 };
+        let actions = p.morphology.action_dim;
+        let torque = match &p.torque {
+            Torque::Invariant(heads) => {
+                TorqueCache::Invariant(NodeHeadsWorkspace::new(heads, max_batch))
+            }
+            Torque::Axis { nets, .. } => TorqueCache::Axis {
+                nets: GroupedMlpWorkspace::new(nets, max_batch),
+                weights: Scratch::new(rows, k),
+                dweights: Scratch::new(rows, k),
+                torques: Scratch::new(rows - max_batch, 1),
+                dtorques: Scratch::new(rows - max_batch, 1),
+                mean: Scratch::new(max_batch, actions),
+            },
+        };
+        let x_width = p.q_width() + h + SHAPE_DIM;
+        Self {
+            batch: 0,
+            inputs: (0..groups.num_groups())
+                .map(|t| {
+                    Scratch::new(
+                        groups.slots(t).len() * max_batch,
+                        p.inputs.width(t) + SHAPE_DIM,
+                    )
+                })
+                .collect(),
+            input_nets: p
+                .input_nets
+                .iter()
+                .enumerate()
+                .map(|(t, net)| MlpWorkspace::new(net, groups.slots(t).len() * max_batch))
+                .collect(),
+            globals: Scratch::new(3 * max_batch, p.globals),
+            shape: Scratch::new(rows, SHAPE_DIM),
+            states: (0..=c.propagation_steps)
+                .map(|_| Scratch::new(rows, h))
+                .collect(),
+            vectors: (0..vector_stacks)
+                .map(|_| Scratch::new(3 * rows, m))
+                .collect(),
+            layers,
+            invariant_input: Scratch::new(rows, x_width),
+            dinvariant_input: Scratch::new(rows, x_width),
+            gram: GramWorkspace::new(rows),
+            message: MessageScratch::new(rows, edge_rows, h),
+            torque,
+            value: PooledHeadWorkspace::new(&p.value, max_batch),
+            log_std: Scratch::new(1, actions),
+            dstate: [Scratch::new(rows, h), Scratch::new(rows, h)],
+            dvectors: [Scratch::new(k_rows, m), Scratch::new(k_rows, m)],
+            dz_prime: Scratch::new(k_rows, k),
+            daggregated: Scratch::new(rows, h),
+            dinvariants: Scratch::new(rows, nh),
+        }
+    }
+
+    /// Samples in the last forward pass.
+    pub fn batch(&self) -> usize {
+        self.batch
+    }
+}

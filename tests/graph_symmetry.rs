@@ -1,0 +1,427 @@
+//! CoordiGraph's symmetry claims (docs/graph-policies.md, REFERENCE §5), on synthetic Centipedes and on the
+//! morphologies of all seven agents:
+//!
+//! - rotating every vector input and d about the gravity axis (random angles), or reflecting them through a
+//!   vertical plane, leaves actions and value unchanged (f64 and f32), for every torque head and option;
+//! - the same check fails for `subequivariant: false` (proof the check can fail);
+//! - tilting g relative to the body changes them (while turning everything, g included, changes nothing:
+//!   gravity is the only thing that breaks the full O(3) symmetry);
+//! - `directionality: false` ignores d; `true` does not;
+//! - permuting node order permutes the per-node outputs.
+//!
+//! The maps act on every vector channel alike, as the network reads them.
+
+mod synthetic_graphs;
+
+use std::sync::Arc;
+
+use coordigraph::graph::{FeatureLayout, Morphology, NUM_VECTOR_CHANNELS};
+use coordigraph::nn::init::{gaussian, rng};
+use coordigraph::nn::ParamBuf;
+use coordigraph::policy::config::{CoordigraphConfig, OutputNetworks, TorqueHead};
+use coordigraph::policy::{ActivationName, CoordigraphPolicy, Policy};
+use faer::{Mat, MatRef, Par};
+use rand::Rng;
+use serde_json::Value;
+use synthetic_graphs::{centipede, features, permute_features, permuted};
+
+type Matrix3 = [[f64; 3]; 3];
+
+/// Which 3-vectors of a feature row a map moves.
+#[derive(Clone, Copy, Debug)]
+struct Moved {
+    nodes: bool,
+    gravity: bool,
+    direction: bool,
+}
+
+const ALL: Moved = Moved {
+    nodes: true,
+    gravity: true,
+    direction: true,
+};
+
+fn rotation_about_z(angle: f64) -> Matrix3 {
+    let (s, c) = angle.sin_cos();
+    [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+}
+
+fn rotation_about_x(angle: f64) -> Matrix3 {
+    let (s, c) = angle.sin_cos();
+    [[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]
+}
+
+/// Reflection through the vertical plane with horizontal normal (cos φ, sin φ, 0): `v − 2 (v·n) n`.
+fn vertical_reflection(phi: f64) -> Matrix3 {
+    let n = [phi.cos(), phi.sin(), 0.0];
+    core::array::from_fn(|a| {
+        core::array::from_fn(|b| f64::from(u8::from(a == b)) - 2.0 * n[a] * n[b])
+    })
+}
+
+/// `x` with the selected 3-vectors of every row mapped by `m`.
+fn map_vectors(x: &Mat<f64>, layout: &FeatureLayout, m: &Matrix3, moved: Moved) -> Mat<f64> {
+    let mut starts = Vec::new();
+    if moved.nodes {
+        for n in 0..layout.num_nodes() {
+            starts.extend((0..NUM_VECTOR_CHANNELS).map(|c| layout.vector(n, c)));
+        }
+    }
+    if moved.gravity {
+        starts.push(layout.gravity());
+    }
+    if moved.direction {
+        starts.push(layout.direction());
+    }
+    let mut y = x.clone();
+    for r in 0..x.nrows() {
+        for &o in &starts {
+            for a in 0..3 {
+                y[(r, o + a)] = (0..3).map(|b| m[a][b] * x[(r, o + b)]).sum();
+            }
+        }
+    }
+    y
+}
+
+fn small(
+    torque: TorqueHead,
+    output: OutputNetworks,
+    root_skip: bool,
+    directionality: bool,
+) -> CoordigraphConfig {
+    CoordigraphConfig {
+        hidden: 8,
+        node_hidden: 6,
+        network: vec![8],
+        output,
+        root_skip,
+        propagation_steps: 3,
+        matrix_embedding: 5,
+        subequivariant: true,
+        directionality,
+        torque,
+        activation: ActivationName::Tanh,
+    }
+}
+
+/// The configurations whose invariance is claimed: both torque heads, both output kinds, with and without
+/// root-skip edges and d, and the defaults (H 64, k 32, 4 steps).
+fn invariant_configs() -> Vec<CoordigraphConfig> {
+    use OutputNetworks::{Separate, Shared};
+    use TorqueHead::{Axis, Invariant};
+    vec![
+        small(Invariant, Separate, true, true),
+        small(Invariant, Shared, false, false),
+        small(Axis, Shared, true, true),
+        small(Axis, Separate, false, false),
+        CoordigraphConfig::default(),
+    ]
+}
+
+fn morphologies() -> Vec<Morphology> {
+    let mut all = vec![centipede(6)];
+    all.extend(
+        coordigraph::envs::PAPER_ENVS
+            .iter()
+            .map(|name| Morphology::for_env(name, &Value::Null).unwrap()),
+    );
+    all
+}
+
+fn policy(config: &CoordigraphConfig, m: &Morphology) -> CoordigraphPolicy {
+    CoordigraphPolicy::new(config, Arc::new(m.clone()), -0.5).unwrap()
+}
+
+/// Initial parameters plus noise, so the action means are O(1) rather than the 0.01 heads' O(0.01): an
+/// invariance violation cannot hide in small outputs.
+fn random_params(p: &CoordigraphPolicy, seed: u64) -> ParamBuf<f64> {
+    let mut params = p.new_params::<f64>(&mut rng(seed));
+    let noise = gaussian::<f64>(params.len(), 1, 0.3, &mut rng(seed + 1));
+    for (v, n) in params.as_mut_slice().iter_mut().zip(noise.col(0).iter()) {
+        *v += n;
+    }
+    params
+}
+
+/// (mean, value) of a forward pass in precision `T`, widened to f64.
+fn run<T: coordigraph::nn::Scalar>(
+    p: &CoordigraphPolicy,
+    params: &ParamBuf<f64>,
+    x: &Mat<f64>,
+) -> (Mat<f64>, Mat<f64>) {
+    let params = params.cast::<T>();
+    let x = x.as_ref().map(|&v| T::from_f64(v));
+    let mut ws = p.workspace::<T>(x.nrows());
+    let out = p.forward(&params, &mut ws, x.as_ref(), Par::Seq);
+    (out.mean.map(|v| v.to_f64()), out.value.map(|v| v.to_f64()))
+}
+
+fn max_abs_diff(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> f64 {
+    assert_eq!(a.shape(), b.shape());
+    let mut m = 0.0f64;
+    for j in 0..a.ncols() {
+        for i in 0..a.nrows() {
+            m = m.max((a[(i, j)] - b[(i, j)]).abs());
+        }
+    }
+    m
+}
+
+fn max_abs(a: MatRef<'_, f64>) -> f64 {
+    let mut m = 0.0f64;
+    for j in 0..a.ncols() {
+        for i in 0..a.nrows() {
+            m = m.max(a[(i, j)].abs());
+        }
+    }
+    m
+}
+
+/// Largest change of the actions and of the value between feature rows `x` and `y`, in precision `T`.
+fn change<T: coordigraph::nn::Scalar>(
+    p: &CoordigraphPolicy,
+    params: &ParamBuf<f64>,
+    x: &Mat<f64>,
+    y: &Mat<f64>,
+) -> (f64, f64) {
+    let (mx, vx) = run::<T>(p, params, x);
+    let (my, vy) = run::<T>(p, params, y);
+    (
+        max_abs_diff(mx.as_ref(), my.as_ref()),
+        max_abs_diff(vx.as_ref(), vy.as_ref()),
+    )
+}
+
+/// The maps that fix gravity: rotations about the vertical axis and reflections through vertical planes, at
+/// random angles.
+fn subgroup_maps(seed: u64) -> Vec<(String, Matrix3)> {
+    let mut g = rng(seed);
+    let mut maps = Vec::new();
+    for _ in 0..3 {
+        let angle = g.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+        maps.push((
+            format!("rotation about z by {angle:.3}"),
+            rotation_about_z(angle),
+        ));
+        let phi = g.random_range(0.0..std::f64::consts::PI);
+        maps.push((
+            format!("reflection through the vertical plane at {phi:.3}"),
+            vertical_reflection(phi),
+        ));
+    }
+    maps
+}
+
+#[test]
+fn rotations_about_gravity_and_vertical_reflections_leave_outputs_unchanged() {
+    for (mi, m) in morphologies().iter().enumerate() {
+        let layout = m.feature_layout();
+        let x = features(&layout, 4, 100 + mi as u64);
+        for (ci, config) in invariant_configs().iter().enumerate() {
+            let p = policy(config, m);
+            let params = random_params(&p, 7 + ci as u64);
+            let (mean, value) = run::<f64>(&p, &params, &x);
+            assert!(
+                max_abs(mean.as_ref()) > 0.05,
+                "{}: outputs too small to judge",
+                m.env_name
+            );
+            // Changes are judged relative to the outputs' scale (at least 1): f32 rounds at ~1e-7 of it.
+            let (mean_scale, value_scale) = (
+                max_abs(mean.as_ref()).max(1.0),
+                max_abs(value.as_ref()).max(1.0),
+            );
+            for (name, map) in subgroup_maps(mi as u64 * 10 + ci as u64) {
+                let y = map_vectors(&x, &layout, &map, ALL);
+                let what = format!(
+                    "{} / {:?} torque, directionality {} / {name}",
+                    m.env_name, config.torque, config.directionality
+                );
+                let (dm, dv) = change::<f64>(&p, &params, &x, &y);
+                assert!(
+                    dm < 1e-10 * mean_scale && dv < 1e-10 * value_scale,
+                    "f64 {what}: actions moved {dm:.2e} (scale {mean_scale:.1}), value {dv:.2e}"
+                );
+                let (dm, dv) = change::<f32>(&p, &params, &x, &y);
+                assert!(
+                    dm < 1e-5 * mean_scale && dv < 1e-5 * value_scale,
+                    "f32 {what}: actions moved {dm:.2e} (scale {mean_scale:.1}), value {dv:.2e}"
+                );
+            }
+            // The f64 reference itself is what the f32 runs approximate.
+            let (m32, v32) = run::<f32>(&p, &params, &x);
+            assert!(
+                max_abs_diff(m32.as_ref(), mean.as_ref()) < 1e-3
+                    && max_abs_diff(v32.as_ref(), value.as_ref()) < 1e-3
+            );
+        }
+    }
+}
+
+/// Proof the invariance check can fail: the ablation reads raw world-frame coordinates.
+#[test]
+fn without_subequivariance_the_rotation_check_fails() {
+    for m in [
+        centipede(6),
+        Morphology::for_env("hopper", &Value::Null).unwrap(),
+    ] {
+        let layout = m.feature_layout();
+        let x = features(&layout, 4, 3);
+        let config = CoordigraphConfig {
+            subequivariant: false,
+            ..small(TorqueHead::Invariant, OutputNetworks::Separate, true, true)
+        };
+        let p = policy(&config, &m);
+        let params = random_params(&p, 4);
+        for (name, map) in subgroup_maps(5) {
+            let y = map_vectors(&x, &layout, &map, ALL);
+            let (dm, dv) = change::<f64>(&p, &params, &x, &y);
+            assert!(
+                dm > 1e-3 && dv > 1e-3,
+                "{} / {name}: actions moved only {dm:.2e}, value {dv:.2e}",
+                m.env_name
+            );
+        }
+    }
+}
+
+#[test]
+fn tilting_gravity_relative_to_the_body_changes_outputs() {
+    for m in morphologies() {
+        let layout = m.feature_layout();
+        let x = features(&layout, 4, 11);
+        for config in invariant_configs() {
+            let p = policy(&config, &m);
+            let params = random_params(&p, 12);
+            let what = format!("{} / {:?} torque", m.env_name, config.torque);
+            for angle in [0.2, 0.7] {
+                let tilt = rotation_about_x(angle);
+                // g tilted, the body not; and the body tilted, g not.
+                let only_g = Moved {
+                    nodes: false,
+                    gravity: true,
+                    direction: false,
+                };
+                let all_but_g = Moved {
+                    nodes: true,
+                    gravity: false,
+                    direction: true,
+                };
+                for moved in [only_g, all_but_g] {
+                    let (dm, dv) =
+                        change::<f64>(&p, &params, &x, &map_vectors(&x, &layout, &tilt, moved));
+                    assert!(dm > 1e-4 && dv > 1e-4, "{what}, tilt {angle} of {moved:?}: actions moved only {dm:.2e}, value {dv:.2e}");
+                }
+                // Tilting everything, gravity included, is a rotation of the whole input: no change.
+                let (dm, dv) =
+                    change::<f64>(&p, &params, &x, &map_vectors(&x, &layout, &tilt, ALL));
+                assert!(
+                    dm < 1e-10 && dv < 1e-10,
+                    "{what}: a rigid tilt of all inputs moved {dm:.2e}, {dv:.2e}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn directionality_decides_whether_d_is_read() {
+    let only_d = Moved {
+        nodes: false,
+        gravity: false,
+        direction: true,
+    };
+    for m in [
+        centipede(6),
+        Morphology::for_env("centipede_four", &Value::Null).unwrap(),
+    ] {
+        let layout = m.feature_layout();
+        let x = features(&layout, 4, 21);
+        for torque in [TorqueHead::Invariant, TorqueHead::Axis] {
+            for subequivariant in [true, false] {
+                if torque == TorqueHead::Axis && !subequivariant {
+                    continue;
+                }
+                for directionality in [false, true] {
+                    let config = CoordigraphConfig {
+                        subequivariant,
+                        ..small(torque, OutputNetworks::Separate, true, directionality)
+                    };
+                    let p = policy(&config, &m);
+                    let params = random_params(&p, 22);
+                    let y = map_vectors(&x, &layout, &rotation_about_z(1.1), only_d);
+                    let (dm, dv) = change::<f64>(&p, &params, &x, &y);
+                    let what = format!("{} / {torque:?}, subequivariant {subequivariant}, directionality {directionality}", m.env_name);
+                    if directionality {
+                        assert!(
+                            dm > 1e-4 && dv > 1e-4,
+                            "{what}: turning d moved only {dm:.2e}, {dv:.2e}"
+                        );
+                    } else {
+                        assert!(
+                            dm == 0.0 && dv == 0.0,
+                            "{what}: d must not be read, moved {dm:.2e}, {dv:.2e}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn permuting_nodes_permutes_outputs() {
+    let m = centipede(6);
+    // Reverse all joints: nodes of one type change their relative order, so the slots change too.
+    let order: Vec<usize> = std::iter::once(0).chain((1..m.num_nodes()).rev()).collect();
+    for renumber in [false, true] {
+        let pm = permuted(&m, &order, renumber);
+        let mut configs = invariant_configs();
+        configs.push(CoordigraphConfig {
+            subequivariant: false,
+            ..small(TorqueHead::Invariant, OutputNetworks::Shared, true, true)
+        });
+        for config in configs {
+            let (p, pp) = (policy(&config, &m), policy(&config, &pm));
+            assert_eq!(**p.layout(), **pp.layout());
+            let params = random_params(&p, 7);
+            let x = features(&m.feature_layout(), 5, 8);
+            let px = permute_features(&x, &m.feature_layout(), &pm.feature_layout(), &order);
+            for (tol, (mean, value), (pmean, pvalue)) in [
+                (
+                    1e-10,
+                    run::<f64>(&p, &params, &x),
+                    run::<f64>(&pp, &params, &px),
+                ),
+                (
+                    1e-5,
+                    run::<f32>(&p, &params, &x),
+                    run::<f32>(&pp, &params, &px),
+                ),
+            ] {
+                assert!(max_abs_diff(value.as_ref(), pvalue.as_ref()) < tol);
+                // Each joint's action mean follows it to its new action index.
+                for (new, &old) in order.iter().enumerate().skip(1) {
+                    let (a_old, a_new) =
+                        (m.nodes[old].action.unwrap(), pm.nodes[new].action.unwrap());
+                    for i in 0..5 {
+                        let d = (mean[(i, a_old)] - pmean[(i, a_new)]).abs();
+                        assert!(
+                            d < tol,
+                            "{:?} torque, joint {} (renumber {renumber}): {d}",
+                            config.torque,
+                            m.nodes[old].name
+                        );
+                    }
+                }
+                if renumber {
+                    assert!(
+                        max_abs_diff(mean.as_ref(), pmean.as_ref()) > 1e-3,
+                        "the permutation must move columns"
+                    );
+                }
+            }
+        }
+    }
+}
