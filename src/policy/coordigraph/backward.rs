@@ -4,7 +4,7 @@ use faer::{Accum, MatMut, MatRef, Par};
 
 use super::workspace::{CoordigraphWorkspace, TorqueCache};
 use super::{CoordigraphPolicy, Torque};
-use crate::graph::{JOINT_AXIS_CHANNEL, SHAPE_DIM};
+use crate::graph::{JOINT_AXIS_CHANNEL, NUM_VECTOR_CHANNELS, SHAPE_DIM};
 use crate::nn::graph::block_rows;
 use crate::nn::{InputGrad, ParamBuf, Scalar};
 use crate::policy::traits::OutputGrads;
@@ -69,7 +69,7 @@ impl CoordigraphPolicy {
         }
         if subeq {
             for d in [&mut *dz_next, &mut *dz_cur] {
-                d.resize(3 * rows, crate::graph::NUM_VECTOR_CHANNELS);
+                d.resize(3 * rows, NUM_VECTOR_CHANNELS);
             }
             dz_prime.resize(3 * rows, self.config.matrix_embedding);
             dz_prime.view_mut().fill(T::ZERO);

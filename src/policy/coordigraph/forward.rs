@@ -141,16 +141,14 @@ impl CoordigraphPolicy {
         shape.resize(rows, SHAPE_DIM);
         self.inputs.shape_rows(b, shape.view_mut());
         if self.config.subequivariant {
+            // The ablation reads its vectors through the per-type input gather instead.
             globals.resize(3 * b, self.globals);
             self.inputs.globals(input, globals.view_mut());
             for z in vectors.iter_mut() {
                 z.resize(3 * rows, NUM_VECTOR_CHANNELS);
             }
-        } else {
-            vectors[0].resize(3 * rows, NUM_VECTOR_CHANNELS);
+            self.inputs.vectors(input, vectors[0].view_mut());
         }
-        // Z⁰ is read by the axis head even without subequivariant layers (validation forbids that pairing).
-        self.inputs.vectors(input, vectors[0].view_mut());
 
         // h⁰ = act(W_in,t [x, s] + b_in,t) per node type.
         let groups = &self.index.groups;

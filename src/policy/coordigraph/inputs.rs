@@ -5,7 +5,7 @@
 use faer::{MatMut, MatRef};
 
 use crate::graph::{Morphology, NUM_VECTOR_CHANNELS, SHAPE_DIM};
-use crate::nn::graph::{block_rows, GroupedColumns};
+use crate::nn::graph::GroupedColumns;
 use crate::nn::Scalar;
 use crate::policy::graph_common::GraphIndex;
 
@@ -80,14 +80,11 @@ impl NodeInputs {
         self.columns
             .gather_group(t, x, out.as_mut().subcols_mut(0, width));
         let slots = self.columns.groups().slots(t);
-        let first = slots.start;
-        for s in slots {
-            let rows = block_rows(&(s..s + 1), batch);
-            let rows = rows.start - first * batch..rows.end - first * batch;
+        for (i, s) in slots.enumerate() {
             fill_shape(
                 &self.shape_of_slot[s],
                 out.as_mut()
-                    .subrows_mut(rows.start, rows.len())
+                    .subrows_mut(i * batch, batch)
                     .subcols_mut(width, SHAPE_DIM),
             );
         }

@@ -55,7 +55,7 @@ pub struct CoordigraphWorkspace<T> {
     pub(super) shape: Scratch<T>,
     /// Node states h⁰ … h^τ (`rows × H`).
     pub(super) states: Vec<Scratch<T>>,
-    /// Vector stacks Z⁰ … Z^{τ−1} (`3·rows × 7`; only Z⁰ without `subequivariant`).
+    /// Vector stacks Z⁰ … Z^{τ−1} (`3·rows × 7`; none without `subequivariant`).
     pub(super) vectors: Vec<Scratch<T>>,
     pub(super) layers: Vec<LayerCache<T>>,
     /// `[vech(Q), h, s]` of the layer being computed (`rows × (q + H + 9)`), and its gradient.
@@ -101,7 +101,7 @@ impl<T: Scalar> CoordigraphWorkspace<T> {
                     .map(|u| EquivariantUpdateWorkspace::new(u, rows)),
             })
             .collect();
-        let vector_stacks = if subeq { c.propagation_steps } else { 1 };
+        let vector_stacks = if subeq { c.propagation_steps } else { 0 };
         let actions = p.morphology.action_dim;
         let torque = match &p.torque {
             Torque::Invariant(heads) => {
