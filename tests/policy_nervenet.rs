@@ -435,28 +435,27 @@ fn invalid_configs_and_morphologies_are_rejected() {
     broken(&|m| m.action_dim = 3, "11 nodes for 3 actions");
 }
 
+/// Nanoseconds the calling thread has spent on a CPU (Linux): with other jobs sharing the cores this is closer
+/// to the time on an idle machine than the wall clock.
+fn thread_cpu_ns() -> Option<u64> {
+    let stat = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    stat.split_whitespace().next()?.parse().ok()
+}
+
 /// Forward + backward + Adam on CentipedeSix-sized input (17 nodes, hidden 64, 4 steps, batch 512), f32.
-///
-/// `cargo test --release --test policy_nervenet -- --ignored --nocapture --test-threads 1`
-#[test]
-#[ignore]
-fn bench_centipede_six_batch_512() {
+fn bench_centipede_six_batch_512(par: Par, threads: &str) {
     let m = centipede(6);
     assert_eq!(m.num_nodes(), 17);
-    let config = NervenetConfig {
-        hidden: 64,
-        type_embedding: 32,
-        node_hidden: 64,
-        network: vec![64, 64],
-        output: OutputNetworks::Shared,
-        root_skip: false,
-        propagation_steps: 4,
-        activation: ActivationName::Tanh,
-    };
     for root_skip in [false, true] {
         let config = NervenetConfig {
+            hidden: 64,
+            type_embedding: 32,
+            node_hidden: 64,
+            network: vec![64, 64],
+            output: OutputNetworks::Shared,
             root_skip,
-            ..config.clone()
+            propagation_steps: 4,
+            activation: ActivationName::Tanh,
         };
         let p = policy(&config, &m);
         let batch = 512;
@@ -470,33 +469,54 @@ fn bench_centipede_six_batch_512() {
         let c_value = gaussian::<f32>(batch, 1, 1.0, &mut rng(4));
         let c_ls = gaussian::<f32>(1, p.action_dim(), 1.0, &mut rng(5));
         let mut ws = p.workspace::<f32>(batch);
-        for (name, par) in [("1 thread", Par::Seq), ("2 threads", Par::rayon(2))] {
-            let mut step = || {
-                p.forward(&params, &mut ws, x.as_ref(), par);
-                grads.fill_zero();
-                let dout = OutputGrads {
-                    mean: c_mean.as_ref(),
-                    log_std: c_ls.as_ref(),
-                    value: c_value.as_ref(),
-                };
-                p.backward(&params, &mut grads, &mut ws, x.as_ref(), dout, par);
-                adam.step(&mut params, &grads);
+        let mut step = || {
+            p.forward(&params, &mut ws, x.as_ref(), par);
+            grads.fill_zero();
+            let dout = OutputGrads {
+                mean: c_mean.as_ref(),
+                log_std: c_ls.as_ref(),
+                value: c_value.as_ref(),
             };
+            p.backward(&params, &mut grads, &mut ws, x.as_ref(), dout, par);
+            adam.step(&mut params, &grads);
+        };
+        step();
+        let reps = 10;
+        let mut times = Vec::with_capacity(reps);
+        let mut cpu = Vec::with_capacity(reps);
+        for _ in 0..reps {
+            let (t, c) = (Instant::now(), thread_cpu_ns());
             step();
-            let reps = 10;
-            let mut times = Vec::with_capacity(reps);
-            for _ in 0..reps {
-                let t = Instant::now();
-                step();
-                times.push(t.elapsed().as_secs_f64() * 1e3);
+            times.push(t.elapsed().as_secs_f64() * 1e3);
+            if let (Some(c0), Some(c1)) = (c, thread_cpu_ns()) {
+                cpu.push((c1 - c0) as f64 * 1e-6);
             }
-            times.sort_by(f64::total_cmp);
-            eprintln!(
-                "NerveNet CentipedeSix (root_skip {root_skip}), batch {batch}, {name}: forward+backward+Adam \
-                 median {:.1} ms, min {:.1} ms",
-                times[reps / 2],
-                times[0]
-            );
         }
+        times.sort_by(f64::total_cmp);
+        cpu.sort_by(f64::total_cmp);
+        // With one thread, the calling thread's CPU time is the step's; with two, only the caller's share.
+        let cpu_note = match cpu.get(reps / 2) {
+            Some(c) if matches!(par, Par::Seq) => format!(", on-CPU median {c:.1} ms"),
+            _ => String::new(),
+        };
+        eprintln!(
+            "NerveNet CentipedeSix (root_skip {root_skip}), batch {batch}, {threads}: forward+backward+Adam \
+             wall median {:.1} ms, min {:.1} ms{cpu_note}",
+            times[reps / 2],
+            times[0]
+        );
     }
+}
+
+/// `cargo test --release --test policy_nervenet bench -- --ignored --nocapture --test-threads 1`
+#[test]
+#[ignore]
+fn bench_one_thread() {
+    bench_centipede_six_batch_512(Par::Seq, "1 thread");
+}
+
+#[test]
+#[ignore]
+fn bench_two_threads() {
+    bench_centipede_six_batch_512(Par::rayon(2), "2 threads");
 }
