@@ -7,7 +7,9 @@
 //! - tilting g relative to the body changes them (while turning everything, g included, changes nothing:
 //!   gravity is the only thing that breaks the full O(3) symmetry);
 //! - `directionality: false` ignores d; `true` does not;
-//! - permuting node order permutes the per-node outputs.
+//! - permuting node order permutes the per-node outputs;
+//! - end to end on a simulated Centipede: turning its whole state about the vertical and shifting it
+//!   horizontally (and turning d with it) leaves the policy's outputs on the observed features unchanged.
 //!
 //! The maps act on every vector channel alike, as the network reads them.
 
@@ -15,7 +17,8 @@ mod synthetic_graphs;
 
 use std::sync::Arc;
 
-use coordigraph::graph::{FeatureLayout, Morphology, NUM_VECTOR_CHANNELS};
+use coordigraph::envs::make_env;
+use coordigraph::graph::{FeatureLayout, GraphObserver, Morphology, NUM_VECTOR_CHANNELS};
 use coordigraph::nn::init::{gaussian, rng};
 use coordigraph::nn::ParamBuf;
 use coordigraph::policy::config::{CoordigraphConfig, OutputNetworks, TorqueHead};
@@ -422,6 +425,101 @@ fn permuting_nodes_permutes_outputs() {
                     );
                 }
             }
+        }
+    }
+}
+
+/// The observed features of `env`'s state `(qpos, qvel)`, after MuJoCo recomputes everything derived from it.
+fn observe(
+    env: &mut Box<dyn coordigraph::envs::Env>,
+    observer: &GraphObserver,
+    qpos: &[f64],
+    qvel: &[f64],
+) -> Vec<f64> {
+    let mut obs = vec![0.0; env.spec().obs_dim];
+    env.set_state(qpos, qvel, &mut obs).unwrap();
+    let mut row = vec![0.0; observer.layout().dim];
+    observer.write_features(env.data(), &mut row).unwrap();
+    row
+}
+
+/// `q_z(θ) ⊗ q` for a MuJoCo quaternion (w, x, y, z).
+fn turn_quaternion(q: &[f64], angle: f64) -> [f64; 4] {
+    let (s, c) = (0.5 * angle).sin_cos();
+    let (w, x, y, z) = (q[0], q[1], q[2], q[3]);
+    [c * w - s * z, c * x - s * y, c * y + s * x, c * z + s * w]
+}
+
+#[test]
+fn turning_and_shifting_a_simulated_centipede_leaves_outputs_unchanged() {
+    let name = "centipede_four";
+    let observer = GraphObserver::for_env(name, &Value::Null).unwrap();
+    let m = observer.morphology().clone();
+    let mut env = make_env(name, &Value::Null).unwrap();
+    env.reset_with_seed(5).unwrap();
+    let mut obs = vec![0.0; env.spec().obs_dim];
+    for t in 0..30 {
+        let action: Vec<f64> = (0..m.action_dim)
+            .map(|a| (0.3 * t as f64 + a as f64).sin())
+            .collect();
+        env.step(&action, &mut obs).unwrap();
+    }
+    let (mut qpos, qvel) = (env.data().qpos().to_vec(), env.data().qvel().to_vec());
+    // Lifted off the floor: MuJoCo's contact solver is iterative, and its iterates are not exactly
+    // rotation-equivariant (contact forces of a turned state differ by ~0.2%), so compare a state in flight.
+    qpos[2] += 2.0;
+    let layout = observer.layout().clone();
+    let x = Mat::from_fn(1, layout.dim, {
+        let row = observe(&mut env, &observer, &qpos, &qvel);
+        move |_, j| row[j]
+    });
+    for (angle, shift) in [(0.9, [3.0, -2.0]), (-2.4, [-0.5, 7.0])] {
+        // The free joint: position turned and shifted, orientation turned, linear velocity (world frame) turned,
+        // angular velocity (body frame) as it is; the hinges unchanged.
+        let rot = rotation_about_z(angle);
+        let (mut qp, mut qv) = (qpos.clone(), qvel.clone());
+        for a in 0..3 {
+            qp[a] = (0..3).map(|b| rot[a][b] * qpos[b]).sum::<f64>()
+                + if a < 2 { shift[a] } else { 0.0 };
+            qv[a] = (0..3).map(|b| rot[a][b] * qvel[b]).sum();
+        }
+        qp[3..7].copy_from_slice(&turn_quaternion(&qpos[3..7], angle));
+        let row = observe(&mut env, &observer, &qp, &qv);
+        // The task direction turns with the world.
+        let mut y = Mat::from_fn(1, layout.dim, |_, j| row[j]);
+        let d = layout.direction();
+        let turned_d = map_vectors(
+            &x,
+            &layout,
+            &rot,
+            Moved {
+                nodes: false,
+                gravity: false,
+                direction: true,
+            },
+        );
+        for a in 0..3 {
+            y[(0, d + a)] = turned_d[(0, d + a)];
+        }
+        // The observed vectors are those of x turned (the simulation is deterministic up to rounding).
+        let expected = map_vectors(&x, &layout, &rot, ALL);
+        let moved = max_abs_diff(y.as_ref(), x.as_ref());
+        let residual = max_abs_diff(y.as_ref(), expected.as_ref());
+        assert!(
+            moved > 0.1 && residual < 1e-6 * moved,
+            "observer: moved {moved:.2e}, residual {residual:.2e}"
+        );
+        for config in invariant_configs() {
+            let p = policy(&config, &m);
+            let params = random_params(&p, 31);
+            let (mean, value) = run::<f64>(&p, &params, &x);
+            let (dm, dv) = change::<f64>(&p, &params, &x, &y);
+            let scale = max_abs(mean.as_ref()).max(max_abs(value.as_ref())).max(1.0);
+            assert!(
+                dm < 1e-6 * scale && dv < 1e-6 * scale,
+                "{:?} torque, turn {angle}: actions moved {dm:.2e}, value {dv:.2e}",
+                config.torque
+            );
         }
     }
 }
