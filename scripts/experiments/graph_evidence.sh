@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# Learning evidence for issue 4: MLP, NerveNet and CoordiGraph on Hopper and CentipedeFour, 3 seeds each, at a
+# common step budget, two runs at a time with one thread each (results do not depend on the thread count).
+# The graph policies run at the benchmark size (hidden 64, 4 propagation steps, network [64, 64]; CoordiGraph
+# with a matrix embedding of 8 and node hidden 32), not the paper's, so they fit this 2-core machine.
+# Usage: scripts/experiments/graph_evidence.sh [OUT_DIR]   (default runs/evidence; STEPS=… sets the budget,
+# default 300000; MODELS="mlp nervenet" runs a subset). Skips runs that already have a summary; prints the table and writes curves.svg at the end.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+out=${1:-runs/evidence}
+steps=${STEPS:-300000}
+bin=${COORDIGRAPH_BIN:-target/release/coordigraph}
+[ -n "${COORDIGRAPH_BIN:-}" ] || cargo build --release --locked -q
+mkdir -p "$out"
+
+graph="--set policy.hidden=64 --set policy.network=[64,64] --set policy.propagation_steps=4"
+settings() { # model
+    case $1 in
+        mlp) echo "" ;;
+        nervenet) echo "$graph --set policy.type_embedding=32 --set policy.node_hidden=64" ;;
+        coordigraph) echo "$graph --set policy.matrix_embedding=8 --set policy.node_hidden=32" ;;
+    esac
+}
+
+jobs=()
+for env in hopper centipede_four; do
+    for model in ${MODELS:-mlp nervenet coordigraph}; do
+        for seed in 0 1 2; do jobs+=("$env $model $seed"); done
+    done
+done
+
+run_one() { # env model seed
+    local dir="$out/$1-$2-s$3"
+    [ -f "$dir/summary.json" ] && return 0
+    rm -rf "$dir"
+    # shellcheck disable=SC2046
+    "$bin" train --config "configs/$2/$1.json" $(settings "$2") --set "ppo.total_steps=$steps" \
+        --set run.threads=1 --set "run.seed=$3" --set run.eval_every=25 --out "$dir" > "$dir.log" 2>&1
+    tail -2 "$dir.log" | head -1
+}
+export -f run_one settings
+export out steps bin graph
+printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c 'run_one $0 $1 $2'
+"$bin" table "$out"/*/
