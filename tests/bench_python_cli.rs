@@ -1,9 +1,15 @@
-//! The Python side of `coordigraph bench train --compare-sb3`: what it passes to the script, how it reads the
-//! result and prints the ratio, and the errors for a missing venv, a failing script and an unsupported setup.
-//! A stand-in script run by `/bin/sh` plays the Python benchmark, so no venv is needed.
+//! The Python side of `coordigraph bench train --compare-sb3` and `coordigraph bench policy`: what they pass to
+//! the script, how they read its result and print the ratio, and the errors for a missing venv, a failing script,
+//! a result that is not JSON, a PyTorch network that differs from ours, and an unsupported setup. A stand-in
+//! script run by `/bin/sh` plays the Python benchmark, so no venv is needed.
 
 use std::path::Path;
 use std::process::{Command, Output};
+use std::sync::Arc;
+
+use coordigraph::graph::Morphology;
+use coordigraph::policy::config::NervenetConfig;
+use coordigraph::policy::{NervenetPolicy, Policy};
 
 const BIN: &str = env!("CARGO_BIN_EXE_coordigraph");
 
@@ -178,4 +184,200 @@ fn compare_sb3_rejects_envs_and_policies_sb3_cannot_run() {
     assert!(!output.status.success());
     let stderr = text(&output.stderr);
     assert!(stderr.contains("policy.kind is `nervenet`"), "{stderr}");
+}
+
+/// A small `bench policy` run: batch 16, one propagation step, three timed steps on one thread.
+fn bench_policy(extra: &[&str]) -> Output {
+    Command::new(BIN)
+        .args([
+            "bench",
+            "policy",
+            "--batch",
+            "16",
+            "--propagation-steps",
+            "1",
+        ])
+        .args(["--warmup", "0", "--iterations", "3", "--threads", "1"])
+        .args(extra)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("run coordigraph")
+}
+
+/// Parameters of our NerveNet as `bench policy` builds it above (hidden 64, one step, the other keys default).
+fn nervenet_params(morphology: &Morphology) -> usize {
+    let config = NervenetConfig {
+        propagation_steps: 1,
+        ..NervenetConfig::default()
+    };
+    NervenetPolicy::new(&config, Arc::new(morphology.clone()), 0.0)
+        .unwrap()
+        .num_params()
+}
+
+/// A scripts folder whose `nervenet_bench.py` saves its stdin and its timing arguments, reports `params`, and
+/// answers the twin check (`--check`) with a largest difference of `diff`.
+fn stand_in_pytorch(dir: &Path, params: usize, diff: f64) -> Vec<String> {
+    std::fs::write(
+        dir.join("nervenet_bench.py"),
+        format!(
+            "cat > '{graph}'\n\
+             case \"$*\" in *--check*) echo '{{\"max_abs_mean_diff\": {diff}, \"max_abs_value_diff\": 0.0}}'; \
+             exit 0;; esac\n\
+             echo \"$@\" > '{args}'\n\
+             echo '{{\"implementation\": \"stand-in torch\", \"params\": {params}, \"median_ms\": 100.0, \
+             \"min_ms\": 90.0}}'\n",
+            graph = dir.join("graph.json").display(),
+            args = dir.join("args.txt").display(),
+        ),
+    )
+    .unwrap();
+    vec![
+        "--python".into(),
+        "/bin/sh".into(),
+        "--python-scripts".into(),
+        dir.to_str().unwrap().into(),
+    ]
+}
+
+#[test]
+fn bench_policy_sends_our_graph_and_network_and_prints_the_ratio() {
+    let morphology = Morphology::for_env("centipede_six", &serde_json::Value::Null).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let extra = stand_in_pytorch(dir.path(), nervenet_params(&morphology), 0.0);
+    let output = bench_policy(&extra.iter().map(String::as_str).collect::<Vec<_>>());
+    let stdout = text(&output.stdout);
+    assert!(
+        output.status.success(),
+        "failed:\n{stdout}\n{}",
+        text(&output.stderr)
+    );
+
+    let sent: Morphology =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("graph.json")).unwrap())
+            .expect("the script gets the morphology as JSON on stdin");
+    assert_eq!(sent, morphology);
+    let passed = std::fs::read_to_string(dir.path().join("args.txt")).unwrap();
+    for expected in [
+        "--graph -",
+        "--batch 16",
+        "--hidden 64",
+        "--type-embedding 32",
+        "--node-hidden 64",
+        "--network 64,64",
+        "--output shared",
+        "--propagation-steps 1",
+        "--activation tanh",
+        "--threads 1",
+        "--warmup 0",
+        "--iterations 3",
+    ] {
+        assert!(
+            passed.contains(expected),
+            "script got `{passed}`, missing `{expected}`"
+        );
+    }
+    assert!(!passed.contains("--root-skip"), "{passed}");
+
+    let median_of = |label: &str| -> f64 {
+        let line = stdout
+            .lines()
+            .find(|l| l.starts_with(label))
+            .unwrap_or_else(|| panic!("no `{label}` row in:\n{stdout}"));
+        line.split_whitespace()
+            .rev()
+            .nth(1)
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let ours = median_of("nervenet (ours)");
+    assert!(median_of("coordigraph (ours)") > 0.0);
+    assert_eq!(median_of("nervenet (stand-in torch)"), 100.0);
+    let ratio: f64 = stdout
+        .split("PyTorch / ours (NerveNet, median) = ")
+        .nth(1)
+        .and_then(|rest| rest.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no ratio in:\n{stdout}"));
+    // Ours is printed to 0.01 ms and the ratio to 0.01: compare loosely.
+    assert!(
+        (ratio - 100.0 / ours).abs() <= 0.01 + 0.02 * ratio,
+        "ratio {ratio}, ours {ours} ms:\n{stdout}"
+    );
+}
+
+#[test]
+fn bench_policy_refuses_a_pytorch_network_with_other_parameters() {
+    let morphology = Morphology::for_env("centipede_six", &serde_json::Value::Null).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let extra = stand_in_pytorch(dir.path(), nervenet_params(&morphology) + 1, 0.0);
+    let output = bench_policy(&extra.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(!output.status.success());
+    let stderr = text(&output.stderr);
+    assert!(stderr.contains("the two networks differ"), "{stderr}");
+}
+
+#[test]
+fn bench_policy_refuses_a_pytorch_network_that_computes_other_outputs() {
+    let morphology = Morphology::for_env("centipede_six", &serde_json::Value::Null).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let extra = stand_in_pytorch(dir.path(), nervenet_params(&morphology), 1e-3);
+    let output = bench_policy(&extra.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(!output.status.success());
+    let stderr = text(&output.stderr);
+    assert!(
+        stderr.contains("computes other outputs than ours"),
+        "{stderr}"
+    );
+    assert!(
+        !dir.path().join("args.txt").exists(),
+        "timed although the check failed"
+    );
+}
+
+/// The real PyTorch twin (target/bench-venv) against ours, through the benchmark's own check, for the shared and
+/// the separate output networks with and without root skip edges.
+#[test]
+#[ignore = "needs the Python venv: scripts/bench/setup-python.sh"]
+fn pytorch_twin_computes_our_nervenet() {
+    for (output, root_skip) in [("shared", "false"), ("separate", "true")] {
+        let run = bench_policy(&["--output", output, "--root-skip", root_skip]);
+        let stdout = text(&run.stdout);
+        assert!(
+            run.status.success(),
+            "{output}, root skip {root_skip}:\n{stdout}\n{}",
+            text(&run.stderr)
+        );
+        assert!(stdout.contains("equal ours to"), "{stdout}");
+    }
+}
+
+#[test]
+fn bench_policy_without_the_venv_names_the_setup_command_before_timing() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("no-venv/bin/python");
+    let output = bench_policy(&["--python", missing.to_str().unwrap()]);
+    assert!(!output.status.success());
+    let stderr = text(&output.stderr);
+    assert!(stderr.contains("scripts/bench/setup-python.sh"), "{stderr}");
+    assert!(text(&output.stdout).is_empty(), "{}", text(&output.stdout));
+
+    let output = bench_policy(&["--python", missing.to_str().unwrap(), "--skip-pytorch"]);
+    let stdout = text(&output.stdout);
+    assert!(output.status.success(), "{}", text(&output.stderr));
+    assert!(
+        stdout.contains("nervenet (ours)")
+            && stdout.contains("coordigraph (ours)")
+            && !stdout.contains("PyTorch"),
+        "{stdout}"
+    );
+}
+
+#[test]
+fn bench_policy_rejects_an_unknown_env() {
+    let output = bench_policy(&["--env", "no_such_agent", "--skip-pytorch"]);
+    assert!(!output.status.success());
+    let stderr = text(&output.stderr);
+    assert!(stderr.contains("no_such_agent"), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
 }

@@ -15,6 +15,9 @@ pub enum BenchCommand {
     Env(EnvBenchArgs),
     /// PPO training throughput against the raw environment step rate of the same setup, in one run.
     Train(TrainBenchArgs),
+    /// One training step (forward, backward, Adam) of our NerveNet and CoordiGraph against the same NerveNet in
+    /// PyTorch, in one run.
+    Policy(super::bench_policy::PolicyBenchArgs),
 }
 
 #[derive(Debug, Args)]
@@ -203,6 +206,7 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
     let args = match command {
         BenchCommand::Env(args) => args,
         BenchCommand::Train(args) => return bench_train(args),
+        BenchCommand::Policy(args) => return super::bench_policy::run(args),
     };
     println!(
         "{:<15} {:>11} {:>11} {:>7} {:>12} {:>12} {:>7}",

@@ -1,6 +1,7 @@
 //! The `coordigraph` command line.
 
 mod bench;
+mod bench_policy;
 mod envs;
 mod gen;
 mod python_bench;

@@ -49,6 +49,12 @@ def parse_args():
     parser.add_argument("--warmup", type=int, default=5)
     parser.add_argument("--iterations", type=int, default=30)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--check",
+        metavar="FILE",
+        help="instead of timing: load our parameters and features from FILE (JSON: params by our names, features, "
+        "mean, value), run the forward pass in float64 and print the largest differences from our mean and value",
+    )
     args = parser.parse_args()
     try:
         args.network = [int(w) for w in args.network.split(",") if w.strip()]
@@ -176,6 +182,7 @@ def build(args, graph):
             action_nodes[n["action"]] = i
     actuated_types = sorted({nodes[i]["node_type"] for i in action_nodes})
     all_types = range(len(types))
+    type_name = [ty["name"] for ty in types]  # module keys, so parameter names map onto ours by name
 
     class NerveNet(nn.Module):
         def __init__(self):
@@ -183,15 +190,15 @@ def build(args, graph):
             # Registered for every node type (and every non-root type's output), with or without nodes, as
             # ours does, so both have the same parameters; only types with nodes are computed.
             self.input = nn.ModuleDict(
-                {str(t): nn.Linear(types[t]["scalar_dim"] + VECTOR_CHANNELS * 3, hidden - embed) for t in all_types}
+                {type_name[t]: nn.Linear(types[t]["scalar_dim"] + VECTOR_CHANNELS * 3, hidden - embed) for t in all_types}
             )
-            self.embedding = nn.ParameterDict({str(t): nn.Parameter(torch.randn(embed)) for t in all_types})
+            self.embedding = nn.ParameterDict({type_name[t]: nn.Parameter(torch.randn(embed)) for t in all_types})
             self.message = nn.ModuleDict({k: mlp(hidden, [args.node_hidden], hidden) for k in kinds})
-            self.gru = nn.ModuleDict({str(t): nn.GRUCell(hidden, hidden) for t in all_types})
+            self.gru = nn.ModuleDict({type_name[t]: nn.GRUCell(hidden, hidden) for t in all_types})
             if args.output == "shared":
                 self.out = nn.ModuleDict({"shared": mlp(hidden, args.network, 1)})
             else:
-                self.out = nn.ModuleDict({str(t): mlp(hidden, args.network, 1) for t in all_types if t != 0})
+                self.out = nn.ModuleDict({type_name[t]: mlp(hidden, args.network, 1) for t in all_types if t != 0})
             self.value = mlp(hidden, args.network, 1)
             self.log_std = nn.Parameter(torch.zeros(action_dim))
             # Index tensors (buffers: not parameters).
@@ -205,7 +212,7 @@ def build(args, graph):
                 self.register_buffer(f"senders_{k}", torch.tensor(senders))
                 self.register_buffer(f"from_{k}", torch.tensor([senders.index(u) for u, _, kind in edges if kind == k]))
                 self.register_buffer(f"to_{k}", torch.tensor([v for _, v, kind in edges if kind == k]))
-            self.register_buffer("inv_in_degree", 1.0 / torch.tensor(in_degree, dtype=torch.float32).clamp(min=1))
+            self.register_buffer("inv_in_degree", 1.0 / torch.tensor(in_degree, dtype=torch.get_default_dtype()).clamp(min=1))
             self.register_buffer("action_nodes", torch.tensor(action_nodes))
             if args.output == "separate":
                 order = [a for t in actuated_types for a in range(action_dim) if nodes[action_nodes[a]]["node_type"] == t]
@@ -224,8 +231,8 @@ def build(args, graph):
             def initial(t, _):
                 n_t = len(type_nodes[t])
                 x = features.index_select(1, getattr(self, f"inputs_{t}")).reshape(batch, n_t, -1).transpose(0, 1)
-                z = act(self.input[str(t)](x.reshape(n_t * batch, -1)))
-                e = self.embedding[str(t)].expand(n_t * batch, embed)
+                z = act(self.input[type_name[t]](x.reshape(n_t * batch, -1)))
+                e = self.embedding[type_name[t]].expand(n_t * batch, embed)
                 return torch.cat([z, e], 1).reshape(n_t, batch, hidden)
 
             h = self.per_type(initial)  # nodes x batch x hidden
@@ -239,7 +246,7 @@ def build(args, graph):
                 m = aggregate * self.inv_in_degree[:, None, None]
 
                 def update(t, idx, m=m, h=h):
-                    cell = self.gru[str(t)]
+                    cell = self.gru[type_name[t]]
                     rows_m, rows_h = m.index_select(0, idx), h.index_select(0, idx)
                     return cell(rows_m.reshape(-1, hidden), rows_h.reshape(-1, hidden)).reshape(len(idx), batch, hidden)
 
@@ -251,7 +258,7 @@ def build(args, graph):
                 parts = []
                 for t in actuated_types:
                     acting = h.index_select(0, getattr(self, f"out_nodes_{t}"))
-                    parts.append(self.out[str(t)](acting.reshape(-1, hidden)).reshape(len(acting), batch))
+                    parts.append(self.out[type_name[t]](acting.reshape(-1, hidden)).reshape(len(acting), batch))
                 mean = torch.cat(parts, 0).index_select(0, self.out_unpermute)
             value = self.value(h.mean(0)).squeeze(1)
             return mean.transpose(0, 1), self.log_std, value
@@ -259,9 +266,73 @@ def build(args, graph):
     return NerveNet(), feature_dim
 
 
+def ours_name(torch_name):
+    """Our parameter name (src/policy/nervenet/mod.rs) of one of this module's parameters."""
+    parts = torch_name.split(".")
+    head = parts[0]
+    if head == "log_std":
+        return "log_std"
+    if head == "embedding":
+        return f"embedding.{parts[1]}"
+    if head == "input":
+        return f"input.{parts[1]}.l0.{parts[2]}"
+    if head == "gru":
+        leaf, block = parts[2].split("_")  # weight_ih -> gru.{type}.ih.weight
+        return f"gru.{parts[1]}.{block}.{leaf}"
+    if head == "value":
+        return f"value.l{int(parts[1]) // 2}.{parts[2]}"
+    key, layer, leaf = parts[1], int(parts[2]) // 2, parts[3]  # Sequential: Linear, act, Linear, ...
+    prefix = {"message": f"message.{key}", "out": "output" if key == "shared" else f"output.{key}"}[head]
+    return f"{prefix}.l{layer}.{leaf}"
+
+
+def check_against_ours(args, graph, path):
+    """Loads our parameters into the PyTorch twin and compares both forward passes (float64)."""
+    import torch
+
+    torch.set_default_dtype(torch.float64)
+    try:
+        reference = json.load(open(path))
+    except (OSError, json.JSONDecodeError) as err:
+        sys.exit(f"nervenet_bench: cannot read the check file {path}: {err}")
+    policy, feature_dim = build(args, graph)
+    ours = dict(reference["params"])
+    with torch.no_grad():
+        for name, param in policy.named_parameters():
+            key = ours_name(name)
+            if key not in ours:
+                sys.exit(f"nervenet_bench: our parameters have no `{key}` (for PyTorch's `{name}`)")
+            values = torch.tensor(ours.pop(key))
+            if values.numel() != param.numel():
+                sys.exit(f"nervenet_bench: `{key}` has {values.numel()} values, PyTorch's `{name}` {param.numel()}")
+            # Ours are column-major input x output, i.e. row-major output x input: PyTorch's layout.
+            param.copy_(values.reshape(param.shape))
+    if ours:
+        sys.exit(f"nervenet_bench: our parameters {sorted(ours)} have no PyTorch counterpart")
+    features = torch.tensor(reference["features"])
+    if features.shape[1] != feature_dim:
+        sys.exit(f"nervenet_bench: features have {features.shape[1]} columns, the graph's rows {feature_dim}")
+    with torch.no_grad():
+        mean, _, value = policy(features)
+    print(
+        json.dumps(
+            {
+                "check": "nervenet",
+                "rows": features.shape[0],
+                "max_abs_mean_diff": (mean - torch.tensor(reference["mean"])).abs().max().item(),
+                "max_abs_value_diff": (value - torch.tensor(reference["value"])).abs().max().item(),
+                "max_abs_mean": mean.abs().max().item(),
+            }
+        )
+    )
+
+
 def main():
     args = parse_args()
     graph, source = load_graph(args)
+    if args.check:
+        check_against_ours(args, graph, args.check)
+        return
 
     import torch
 
