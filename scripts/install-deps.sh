@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Installs what building and testing CoordiGraph-rs needs on Debian 12: MuJoCo 2.2.2 (libmujoco-dev), libclang for
-# bindgen, and a Rust toolchain if none is on PATH. Idempotent: does nothing when everything is present.
+# bindgen, DejaVu Sans for the labels of `coordigraph plot`, and a Rust toolchain if none is on PATH. Idempotent:
+# does nothing when everything is present.
 set -euo pipefail
 
-packages=(libmujoco-dev libclang-dev pkg-config)
+packages=(libmujoco-dev libclang-dev pkg-config fonts-dejavu-core)
 missing=()
 for package in "${packages[@]}"; do
     dpkg-query -W -f='${Status}' "$package" 2>/dev/null | grep -q "install ok installed" || missing+=("$package")

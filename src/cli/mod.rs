@@ -4,6 +4,8 @@ mod bench;
 mod bench_policy;
 mod envs;
 mod gen;
+mod plot;
+mod regress;
 mod python_bench;
 mod replay;
 mod rollout;
@@ -40,6 +42,10 @@ enum Command {
     Table(table::TableArgs),
     /// Train many runs from a sweep file (grid or random sample × seeds), locally or on Slurm.
     Sweep(sweep::SweepArgs),
+    /// Learning curves (evaluation return against steps) over seeds, a panel per agent, as SVG or PNG.
+    Plot(plot::PlotArgs),
+    /// Reward regression: train the short fixed-seed configs and compare each cell with its reference.
+    Regress(regress::RegressArgs),
     /// Generate a model file.
     #[command(subcommand)]
     Gen(gen::GenCommand),
@@ -59,6 +65,8 @@ pub fn run() -> anyhow::Result<()> {
         Command::Eval(args) => train::eval(args),
         Command::Table(args) => table::run(args),
         Command::Sweep(args) => sweep::run(args),
+        Command::Plot(args) => plot::run(args),
+        Command::Regress(args) => regress::run(args),
         Command::Gen(command) => gen::run(command),
         Command::Bench(command) => bench::run(command),
     }

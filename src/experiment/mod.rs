@@ -5,10 +5,13 @@
 mod atomic_file;
 pub mod checkpoint;
 pub mod config;
+pub mod curves;
 pub mod metrics;
 pub mod overrides;
 pub mod paper;
+pub mod plot;
 pub mod progress;
+pub mod regress;
 pub mod run_dir;
 pub mod stats;
 pub mod sweep;

@@ -168,3 +168,112 @@ pub fn render_best(agents: &[AgentBest]) -> String {
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::sweep::plan::{PlannedBase, PlannedRun};
+    use crate::experiment::sweep::SlurmSettings;
+    use crate::experiment::RunSummary;
+    use serde_json::json;
+
+    /// A plan of hopper MLP runs over `lr` × seeds 0 and 1, with the given returns written as summaries
+    /// (`None`: the run has not finished).
+    fn sweep_with(returns: &[(f64, [Option<f64>; 2])]) -> (tempfile::TempDir, SweepDir, SweepPlan) {
+        let tmp = tempfile::tempdir().unwrap();
+        let sweep = SweepDir::new(tmp.path());
+        let mut runs = Vec::new();
+        for (lr, seeds) in returns {
+            for (seed, result) in seeds.iter().enumerate() {
+                let run = PlannedRun {
+                    index: runs.len(),
+                    name: format!("hopper-mlp-lr={lr}-s{seed}"),
+                    base: 0,
+                    env: "hopper".into(),
+                    policy: "mlp".into(),
+                    seed: seed as u64,
+                    settings: [("ppo.lr".to_string(), json!(lr))].into(),
+                    threads: 1,
+                    threads_unset: false,
+                    total_steps: 1,
+                    total_iterations: 1,
+                    config_hash: String::new(),
+                };
+                if let Some(r) = result {
+                    let dir = sweep.run_dir(&run);
+                    std::fs::create_dir_all(&dir).unwrap();
+                    let summary = RunSummary {
+                        run_dir: dir.clone(),
+                        env: "hopper".into(),
+                        policy: "mlp".into(),
+                        seed: seed as u64,
+                        iterations: 1,
+                        global_step: 1,
+                        final_return_mean: *r,
+                        final_return_std: 0.0,
+                        final_returns: vec![*r],
+                        steps_per_second: 1.0,
+                    };
+                    std::fs::write(
+                        dir.join(SUMMARY_JSON),
+                        serde_json::to_string(&summary).unwrap(),
+                    )
+                    .unwrap();
+                }
+                runs.push(run);
+            }
+        }
+        let plan = SweepPlan {
+            name: "t".into(),
+            source: "t.json".into(),
+            bases: vec![PlannedBase {
+                path: "base.json".into(),
+                config: json!({}),
+            }],
+            runs,
+            slurm: SlurmSettings::default(),
+        };
+        (tmp, sweep, plan)
+    }
+
+    fn lrs(agent: &AgentBest) -> Vec<f64> {
+        agent
+            .ranked
+            .iter()
+            .map(|s| s.settings["ppo.lr"].as_f64().unwrap())
+            .collect()
+    }
+
+    #[test]
+    fn the_highest_mean_wins_and_ties_go_to_the_smaller_std() {
+        let (_tmp, sweep, plan) = sweep_with(&[
+            (1.0, [Some(100.0), Some(300.0)]), // 200 ± 100
+            (2.0, [Some(190.0), Some(210.0)]), // 200 ± 10: same mean, smaller spread
+            (3.0, [Some(150.0), Some(160.0)]), // 155
+            (4.0, [Some(900.0), None]),        // incomplete: not ranked however good
+        ]);
+        let agents = best_settings(&sweep, &plan).unwrap();
+        assert_eq!(agents.len(), 1);
+        let agent = &agents[0];
+        assert_eq!(lrs(agent), [2.0, 1.0, 3.0]);
+        assert_eq!(agent.incomplete, 1);
+        let best = agent.best().unwrap();
+        assert_eq!((best.mean, best.std), (200.0, 10.0));
+        assert_eq!(best.returns, [(0, 190.0), (1, 210.0)]);
+        let text = render_best(&agents);
+        assert!(text.contains("hopper mlp: ppo.lr=2.0 from base.json: 200.0 ± 10.0 over seeds 0, 1 (3 of 4 settings complete)"), "{text}");
+        assert!(
+            text.contains("runner-up: ppo.lr=1.0: 200.0 ± 100.0"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn an_agent_with_nothing_complete_says_so() {
+        let (_tmp, sweep, plan) = sweep_with(&[(1.0, [None, Some(1.0)])]);
+        let agents = best_settings(&sweep, &plan).unwrap();
+        assert!(agents[0].best().is_none());
+        assert!(render_best(&agents)
+            .contains("hopper mlp: no setting has finished all its seeds yet (0 of 1 complete)"));
+    }
+}

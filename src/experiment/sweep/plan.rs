@@ -137,15 +137,14 @@ impl SweepPlan {
         })
     }
 
-    /// A plan of single runs, one per config file, each with its own seed (the regression check's runs).
+    /// A plan of single runs, one per (config file, `--set` overrides) (the regression check's runs).
     pub fn from_configs(
         name: &str,
-        paths: &[PathBuf],
-        overrides: &[String],
+        configs: &[(PathBuf, Vec<String>)],
     ) -> anyhow::Result<SweepPlan> {
         let mut bases = Vec::new();
         let mut runs = Vec::new();
-        for path in paths {
+        for (path, overrides) in configs {
             let config = TrainConfig::from_file(path, overrides)?;
             // The resolved config is the base, so the run is exactly this file with these overrides.
             let value: Value =

@@ -1,0 +1,227 @@
+//! Learning curves from run directories: evaluation return against environment steps (`eval_return_mean` in
+//! `metrics.csv`, ending with the final evaluation from `summary.json` when the run finished), grouped by agent
+//! and model, with the mean and a band over seeds.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+
+use super::config::TrainConfig;
+use super::metrics::{keys, read_metrics_csv, METRICS_CSV};
+use super::paper::{env_rank, model_rank};
+use super::run_dir::CONFIG_JSON;
+use super::stats::mean_std;
+use super::table::load_summary;
+use super::train::SUMMARY_JSON;
+
+/// One run's curve.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunCurve {
+    pub dir: PathBuf,
+    pub env: String,
+    pub policy: String,
+    pub seed: u64,
+    /// (environment steps, evaluation return), by step.
+    pub points: Vec<(u64, f64)>,
+}
+
+/// Reads a run's curve; a finished run's last point is its final evaluation (the table's number).
+pub fn load_curve(dir: &Path) -> anyhow::Result<RunCurve> {
+    let config = TrainConfig::from_file(dir.join(CONFIG_JSON), &[])
+        .with_context(|| format!("{} is not a run directory", dir.display()))?;
+    let rows = read_metrics_csv(dir.join(METRICS_CSV))?;
+    let mut points: Vec<(u64, f64)> = rows
+        .iter()
+        .filter_map(|row| Some((row.global_step, row.get(keys::EVAL_RETURN_MEAN)?)))
+        .collect();
+    if dir.join(SUMMARY_JSON).is_file() {
+        let summary = load_summary(dir)?;
+        points.retain(|(step, _)| *step < summary.global_step);
+        points.push((summary.global_step, summary.final_return_mean));
+    }
+    if points.is_empty() {
+        bail!(
+            "{} has no evaluation yet (no eval_return_mean in {METRICS_CSV} and no {SUMMARY_JSON})",
+            dir.display()
+        );
+    }
+    Ok(RunCurve {
+        dir: dir.to_path_buf(),
+        env: config.env.name,
+        policy: config.policy.kind().to_string(),
+        seed: config.run.seed,
+        points,
+    })
+}
+
+/// What the band around the mean shows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BandKind {
+    /// From the lowest to the highest seed.
+    MinMax,
+    /// Mean ± one (population) standard deviation over seeds.
+    Std,
+}
+
+/// A model's curve over seeds on one agent, at the steps every seed evaluated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Band {
+    pub policy: String,
+    pub seeds: Vec<u64>,
+    pub steps: Vec<u64>,
+    pub mean: Vec<f64>,
+    pub low: Vec<f64>,
+    pub high: Vec<f64>,
+}
+
+/// The bands of one agent, models in the paper's order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Panel {
+    pub env: String,
+    pub bands: Vec<Band>,
+}
+
+/// Panels for `curves`, agents in the paper's column order; fails when two runs share (agent, model, seed) or
+/// the seeds of a group share no evaluation step.
+pub fn panels(curves: &[RunCurve], kind: BandKind) -> anyhow::Result<Vec<Panel>> {
+    let mut groups: BTreeMap<(&str, &str), Vec<&RunCurve>> = BTreeMap::new();
+    for curve in curves {
+        let group = groups.entry((&curve.env, &curve.policy)).or_default();
+        if let Some(twin) = group.iter().find(|c| c.seed == curve.seed) {
+            bail!(
+                "two {} runs on {} with seed {}: {} and {} (a curve takes one run per seed)",
+                curve.policy,
+                curve.env,
+                curve.seed,
+                twin.dir.display(),
+                curve.dir.display()
+            );
+        }
+        group.push(curve);
+    }
+    let mut panels: BTreeMap<&str, Vec<Band>> = BTreeMap::new();
+    for ((env, policy), group) in groups {
+        panels
+            .entry(env)
+            .or_default()
+            .push(band(policy, &group, kind)?);
+    }
+    let mut panels: Vec<Panel> = panels
+        .into_iter()
+        .map(|(env, mut bands)| {
+            bands.sort_by(|a, b| model_rank(&a.policy).cmp(&model_rank(&b.policy)));
+            Panel {
+                env: env.to_string(),
+                bands,
+            }
+        })
+        .collect();
+    panels.sort_by(|a, b| env_rank(&a.env).cmp(&env_rank(&b.env)));
+    Ok(panels)
+}
+
+fn band(policy: &str, group: &[&RunCurve], kind: BandKind) -> anyhow::Result<Band> {
+    let lookups: Vec<BTreeMap<u64, f64>> = group
+        .iter()
+        .map(|c| c.points.iter().copied().collect())
+        .collect();
+    let steps: Vec<u64> = lookups[0]
+        .keys()
+        .copied()
+        .filter(|step| lookups.iter().all(|l| l.contains_key(step)))
+        .collect();
+    if steps.is_empty() {
+        let dirs: Vec<String> = group.iter().map(|c| c.dir.display().to_string()).collect();
+        bail!(
+            "the {policy} runs on {} share no evaluation step (different eval_every or num_envs × num_steps?): {}",
+            group[0].env,
+            dirs.join(", ")
+        );
+    }
+    let mut out = Band {
+        policy: policy.to_string(),
+        seeds: group.iter().map(|c| c.seed).collect(),
+        steps: steps.clone(),
+        mean: Vec::new(),
+        low: Vec::new(),
+        high: Vec::new(),
+    };
+    out.seeds.sort_unstable();
+    for step in steps {
+        let values: Vec<f64> = lookups.iter().map(|l| l[&step]).collect();
+        let (mean, std) = mean_std(&values).expect("a group has a run");
+        let (low, high) = match kind {
+            BandKind::MinMax => (
+                values.iter().copied().fold(f64::INFINITY, f64::min),
+                values.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            ),
+            BandKind::Std => (mean - std, mean + std),
+        };
+        out.mean.push(mean);
+        out.low.push(low);
+        out.high.push(high);
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn curve(env: &str, policy: &str, seed: u64, points: &[(u64, f64)]) -> RunCurve {
+        RunCurve {
+            dir: format!("runs/{env}-{policy}-{seed}").into(),
+            env: env.into(),
+            policy: policy.into(),
+            seed,
+            points: points.to_vec(),
+        }
+    }
+
+    #[test]
+    fn bands_cover_the_seeds_at_their_shared_steps() {
+        let curves = [
+            curve("hopper", "mlp", 0, &[(10, 1.0), (20, 3.0), (30, 5.0)]),
+            curve("hopper", "mlp", 1, &[(10, 3.0), (20, 7.0)]),
+            curve("hopper", "coordigraph", 0, &[(10, 2.0)]),
+            curve("centipede_four", "mlp", 0, &[(5, 9.0)]),
+        ];
+        let panels = panels(&curves, BandKind::MinMax).unwrap();
+        assert_eq!(panels[0].env, "centipede_four");
+        let hopper = &panels[1];
+        assert_eq!(hopper.bands[0].policy, "coordigraph");
+        let mlp = &hopper.bands[1];
+        assert_eq!(mlp.steps, [10, 20], "only steps every seed has");
+        assert_eq!(mlp.mean, [2.0, 5.0]);
+        assert_eq!(
+            (mlp.low.clone(), mlp.high.clone()),
+            (vec![1.0, 3.0], vec![3.0, 7.0])
+        );
+        let std = panels(&curves, BandKind::Std).unwrap();
+        assert_eq!(std[1].bands[1].low, [1.0, 3.0]);
+        assert_eq!(std[1].bands[1].high, [3.0, 7.0]);
+    }
+
+    #[test]
+    fn unalignable_or_duplicate_runs_are_named() {
+        let apart = [
+            curve("hopper", "mlp", 0, &[(10, 1.0)]),
+            curve("hopper", "mlp", 1, &[(20, 1.0)]),
+        ];
+        let error = panels(&apart, BandKind::MinMax).unwrap_err().to_string();
+        assert!(
+            error.contains("share no evaluation step") && error.contains("runs/hopper-mlp-1"),
+            "{error}"
+        );
+        let twins = [
+            curve("hopper", "mlp", 0, &[(10, 1.0)]),
+            curve("hopper", "mlp", 0, &[(10, 1.0)]),
+        ];
+        let error = panels(&twins, BandKind::MinMax).unwrap_err().to_string();
+        assert!(
+            error.contains("two mlp runs on hopper with seed 0"),
+            "{error}"
+        );
+    }
+}

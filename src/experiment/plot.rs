@@ -1,0 +1,268 @@
+//! Learning-curve figures (`coordigraph plot`): one panel per agent, one colour per model, the mean over seeds as
+//! a line and the band over seeds shaded; SVG or PNG by the file's extension. Drawn with `plotters`; labels
+//! use a TrueType font found on the system (DejaVu Sans from Debian's `fonts-dejavu-core`, or `COORDIGRAPH_FONT`).
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use anyhow::{bail, Context};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use super::curves::{Band, BandKind, Panel};
+use super::paper::model_name;
+
+/// Pixels per panel.
+const PANEL_SIZE: (u32, u32) = (520, 380);
+const MAX_COLUMNS: usize = 3;
+/// Where Debian and other distributions put DejaVu Sans.
+const FONT_CANDIDATES: [&str; 3] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+];
+const FONT_ENV: &str = "COORDIGRAPH_FONT";
+
+/// The figure's file format, from its extension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FigureFormat {
+    Svg,
+    Png,
+}
+
+impl FigureFormat {
+    pub fn of(path: &Path) -> anyhow::Result<FigureFormat> {
+        match path.extension().and_then(|e| e.to_str()) {
+            Some(ext) if ext.eq_ignore_ascii_case("svg") => Ok(FigureFormat::Svg),
+            Some(ext) if ext.eq_ignore_ascii_case("png") => Ok(FigureFormat::Png),
+            _ => bail!(
+                "--out {}: the figure's name must end in .svg or .png",
+                path.display()
+            ),
+        }
+    }
+}
+
+/// Draws `panels` into `path` (SVG or PNG by extension).
+pub fn draw_figure(panels: &[Panel], band: BandKind, path: &Path) -> anyhow::Result<()> {
+    if panels.is_empty() {
+        bail!("nothing to plot");
+    }
+    let format = FigureFormat::of(path)?;
+    register_font()?;
+    let columns = panels.len().min(MAX_COLUMNS);
+    let rows = panels.len().div_ceil(columns);
+    let size = (PANEL_SIZE.0 * columns as u32, PANEL_SIZE.1 * rows as u32);
+    let drawn = match format {
+        FigureFormat::Svg => draw_on(
+            SVGBackend::new(path, size).into_drawing_area(),
+            panels,
+            band,
+            (rows, columns),
+        ),
+        FigureFormat::Png => draw_on(
+            BitMapBackend::new(path, size).into_drawing_area(),
+            panels,
+            band,
+            (rows, columns),
+        ),
+    };
+    drawn.with_context(|| format!("cannot draw {}", path.display()))
+}
+
+fn draw_on<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    panels: &[Panel],
+    band: BandKind,
+    grid: (usize, usize),
+) -> anyhow::Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let fail = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow::anyhow!("{e}");
+    root.fill(&WHITE).map_err(fail)?;
+    let areas = root.split_evenly(grid);
+    for (area, panel) in areas.iter().zip(panels) {
+        draw_panel(area, panel, band).map_err(fail)?;
+    }
+    root.present().map_err(fail)?;
+    Ok(())
+}
+
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    panel: &Panel,
+    band: BandKind,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let x_max = panel
+        .bands
+        .iter()
+        .flat_map(|b| b.steps.iter().copied())
+        .max()
+        .unwrap_or(1)
+        .max(1) as f64;
+    let (y_min, y_max) = panel
+        .bands
+        .iter()
+        .flat_map(|b| b.low.iter().chain(&b.high).copied())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    let pad = ((y_max - y_min) * 0.05).max(1.0);
+    let band_name = match band {
+        BandKind::MinMax => "min–max",
+        BandKind::Std => "± std",
+    };
+    let mut chart = ChartBuilder::on(area)
+        .caption(
+            format!("{} (mean, {band_name} over seeds)", panel.env),
+            ("sans-serif", 18),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..x_max * 1.02, (y_min - pad)..(y_max + pad))?;
+    chart
+        .configure_mesh()
+        .x_desc("environment steps")
+        .y_desc("evaluation return")
+        .x_label_formatter(&|x| steps_label(*x))
+        .y_label_formatter(&|y| format!("{y:.0}"))
+        .light_line_style(RGBColor(238, 238, 238))
+        .label_style(("sans-serif", 12))
+        .draw()?;
+    for (i, curve) in panel.bands.iter().enumerate() {
+        let color = model_color(&curve.policy, i);
+        chart.draw_series(std::iter::once(Polygon::new(
+            band_outline(curve),
+            color.mix(0.2).filled(),
+        )))?;
+        let seeds = curve.seeds.len();
+        let label = format!(
+            "{} ({seeds} seed{})",
+            model_name(&curve.policy),
+            if seeds == 1 { "" } else { "s" }
+        );
+        chart
+            .draw_series(LineSeries::new(
+                curve
+                    .steps
+                    .iter()
+                    .zip(&curve.mean)
+                    .map(|(s, m)| (*s as f64, *m)),
+                color.stroke_width(2),
+            ))?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .label_font(("sans-serif", 13))
+        .draw()?;
+    Ok(())
+}
+
+/// The band as a closed polygon: the high edge forward, the low edge back.
+fn band_outline(band: &Band) -> Vec<(f64, f64)> {
+    let high = band
+        .steps
+        .iter()
+        .zip(&band.high)
+        .map(|(s, v)| (*s as f64, *v));
+    let low = band
+        .steps
+        .iter()
+        .zip(&band.low)
+        .rev()
+        .map(|(s, v)| (*s as f64, *v));
+    high.chain(low).collect()
+}
+
+/// The paper's models in fixed colours (so figures compare), others from a palette.
+fn model_color(policy: &str, index: usize) -> RGBColor {
+    match policy {
+        "coordigraph" => RGBColor(214, 39, 40),
+        "nervenet" => RGBColor(31, 119, 180),
+        "mlp" => RGBColor(90, 90, 90),
+        _ => {
+            let c = Palette99::pick(index + 3).to_rgba();
+            RGBColor(c.0, c.1, c.2)
+        }
+    }
+}
+
+fn steps_label(steps: f64) -> String {
+    match steps {
+        s if s >= 1e6 => format!("{:.1}M", s / 1e6),
+        s if s >= 1e3 => format!("{:.0}k", s / 1e3),
+        s => format!("{s:.0}"),
+    }
+}
+
+/// Registers the labels' font with plotters once per process.
+fn register_font() -> anyhow::Result<()> {
+    static REGISTERED: OnceLock<Result<(), String>> = OnceLock::new();
+    REGISTERED
+        .get_or_init(|| {
+            let path = font_path()?;
+            let bytes = std::fs::read(&path)
+                .map_err(|e| format!("cannot read font {}: {e}", path.display()))?;
+            // plotters keeps fonts for the life of the process.
+            let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+            plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).map_err(|_| {
+                format!(
+                    "{} is not a TrueType font plotters can read",
+                    path.display()
+                )
+            })
+        })
+        .clone()
+        .map_err(anyhow::Error::msg)
+}
+
+fn font_path() -> Result<PathBuf, String> {
+    if let Some(path) = std::env::var_os(FONT_ENV) {
+        let path = PathBuf::from(path);
+        return if path.is_file() {
+            Ok(path)
+        } else {
+            Err(format!("{FONT_ENV}={} is not a file", path.display()))
+        };
+    }
+    FONT_CANDIDATES
+        .iter()
+        .map(PathBuf::from)
+        .find(|p| p.is_file())
+        .ok_or_else(|| {
+            format!(
+                "no font for the figure's labels: install DejaVu Sans (Debian: apt-get install fonts-dejavu-core) \
+                 or set {FONT_ENV} to a .ttf file"
+            )
+        })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn formats_come_from_the_extension() {
+        assert_eq!(
+            FigureFormat::of(Path::new("a/b.svg")).unwrap(),
+            FigureFormat::Svg
+        );
+        assert_eq!(
+            FigureFormat::of(Path::new("b.PNG")).unwrap(),
+            FigureFormat::Png
+        );
+        let error = FigureFormat::of(Path::new("b.pdf"))
+            .unwrap_err()
+            .to_string();
+        assert!(error.contains("must end in .svg or .png"), "{error}");
+        assert_eq!(steps_label(1_500_000.0), "1.5M");
+        assert_eq!(steps_label(20_480.0), "20k");
+    }
+}
