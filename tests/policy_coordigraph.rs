@@ -672,15 +672,24 @@ fn bench_centipede_six_batch_512() {
             step();
             let reps = 10;
             let mut times = Vec::with_capacity(reps);
+            let cpu_start = thread_cpu_seconds();
             for _ in 0..reps {
                 let t = Instant::now();
                 step();
                 times.push(t.elapsed().as_secs_f64() * 1e3);
             }
+            let cpu_ms = (thread_cpu_seconds() - cpu_start) * 1e3 / reps as f64;
             times.sort_by(f64::total_cmp);
+            // With one thread, this thread's CPU time per step is what it costs on an idle core (wall-clock
+            // time includes waiting for a busy machine's cores).
+            let cpu = if matches!(par, Par::Seq) {
+                format!(", thread CPU {cpu_ms:.0} ms")
+            } else {
+                String::new()
+            };
             eprintln!(
                 "CoordiGraph CentipedeSix (subequivariant {}, torque {:?}), {} params, batch {batch}, {name}: \
-                 forward+backward+Adam median {:.1} ms, min {:.1} ms",
+                 forward+backward+Adam median {:.1} ms, min {:.1} ms{cpu}",
                 config.subequivariant,
                 config.torque,
                 p.num_params(),
@@ -689,4 +698,15 @@ fn bench_centipede_six_batch_512() {
             );
         }
     }
+}
+
+/// CPU time this thread has used (user + system), from `/proc/thread-self/stat` (Linux, 1/100 s ticks).
+fn thread_cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/thread-self/stat").expect("/proc/thread-self/stat");
+    // Fields after the command name's closing parenthesis: state is field 3, utime 14, stime 15.
+    let fields: Vec<&str> = stat[stat.rfind(')').unwrap() + 2..]
+        .split_whitespace()
+        .collect();
+    let ticks: f64 = fields[11].parse::<f64>().unwrap() + fields[12].parse::<f64>().unwrap();
+    ticks / 100.0
 }
