@@ -1,7 +1,8 @@
 //! CoordiGraph-rs: subequivariant graph policies for coordinated motion control on MuJoCo agents.
 //!
-//! Layers, each depending only on those before it: [`sim`] (safe MuJoCo) → [`envs`] (agents and their tasks) →
-//! [`nn`] (faer layers with hand-written backward passes, Adam; depends on no other module) → [`policy`] →
+//! Layers, each depending only on those before it: [`sim`] (safe MuJoCo) → [`envs`] (agents and their tasks,
+//! observers) → [`graph`] (morphology graphs and their per-node features) → [`nn`] (faer layers with hand-written
+//! backward passes, Adam; depends on no other module) → [`policy`] →
 //! [`ppo`] → `experiment` → [`cli`].
 
 pub mod cli;

@@ -4,6 +4,7 @@ mod bench;
 mod bench_policy;
 mod envs;
 mod gen;
+mod graph;
 mod plot;
 mod regress;
 mod python_bench;
@@ -30,6 +31,8 @@ pub struct Cli {
 enum Command {
     /// List the environments: name, observation and action sizes, control period, model file.
     Envs(envs::EnvsArgs),
+    /// Show an agent's morphology graph: nodes, node types, tree edges and feature sizes (or DOT, JSON).
+    Graph(graph::GraphArgs),
     /// Replay a trajectory from a state and a list of actions, printing one JSON line per step.
     Replay(replay::ReplayArgs),
     /// Run episodes with a simple policy and print their returns and the stepping rate.
@@ -59,6 +62,7 @@ pub fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Envs(args) => envs::run(args),
+        Command::Graph(args) => graph::run(args),
         Command::Replay(args) => replay::run(args),
         Command::Rollout(args) => rollout::run(args),
         Command::Train(args) => train::run(args),

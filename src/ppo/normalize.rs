@@ -339,8 +339,8 @@ mod tests {
         let mut norm = ObsNormalizer::with_groups(9, Some(&groups()), 10.0, true).unwrap();
         let all = rows();
         let (first, second) = all.split_at(18);
-        norm.update(&first);
-        norm.update(&second);
+        norm.update(first);
+        norm.update(second);
         // By hand: the six values of coordinates 0 and 1 over all rows, merged with the prior (mean 0, var 1,
         // count 1e-4 rows = 2e-4 values).
         let values: Vec<f64> = rows().chunks(9).flat_map(|r| [r[0], r[1]]).collect();
