@@ -328,7 +328,7 @@ fn check_pytorch_twin(
     let diff = result
         .number("max_abs_mean_diff")?
         .max(result.number("max_abs_value_diff")?);
-    if !(diff <= TWIN_TOLERANCE) {
+    if diff.is_nan() || diff > TWIN_TOLERANCE {
         bail!(
             "the PyTorch NerveNet computes other outputs than ours from the same parameters (largest difference \
              {diff:e}, allowed {TWIN_TOLERANCE:e}): the timings would not compare one network"
