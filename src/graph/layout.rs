@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 /// Names of the per-node 3-vector channels, in encoding order (all in the world frame).
 pub const VECTOR_CHANNELS: [&str; 7] = [
-    "position",      // node position minus the centroid of all nodes (the paper's eq. 6)
+    "position", // node position minus the centroid of all nodes (the paper's eq. 6)
     "linear_velocity",
     "angular_velocity",
     "joint_axis",    // the joint's world-frame axis; zero for the root

@@ -104,7 +104,12 @@ impl Default for NervenetConfig {
 
 impl NervenetConfig {
     pub fn validate(&self) -> Result<(), String> {
-        check_graph_widths(self.hidden, self.node_hidden, &self.network, self.propagation_steps)?;
+        check_graph_widths(
+            self.hidden,
+            self.node_hidden,
+            &self.network,
+            self.propagation_steps,
+        )?;
         if self.type_embedding >= self.hidden {
             return Err(format!(
                 "policy.type_embedding: must be smaller than policy.hidden ({}), got {}",
@@ -160,7 +165,12 @@ impl Default for CoordigraphConfig {
 
 impl CoordigraphConfig {
     pub fn validate(&self) -> Result<(), String> {
-        check_graph_widths(self.hidden, self.node_hidden, &self.network, self.propagation_steps)?;
+        check_graph_widths(
+            self.hidden,
+            self.node_hidden,
+            &self.network,
+            self.propagation_steps,
+        )?;
         if self.matrix_embedding < 3 {
             return Err(format!(
                 "policy.matrix_embedding: must be at least 3 (g, d and one mixed channel), got {}",
