@@ -187,9 +187,9 @@ mod tests {
             curve("hopper", "coordigraph", 0, &[(10, 2.0)]),
             curve("centipede_four", "mlp", 0, &[(5, 9.0)]),
         ];
-        let panels = panels(&curves, BandKind::MinMax).unwrap();
-        assert_eq!(panels[0].env, "centipede_four");
-        let hopper = &panels[1];
+        let found = panels(&curves, BandKind::MinMax).unwrap();
+        assert_eq!(found[0].env, "centipede_four");
+        let hopper = &found[1];
         assert_eq!(hopper.bands[0].policy, "coordigraph");
         let mlp = &hopper.bands[1];
         assert_eq!(mlp.steps, [10, 20], "only steps every seed has");

@@ -98,7 +98,7 @@ impl Expected {
         let expected: Expected = crate::experiment::sweep::spec::typed(value)
             .map_err(|message| anyhow::anyhow!("{}: {message}", path.display()))?;
         for (name, cell) in &expected.cells {
-            if !(cell.tolerance.is_finite() && cell.tolerance >= 0.0) || !cell.reference.is_finite()
+            if !(cell.tolerance.is_finite() && cell.tolerance >= 0.0 && cell.reference.is_finite())
             {
                 anyhow::bail!(
                     "{}: cells.{name}: reference and tolerance must be finite and tolerance ≥ 0",

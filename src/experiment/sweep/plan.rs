@@ -291,7 +291,7 @@ fn run_config(
 ) -> anyhow::Result<TrainConfig> {
     let mut value = base.clone();
     for (key, setting) in settings {
-        set_key(&mut value, key, setting).with_context(|| format!("{key}"))?;
+        set_key(&mut value, key, setting).with_context(|| key.clone())?;
     }
     set_key(&mut value, "run.seed", &Value::from(seed))?;
     Ok(TrainConfig::from_value(value, &[])?)
