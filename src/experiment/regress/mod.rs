@@ -363,7 +363,7 @@ mod tests {
             failures(&reference, &ok).is_empty(),
             "exactly at the floor passes"
         );
-        let low = [result("hopper/mlp", 399.9), result("walker2d/mlp", 250.0)];
+        let low = [result("hopper/mlp", 399.9), result("walker2d/mlp", 249.9)];
         let found = failures(&reference, &low);
         assert_eq!(found.len(), 2);
         assert!(
