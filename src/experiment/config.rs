@@ -398,7 +398,9 @@ mod tests {
         let error =
             load(json!({"env": {"name": "hopper"}, "policy": {"kind": "gnn"}})).unwrap_err();
         assert!(
-            error.starts_with("config: policy.kind: unknown variant `gnn`, expected `mlp`"),
+            error.starts_with(
+                "config: policy.kind: unknown variant `gnn`, expected one of `mlp`, `nervenet`, `coordigraph`"
+            ),
             "{error}"
         );
         // `kind` defaults to the default policy's, like the whole section does.
