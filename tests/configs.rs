@@ -13,9 +13,29 @@ fn json_files(dir: &Path, out: &mut Vec<PathBuf>) {
     for entry in std::fs::read_dir(dir).unwrap() {
         let path = entry.unwrap().path();
         if path.is_dir() {
-            json_files(&path, out);
+            // Sweep files are not training configs; `every_sweep_file_loads_and_validates` checks them.
+            if path.file_name().is_some_and(|name| name != "sweeps") {
+                json_files(&path, out);
+            }
         } else if path.extension().is_some_and(|ext| ext == "json") {
             out.push(path);
+        }
+    }
+}
+
+#[test]
+fn every_sweep_file_loads_and_validates() {
+    let mut files = Vec::new();
+    for entry in std::fs::read_dir(configs_dir().join("sweeps")).unwrap() {
+        files.push(entry.unwrap().path());
+    }
+    assert!(files.len() >= 3, "{files:?}");
+    for file in files {
+        let sweep = coordigraph::experiment::sweep::spec::SweepFile::load(&file)
+            .unwrap_or_else(|e| panic!("{}: {e:#}", file.display()));
+        for base in sweep.base_paths() {
+            TrainConfig::from_file(&base, &[])
+                .unwrap_or_else(|e| panic!("{}: {e}", file.display()));
         }
     }
 }
