@@ -40,6 +40,35 @@ pub struct PolicySpec {
 }
 
 impl PolicySpec {
+    /// The spec of a policy of `kind` with architecture settings `config`.
+    pub fn new<C: Serialize>(
+        kind: &str,
+        config: &C,
+        input_dim: usize,
+        action_dim: usize,
+        init_log_std: f64,
+    ) -> PolicySpec {
+        PolicySpec {
+            kind: kind.to_string(),
+            config: serde_json::to_value(config).expect("a policy config serialises to JSON"),
+            input_dim,
+            action_dim,
+            init_log_std,
+        }
+    }
+
+    /// The architecture settings of a spec that must be of `kind`; errors name the kind found or the bad key.
+    pub fn config_of<C: serde::de::DeserializeOwned>(&self, kind: &str) -> PolicyResult<C> {
+        if self.kind != kind {
+            return Err(PolicyError::BadSpec(format!(
+                "expected kind `{kind}`, got `{}`",
+                self.kind
+            )));
+        }
+        serde_json::from_value(self.config.clone())
+            .map_err(|e| PolicyError::BadSpec(format!("{kind} config: {e}")))
+    }
+
     /// True when parameters of `other` mean the same thing in `self`: same kind, config and dimensions.
     pub fn same_architecture(&self, other: &PolicySpec) -> bool {
         self.kind == other.kind

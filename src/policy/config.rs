@@ -11,6 +11,17 @@ pub enum ActivationName {
     Elu,
 }
 
+impl ActivationName {
+    /// The nn layer's activation of this name.
+    pub fn activation(self) -> crate::nn::Activation {
+        match self {
+            ActivationName::Tanh => crate::nn::Activation::Tanh,
+            ActivationName::Relu => crate::nn::Activation::Relu,
+            ActivationName::Elu => crate::nn::Activation::ELU,
+        }
+    }
+}
+
 /// The MLP baseline: separate actor and critic MLPs on the flat observation (CleanRL's architecture).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

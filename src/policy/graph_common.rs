@@ -7,19 +7,29 @@
 
 use core::ops::Range;
 
+use super::checkpoint::PolicySpec;
 use super::config::{ActivationName, OutputNetworks};
 use super::error::{PolicyError, PolicyResult};
 use crate::graph::{Edge, FeatureLayout, Morphology, NUM_VECTOR_CHANNELS};
 use crate::nn::graph::{GroupedMlp, NodeGroups, NodeHeads, PooledHead};
-use crate::nn::{Activation, Mlp, MlpConfig, ParamLayout};
+use crate::nn::{Mlp, MlpConfig, ParamLayout};
 
-/// The nn activation of a config's activation name.
-pub fn activation(name: ActivationName) -> Activation {
-    match name {
-        ActivationName::Tanh => Activation::Tanh,
-        ActivationName::Relu => Activation::Relu,
-        ActivationName::Elu => Activation::ELU,
+/// Checks that a spec read from a checkpoint describes a policy of `morphology`'s dimensions (a graph policy's
+/// parameters fit any graph of its family, but its input row and actions are the graph's own).
+pub fn check_spec_fits(
+    spec: &PolicySpec,
+    morphology: &Morphology,
+    input_dim: usize,
+) -> PolicyResult<()> {
+    let action_dim = morphology.action_dim;
+    if (spec.input_dim, spec.action_dim) != (input_dim, action_dim) {
+        return Err(PolicyError::BadSpec(format!(
+            "the spec is for input {} and {} actions, the morphology of `{}` has input {input_dim} and \
+             {action_dim} actions",
+            spec.input_dim, spec.action_dim, morphology.env_name
+        )));
     }
+    Ok(())
 }
 
 /// Checks the invariants graph policies rely on, naming the first violation: node 0 is the root (type 0, no
@@ -168,7 +178,7 @@ pub fn output_heads(
     network: &[usize],
     act: ActivationName,
 ) -> NodeHeads {
-    let config = MlpConfig::new(input, network, 1).with_activation(activation(act));
+    let config = MlpConfig::new(input, network, 1).with_activation(act.activation());
     let nets = match output {
         OutputNetworks::Shared => vec![(Mlp::new(layout, prefix, &config), index.actuated_slots())],
         OutputNetworks::Separate => (1..m.node_types.len())
@@ -194,6 +204,6 @@ pub fn value_head(
     network: &[usize],
     act: ActivationName,
 ) -> PooledHead {
-    let config = MlpConfig::new(input, network, 1).with_activation(activation(act));
+    let config = MlpConfig::new(input, network, 1).with_activation(act.activation());
     PooledHead::new(Mlp::new(layout, prefix, &config))
 }

@@ -11,13 +11,11 @@ use faer::{MatRef, Par};
 use rand::Rng;
 
 use super::checkpoint::PolicySpec;
-use super::config::{ActivationName, MlpPolicyConfig};
+use super::config::MlpPolicyConfig;
 use super::error::{PolicyError, PolicyResult};
 use super::gaussian::LogStd;
 use super::traits::{OutputGrads, Policy, PolicyOutput};
-use crate::nn::{
-    Activation, InputGrad, Mlp, MlpConfig, MlpWorkspace, Param, ParamBuf, ParamLayout, Scalar,
-};
+use crate::nn::{InputGrad, Mlp, MlpConfig, MlpWorkspace, Param, ParamBuf, ParamLayout, Scalar};
 
 /// Gain of orthogonal init in hidden layers.
 const HIDDEN_GAIN: f64 = std::f64::consts::SQRT_2;
@@ -49,14 +47,6 @@ pub struct MlpPolicyWorkspace<T> {
     critic: MlpWorkspace<T>,
 }
 
-fn activation(name: ActivationName) -> Activation {
-    match name {
-        ActivationName::Tanh => Activation::Tanh,
-        ActivationName::Relu => Activation::Relu,
-        ActivationName::Elu => Activation::ELU,
-    }
-}
-
 impl MlpPolicy {
     /// An MLP policy on `input_dim` observation features with `action_dim` actions, log σ initialised to
     /// `init_log_std`.
@@ -77,7 +67,7 @@ impl MlpPolicy {
                 "init_log_std must be finite, got {init_log_std}"
             )));
         }
-        let act = activation(config.activation);
+        let act = config.activation.activation();
         let mut layout = ParamLayout::new();
         let actor = Mlp::new(
             &mut layout,
@@ -104,14 +94,7 @@ impl MlpPolicy {
 
     /// Rebuilds the policy a [`PolicySpec`] describes (e.g. one read from a checkpoint).
     pub fn from_spec(spec: &PolicySpec) -> PolicyResult<Self> {
-        if spec.kind != MLP_KIND {
-            return Err(PolicyError::BadSpec(format!(
-                "expected kind `{MLP_KIND}`, got `{}`",
-                spec.kind
-            )));
-        }
-        let config: MlpPolicyConfig = serde_json::from_value(spec.config.clone())
-            .map_err(|e| PolicyError::BadSpec(format!("mlp config: {e}")))?;
+        let config: MlpPolicyConfig = spec.config_of(MLP_KIND)?;
         Self::new(&config, spec.input_dim, spec.action_dim, spec.init_log_std)
     }
 
@@ -146,13 +129,13 @@ impl Policy for MlpPolicy {
     }
 
     fn spec(&self) -> PolicySpec {
-        PolicySpec {
-            kind: MLP_KIND.to_string(),
-            config: serde_json::to_value(&self.config).expect("MlpPolicyConfig serialises to JSON"),
-            input_dim: self.input_dim,
-            action_dim: self.action_dim,
-            init_log_std: self.init_log_std,
-        }
+        PolicySpec::new(
+            MLP_KIND,
+            &self.config,
+            self.input_dim,
+            self.action_dim,
+            self.init_log_std,
+        )
     }
 
     fn init_params<T: Scalar>(&self, params: &mut ParamBuf<T>, rng: &mut impl Rng) {

@@ -54,7 +54,7 @@ use self::messages::Messages;
 use super::checkpoint::PolicySpec;
 use super::config::{CoordigraphConfig, OutputNetworks, TorqueHead};
 use super::error::{PolicyError, PolicyResult};
-use super::graph_common::{activation, output_heads, value_head, GraphIndex};
+use super::graph_common::{check_spec_fits, output_heads, value_head, GraphIndex};
 use crate::graph::{Morphology, NUM_VECTOR_CHANNELS, SHAPE_DIM};
 use crate::nn::graph::{GroupedMlp, NodeHeads, PooledHead};
 use crate::nn::subequivariant::{AxisTorque, ChannelMix, EquivariantUpdate, NormalizedGram};
@@ -144,7 +144,7 @@ impl CoordigraphPolicy {
         );
         let subequivariant = config.subequivariant;
         let globals = if config.directionality { 2 } else { 1 };
-        let act = activation(config.activation);
+        let act = config.activation.activation();
         let num_nodes = index.num_nodes();
         let mut layout = ParamLayout::new();
 
@@ -254,23 +254,9 @@ impl CoordigraphPolicy {
 
     /// Rebuilds the policy a [`PolicySpec`] describes (e.g. one read from a checkpoint) on `morphology`.
     pub fn from_spec(spec: &PolicySpec, morphology: Arc<Morphology>) -> PolicyResult<Self> {
-        if spec.kind != COORDIGRAPH_KIND {
-            return Err(PolicyError::BadSpec(format!(
-                "expected kind `{COORDIGRAPH_KIND}`, got `{}`",
-                spec.kind
-            )));
-        }
-        let config: CoordigraphConfig = serde_json::from_value(spec.config.clone())
-            .map_err(|e| PolicyError::BadSpec(format!("coordigraph config: {e}")))?;
+        let config: CoordigraphConfig = spec.config_of(COORDIGRAPH_KIND)?;
         let policy = Self::new(&config, morphology, spec.init_log_std)?;
-        let (input_dim, action_dim) = (policy.index.features.dim, policy.morphology.action_dim);
-        if (spec.input_dim, spec.action_dim) != (input_dim, action_dim) {
-            return Err(PolicyError::BadSpec(format!(
-                "the spec is for input {} and {} actions, the morphology of `{}` has input {input_dim} and \
-                 {action_dim} actions",
-                spec.input_dim, spec.action_dim, policy.morphology.env_name
-            )));
-        }
+        check_spec_fits(spec, &policy.morphology, policy.index.features.dim)?;
         Ok(policy)
     }
 

@@ -38,7 +38,7 @@ use super::checkpoint::PolicySpec;
 use super::config::NervenetConfig;
 use super::error::{PolicyError, PolicyResult};
 use super::gaussian::LogStd;
-use super::graph_common::{activation, output_heads, value_head, GraphIndex};
+use super::graph_common::{check_spec_fits, output_heads, value_head, GraphIndex};
 use crate::graph::{EdgeKind, Morphology, NUM_VECTOR_CHANNELS};
 use crate::nn::graph::{BlockMap, GroupedColumns, GroupedGru, NodeHeads, PooledHead};
 use crate::nn::{Gru, Mlp, MlpConfig, Param, ParamBuf, ParamLayout, Scalar};
@@ -104,7 +104,7 @@ impl NervenetPolicy {
         let m = &*morphology;
         let index = GraphIndex::new(m)?;
         let (h, e) = (config.hidden, config.type_embedding);
-        let act = activation(config.activation);
+        let act = config.activation.activation();
         let num_nodes = index.num_nodes();
         let mut layout = ParamLayout::new();
 
@@ -206,23 +206,9 @@ impl NervenetPolicy {
 
     /// Rebuilds the policy a [`PolicySpec`] describes (e.g. one read from a checkpoint) on `morphology`.
     pub fn from_spec(spec: &PolicySpec, morphology: Arc<Morphology>) -> PolicyResult<Self> {
-        if spec.kind != NERVENET_KIND {
-            return Err(PolicyError::BadSpec(format!(
-                "expected kind `{NERVENET_KIND}`, got `{}`",
-                spec.kind
-            )));
-        }
-        let config: NervenetConfig = serde_json::from_value(spec.config.clone())
-            .map_err(|e| PolicyError::BadSpec(format!("nervenet config: {e}")))?;
+        let config: NervenetConfig = spec.config_of(NERVENET_KIND)?;
         let policy = Self::new(&config, morphology, spec.init_log_std)?;
-        let (input_dim, action_dim) = (policy.index.features.dim, policy.morphology.action_dim);
-        if (spec.input_dim, spec.action_dim) != (input_dim, action_dim) {
-            return Err(PolicyError::BadSpec(format!(
-                "the spec is for input {} and {} actions, the morphology of `{}` has input {input_dim} and \
-                 {action_dim} actions",
-                spec.input_dim, spec.action_dim, policy.morphology.env_name
-            )));
-        }
+        check_spec_fits(spec, &policy.morphology, policy.index.features.dim)?;
         Ok(policy)
     }
 

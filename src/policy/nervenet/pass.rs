@@ -29,13 +29,13 @@ impl Policy for NervenetPolicy {
     }
 
     fn spec(&self) -> PolicySpec {
-        PolicySpec {
-            kind: NERVENET_KIND.to_string(),
-            config: serde_json::to_value(&self.config).expect("NervenetConfig serialises to JSON"),
-            input_dim: self.input_dim(),
-            action_dim: self.action_dim(),
-            init_log_std: self.init_log_std,
-        }
+        PolicySpec::new(
+            NERVENET_KIND,
+            &self.config,
+            self.input_dim(),
+            self.action_dim(),
+            self.init_log_std,
+        )
     }
 
     fn init_params<T: Scalar>(&self, params: &mut ParamBuf<T>, rng: &mut impl Rng) {
