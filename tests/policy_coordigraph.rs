@@ -20,7 +20,7 @@ use coordigraph::policy::{
 };
 use faer::{Mat, MatRef, Par};
 use serde_json::Value;
-use synthetic_graphs::{centipede, features};
+use synthetic_graphs::{assert_workspaces_reusable, centipede, features};
 
 /// A small CoordiGraph: H 5, node_hidden 4, network [3], k 4.
 fn small(
@@ -454,40 +454,7 @@ fn workspaces_are_reusable_across_batch_sizes_and_threads() {
         let p = policy(&config, &m);
         let params = random_params(&p, 2);
         let x = features(&m.feature_layout(), 9, 3);
-        let c_mean = gaussian::<f64>(9, p.action_dim(), 1.0, &mut rng(4));
-        let c_value = gaussian::<f64>(9, 1, 1.0, &mut rng(5));
-        let c_ls = gaussian::<f64>(1, p.action_dim(), 1.0, &mut rng(6));
-        let grads_of =
-            |ws: &mut <CoordigraphPolicy as Policy>::Workspace<f64>, rows: usize, par: Par| {
-                let x = x.as_ref().subrows(0, rows);
-                let out = p.forward(&params, ws, x, par);
-                let (mean, value) = (out.mean.to_owned(), out.value.to_owned());
-                let mut grads = params.zeros_like();
-                let dout = OutputGrads {
-                    mean: c_mean.as_ref().subrows(0, rows),
-                    log_std: c_ls.as_ref(),
-                    value: c_value.as_ref().subrows(0, rows),
-                };
-                p.backward(&params, &mut grads, ws, x, dout, par);
-                (mean, value, grads)
-            };
-        let (ref_mean, ref_value, ref_grads) = grads_of(&mut p.workspace(9), 9, Par::Seq);
-        let (ref3_mean, _, ref3_grads) = grads_of(&mut p.workspace(3), 3, Par::Seq);
-
-        // Built small, grown, then shrunk: same results as fresh workspaces.
-        let mut ws = p.workspace::<f64>(2);
-        let (mean, value, grads) = grads_of(&mut ws, 9, Par::Seq);
-        assert_eq!((mean, value), (ref_mean.clone(), ref_value.clone()));
-        assert_eq!(grads.as_slice(), ref_grads.as_slice());
-        let (mean3, _, grads3) = grads_of(&mut ws, 3, Par::Seq);
-        assert_eq!(mean3, ref3_mean);
-        assert_eq!(grads3.as_slice(), ref3_grads.as_slice());
-        assert_eq!(mean3.as_ref(), ref_mean.as_ref().subrows(0, 3));
-
-        // Two threads give bit-identical outputs and gradients.
-        let (mean, value, grads) = grads_of(&mut ws, 9, Par::rayon(2));
-        assert_eq!((mean, value), (ref_mean, ref_value));
-        assert_eq!(grads.as_slice(), ref_grads.as_slice());
+        assert_workspaces_reusable(&p, &params, &x);
     }
 }
 
