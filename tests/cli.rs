@@ -10,52 +10,7 @@ use std::process::Command;
 use common::{assert_close, floats, parity_fixture, repo_path, rows};
 use serde_json::{json, Value};
 
-struct Run {
-    success: bool,
-    stdout: String,
-    stderr: String,
-}
-
-fn coordigraph(args: &[&str]) -> Run {
-    let cwd = tempfile::tempdir().unwrap();
-    let output = Command::new(env!("CARGO_BIN_EXE_coordigraph"))
-        .args(args)
-        .current_dir(cwd.path())
-        .output()
-        .expect("run the coordigraph binary");
-    Run {
-        success: output.status.success(),
-        stdout: String::from_utf8(output.stdout).expect("stdout is UTF-8"),
-        stderr: String::from_utf8(output.stderr).expect("stderr is UTF-8"),
-    }
-}
-
-/// Runs a command that must succeed.
-fn ok(args: &[&str]) -> Run {
-    let run = coordigraph(args);
-    assert!(
-        run.success,
-        "coordigraph {args:?} failed:\n{}\n{}",
-        run.stdout, run.stderr
-    );
-    run
-}
-
-/// Runs a command that must fail, with a one-line `error:` message on stderr and no panic; returns that stderr.
-fn fails(args: &[&str]) -> Run {
-    let run = coordigraph(args);
-    assert!(
-        !run.success,
-        "coordigraph {args:?} should fail, printed:\n{}",
-        run.stdout
-    );
-    assert!(
-        !run.stderr.contains("panicked"),
-        "coordigraph {args:?} panicked:\n{}",
-        run.stderr
-    );
-    run
-}
+use common::{cli_fails as fails, cli_ok as ok, CliRun as Run};
 
 fn path_str(path: &Path) -> &str {
     path.to_str().expect("UTF-8 temp path")

@@ -1,50 +1,17 @@
 //! `coordigraph graph`: the table, DOT and JSON views of a morphology graph, env settings through `--set`, and the
 //! errors of bad invocations. Runs the binary in a scratch working directory, as tests/cli.rs does.
 
-use std::process::Command;
+mod common;
 
 use coordigraph::graph::Morphology;
 use serde_json::Value;
 
-struct Run {
-    success: bool,
-    stdout: String,
-    stderr: String,
-}
-
-fn coordigraph(args: &[&str]) -> Run {
-    let cwd = tempfile::tempdir().unwrap();
-    let output = Command::new(env!("CARGO_BIN_EXE_coordigraph"))
-        .args(args)
-        .current_dir(cwd.path())
-        .output()
-        .expect("run the coordigraph binary");
-    Run {
-        success: output.status.success(),
-        stdout: String::from_utf8(output.stdout).expect("stdout is UTF-8"),
-        stderr: String::from_utf8(output.stderr).expect("stderr is UTF-8"),
-    }
-}
-
 fn ok(args: &[&str]) -> String {
-    let run = coordigraph(args);
-    assert!(
-        run.success,
-        "coordigraph {args:?} failed:\n{}\n{}",
-        run.stdout, run.stderr
-    );
-    run.stdout
+    common::cli_ok(args).stdout
 }
 
 fn fails(args: &[&str]) -> String {
-    let run = coordigraph(args);
-    assert!(
-        !run.success,
-        "coordigraph {args:?} should fail, printed:\n{}",
-        run.stdout
-    );
-    assert!(!run.stderr.contains("panicked"), "{}", run.stderr);
-    run.stderr
+    common::cli_fails(args).stderr
 }
 
 #[test]

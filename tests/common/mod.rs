@@ -1,4 +1,5 @@
-//! Helpers shared by the integration tests: reference fixtures and tolerant comparisons.
+//! Helpers shared by the integration tests: reference fixtures, tolerant comparisons, and the binary run in a
+//! scratch working directory (so it must find its models without the repository around it).
 #![allow(dead_code)]
 
 use std::path::PathBuf;
@@ -141,4 +142,53 @@ pub fn replay_fixture(
     }
     assert!(steps >= 100, "{name}: only {steps} steps compared");
     diffs
+}
+
+/// What one run of the `coordigraph` binary printed.
+pub struct CliRun {
+    pub success: bool,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+/// Runs the `coordigraph` binary with `args` in a fresh scratch working directory.
+pub fn coordigraph(args: &[&str]) -> CliRun {
+    let cwd = tempfile::tempdir().unwrap();
+    let output = std::process::Command::new(env!("CARGO_BIN_EXE_coordigraph"))
+        .args(args)
+        .current_dir(cwd.path())
+        .output()
+        .expect("run the coordigraph binary");
+    CliRun {
+        success: output.status.success(),
+        stdout: String::from_utf8(output.stdout).expect("stdout is UTF-8"),
+        stderr: String::from_utf8(output.stderr).expect("stderr is UTF-8"),
+    }
+}
+
+/// Runs a command that must succeed.
+pub fn cli_ok(args: &[&str]) -> CliRun {
+    let run = coordigraph(args);
+    assert!(
+        run.success,
+        "coordigraph {args:?} failed:\n{}\n{}",
+        run.stdout, run.stderr
+    );
+    run
+}
+
+/// Runs a command that must fail with an error message, not a panic.
+pub fn cli_fails(args: &[&str]) -> CliRun {
+    let run = coordigraph(args);
+    assert!(
+        !run.success,
+        "coordigraph {args:?} should fail, printed:\n{}",
+        run.stdout
+    );
+    assert!(
+        !run.stderr.contains("panicked"),
+        "coordigraph {args:?} panicked:\n{}",
+        run.stderr
+    );
+    run
 }
