@@ -4,7 +4,7 @@
 # The graph policies run at the benchmark size (hidden 64, 4 propagation steps, network [64, 64]; CoordiGraph
 # with a matrix embedding of 8 and node hidden 32), not the paper's, so they fit this 2-core machine.
 # Usage: scripts/experiments/graph_evidence.sh [OUT_DIR]   (default runs/evidence; STEPS=… sets the budget,
-# default 300000; MODELS="mlp nervenet" runs a subset). Skips runs that already have a summary; prints the table and writes curves.svg at the end.
+# default 300000; MODELS="mlp nervenet" and ENVS=hopper run a subset; JOBS=1 runs one at a time). Skips runs that already have a summary; prints the table and writes curves.svg at the end.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 out=${1:-runs/evidence}
@@ -23,7 +23,7 @@ settings() { # model
 }
 
 jobs=()
-for env in hopper centipede_four; do
+for env in ${ENVS:-hopper centipede_four}; do
     for model in ${MODELS:-mlp nervenet coordigraph}; do
         for seed in 0 1 2; do jobs+=("$env $model $seed"); done
     done
@@ -40,5 +40,5 @@ run_one() { # env model seed
 }
 export -f run_one settings
 export out steps bin graph
-printf '%s\n' "${jobs[@]}" | xargs -P 2 -L 1 bash -c 'run_one $0 $1 $2'
+printf '%s\n' "${jobs[@]}" | xargs -P "${JOBS:-2}" -L 1 bash -c 'run_one $0 $1 $2'
 "$bin" table "$out"/*/
