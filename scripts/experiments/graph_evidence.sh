@@ -4,7 +4,7 @@
 # The graph policies run at the benchmark size (hidden 64, 4 propagation steps, network [64, 64]; CoordiGraph
 # with a matrix embedding of 8 and node hidden 32), not the paper's, so they fit this 2-core machine.
 # Usage: scripts/experiments/graph_evidence.sh [OUT_DIR]   (default runs/evidence; STEPS=… sets the budget,
-# default 300000; MODELS="mlp nervenet" and ENVS=hopper run a subset; JOBS=1 runs one at a time). Skips runs that already have a summary; prints the table and writes curves.svg at the end.
+# default 300000; an interrupted run resumes from its latest checkpoint; MODELS="mlp nervenet" and ENVS=hopper run a subset; JOBS=1 runs one at a time). Skips runs that already have a summary; prints the table and writes curves.svg at the end.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 out=${1:-runs/evidence}
@@ -32,10 +32,15 @@ done
 run_one() { # env model seed
     local dir="$out/$1-$2-s$3"
     [ -f "$dir/summary.json" ] && return 0
-    rm -rf "$dir"
-    # shellcheck disable=SC2046
-    "$bin" train --config "configs/$2/$1.json" $(settings "$2") --set "ppo.total_steps=$steps" \
-        --set run.threads=1 --set "run.seed=$3" --set run.eval_every=25 --out "$dir" > "$dir.log" 2>&1
+    if [ -f "$dir/checkpoints/latest.ckpt" ]; then
+        # An interrupted run continues from its latest checkpoint (bit-identical to an uninterrupted one).
+        "$bin" train --resume "$dir" >> "$dir.log" 2>&1
+    else
+        rm -rf "$dir"
+        # shellcheck disable=SC2046
+        "$bin" train --config "configs/$2/$1.json" $(settings "$2") --set "ppo.total_steps=$steps" \
+            --set run.threads=1 --set "run.seed=$3" --set run.eval_every=25 --out "$dir" > "$dir.log" 2>&1
+    fi
     tail -2 "$dir.log" | head -1
 }
 export -f run_one settings
