@@ -73,14 +73,17 @@ fn max_abs(a: MatRef<'_, f64>, b: MatRef<'_, f64>) -> f64 {
 #[test]
 fn backward_matches_finite_differences_for_every_option() {
     let m = centipede(4);
-    for (output, root_skip, activation) in [
-        (OutputNetworks::Shared, false, ActivationName::Tanh),
-        (OutputNetworks::Separate, false, ActivationName::Tanh),
-        (OutputNetworks::Shared, true, ActivationName::Tanh),
-        (OutputNetworks::Separate, true, ActivationName::Elu),
+    for (output, root_skip, activation, fold) in [
+        (OutputNetworks::Shared, false, ActivationName::Tanh, true),
+        (OutputNetworks::Shared, false, ActivationName::Tanh, false),
+        (OutputNetworks::Separate, false, ActivationName::Tanh, true),
+        (OutputNetworks::Shared, true, ActivationName::Tanh, true),
+        (OutputNetworks::Separate, true, ActivationName::Elu, true),
     ] {
         let config = small_config(output, root_skip, activation);
-        let p = policy(&config, &m);
+        let p = policy(&config, &m).with_folded_messages(fold);
+        // Folding needs a single edge kind; with root-skip edges the literal evaluation runs.
+        assert_eq!(p.folds_messages(), fold && !root_skip);
         let mut params = random_params(&p, 3);
         let batch = 3;
         let x = gaussian::<f64>(batch, p.input_dim(), 1.0, &mut rng(4));
@@ -107,7 +110,10 @@ fn backward_matches_finite_differences_for_every_option() {
                 + weighted_sum(c_ls.as_ref(), out.log_std)
                 + weighted_sum(c_value.as_ref(), out.value)
         });
-        let what = format!("NerveNet ({output:?}, root_skip {root_skip}, {activation:?})");
+        let what = format!(
+            "NerveNet ({output:?}, root_skip {root_skip}, {activation:?}, folded {})",
+            p.folds_messages()
+        );
         eprintln!("{what}: {report}");
         report.assert_ok(&what);
         assert_eq!(report.checked, p.num_params());
@@ -118,6 +124,61 @@ fn backward_matches_finite_differences_for_every_option() {
                 s.iter().any(|&v| v != 0.0),
                 "{what}: no gradient reaches `{}`",
                 e.name
+            );
+        }
+    }
+}
+
+/// The folded evaluation (message output layer inside the GRU input maps) is the same function with the same
+/// gradients as the literal one, on graphs whose nodes all receive messages.
+#[test]
+fn folded_messages_compute_the_literal_outputs_and_gradients() {
+    for (legs, output) in [(2, OutputNetworks::Shared), (4, OutputNetworks::Separate)] {
+        let m = centipede(legs);
+        let config = small_config(output, false, ActivationName::Tanh);
+        let folded = policy(&config, &m);
+        assert!(
+            folded.folds_messages(),
+            "folding is the default where it applies"
+        );
+        let literal = policy(&config, &m).with_folded_messages(false);
+        assert!(!literal.folds_messages());
+        let params = random_params(&folded, 11);
+        let batch = 5;
+        let x = gaussian::<f64>(batch, folded.input_dim(), 1.0, &mut rng(12));
+        let mut g = rng(13);
+        let c_mean = gaussian::<f64>(batch, folded.action_dim(), 1.0, &mut g);
+        let c_ls = gaussian::<f64>(1, folded.action_dim(), 1.0, &mut g);
+        let c_value = gaussian::<f64>(batch, 1, 1.0, &mut g);
+        let dout = OutputGrads {
+            mean: c_mean.as_ref(),
+            log_std: c_ls.as_ref(),
+            value: c_value.as_ref(),
+        };
+        let mut results = Vec::new();
+        for p in [&folded, &literal] {
+            let mut ws = p.workspace::<f64>(batch);
+            let out = p.forward(&params, &mut ws, x.as_ref(), Par::Seq);
+            let (mean, value) = (out.mean.to_owned(), out.value.to_owned());
+            let mut grads = params.zeros_like();
+            p.backward(&params, &mut grads, &mut ws, x.as_ref(), dout, Par::Seq);
+            results.push((mean, value, grads));
+        }
+        let (fm, fv, fg) = &results[0];
+        let (lm, lv, lg) = &results[1];
+        assert!(
+            max_abs(fm.as_ref(), lm.as_ref()) < 1e-12,
+            "{legs} legs: means differ"
+        );
+        assert!(
+            max_abs(fv.as_ref(), lv.as_ref()) < 1e-12,
+            "{legs} legs: values differ"
+        );
+        for (i, (a, b)) in fg.as_slice().iter().zip(lg.as_slice()).enumerate() {
+            assert!(
+                (a - b).abs() <= 1e-12 * (1.0 + b.abs()),
+                "{legs} legs: gradient of {} is {a} folded, {b} literal",
+                folded.layout().label(i)
             );
         }
     }

@@ -13,6 +13,7 @@
 use faer::{Accum, MatRef, Par};
 use rand::Rng;
 
+use super::fastmath;
 use super::init::orthogonal_into;
 use super::input_grad::InputGrad;
 use super::linear::Linear;
@@ -88,29 +89,60 @@ impl Gru {
         h: MatRef<'_, T>,
         par: Par,
     ) -> MatRef<'w, T> {
-        let (b, hd) = (x.nrows(), self.hidden);
+        assert_eq!(x.ncols(), self.input(), "Gru: input width");
+        let gates = self.input_gates_mut(ws, x.nrows());
+        self.ih.forward(params, x, gates, par);
+        self.forward_from_input_gates(params, ws, h, par)
+    }
+
+    /// Sizes `ws` for `batch` rows and returns its input-gate block (`batch × 3H`) for a caller that computes
+    /// `x W_i + b_i` itself (e.g. with `W_i` folded into an earlier linear map), before
+    /// [`Gru::forward_from_input_gates`].
+    pub fn input_gates_mut<'w, T: Scalar>(
+        &self,
+        ws: &'w mut GruWorkspace<T>,
+        batch: usize,
+    ) -> faer::MatMut<'w, T> {
+        ws.prepare(batch, self.hidden);
+        ws.gates.view_mut()
+    }
+
+    /// The rest of [`Gru::forward`] once `ws`'s input gates hold `x W_i + b_i` ([`Gru::input_gates_mut`]).
+    #[track_caller]
+    pub fn forward_from_input_gates<'w, T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        ws: &'w mut GruWorkspace<T>,
+        h: MatRef<'_, T>,
+        par: Par,
+    ) -> MatRef<'w, T> {
+        let (b, hd) = (ws.batch, self.hidden);
         assert_eq!(h.nrows(), b, "Gru: h rows must equal x rows");
         assert_eq!(h.ncols(), hd, "Gru: h width");
-        ws.prepare(b, hd);
-        self.ih.forward(params, x, ws.gates.view_mut(), par);
         self.hh.forward(params, h, ws.gh.view_mut(), par);
 
-        // Columns are contiguous, so each gate block is one slice of length b·H.
+        // Columns are contiguous, so each gate block is one slice of length b·H; each stage is one vectorised
+        // pass over it.
         let bh = b * hd;
-        let (r, rest) = ws.gates.as_mut_slice().split_at_mut(bh);
-        let (z, n) = rest.split_at_mut(bh);
+        let (rz, n) = ws.gates.as_mut_slice().split_at_mut(2 * bh);
         let gh = ws.gh.as_slice();
-        let (gh_r, gh_z, gh_n) = (&gh[..bh], &gh[bh..2 * bh], &gh[2 * bh..]);
-        for k in 0..bh {
-            r[k] = (r[k] + gh_r[k]).sigmoid();
-            z[k] = (z[k] + gh_z[k]).sigmoid();
-            n[k] = (n[k] + r[k] * gh_n[k]).tanh();
-        }
+        let (gh_rz, gh_n) = gh.split_at(2 * bh);
+        add_assign(rz, gh_rz);
+        T::sigmoid_slice(rz);
+        let (r, z) = rz.split_at(bh);
+        fastmath::vectorize(|| {
+            for ((n, &r), &g) in n.iter_mut().zip(r).zip(gh_n) {
+                *n += r * g;
+            }
+        });
+        T::tanh_slice(n);
         // h' = n + z ⊙ (h - n); h is copied first because the caller's view may be strided.
         ws.out.view_mut().copy_from(h);
-        for ((o, &z), &n) in ws.out.as_mut_slice().iter_mut().zip(&*z).zip(&*n) {
-            *o = n + z * (*o - n);
-        }
+        fastmath::vectorize(|| {
+            for ((o, &z), &n) in ws.out.as_mut_slice().iter_mut().zip(z).zip(&*n) {
+                *o = n + z * (*o - n);
+            }
+        });
         ws.out.view()
     }
 
@@ -132,8 +164,30 @@ impl Gru {
         dh: InputGrad<'_, T>,
         par: Par,
     ) {
+        assert_eq!(
+            x.nrows(),
+            ws.batch,
+            "Gru: x rows differ from the forward batch"
+        );
+        self.backward_to_input_gates(params, grads, ws, h, dh_new, dh, par);
+        self.ih.backward(params, grads, x, ws.d_gi.view(), dx, par);
+    }
+
+    /// [`Gru::backward`] up to the input gates: the hidden map's gradients and dL/dh as there, and returns
+    /// dL/d(x W_i + b_i) (`batch × 3H`) for a caller that computed the input gates itself.
+    #[allow(clippy::too_many_arguments)]
+    #[track_caller]
+    pub fn backward_to_input_gates<'w, T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        grads: &mut ParamBuf<T>,
+        ws: &'w mut GruWorkspace<T>,
+        h: MatRef<'_, T>,
+        dh_new: MatRef<'_, T>,
+        dh: InputGrad<'_, T>,
+        par: Par,
+    ) -> MatRef<'w, T> {
         let (b, hd) = (ws.batch, self.hidden);
-        assert_eq!(x.nrows(), b, "Gru: x rows differ from the forward batch");
         assert_eq!(h.nrows(), b, "Gru: h rows differ from the forward batch");
         assert_eq!(h.ncols(), hd, "Gru: h width");
         assert_eq!(
@@ -148,31 +202,34 @@ impl Gru {
         ws.direct.view_mut().copy_from(dh_new);
         {
             let gates = ws.gates.as_slice();
-            let (r, z, n) = (&gates[..bh], &gates[bh..2 * bh], &gates[2 * bh..]);
-            let gh_n = &ws.gh.as_slice()[2 * bh..];
-            let hv = ws.h_copy.as_slice();
-            let direct = ws.direct.as_mut_slice();
+            let (r, z, n) = (&gates[..bh], &gates[bh..2 * bh], &gates[2 * bh..3 * bh]);
+            let gh_n = &ws.gh.as_slice()[2 * bh..3 * bh];
+            let hv = &ws.h_copy.as_slice()[..bh];
+            let direct = &mut ws.direct.as_mut_slice()[..bh];
             let (di_r, rest) = ws.d_gi.as_mut_slice().split_at_mut(bh);
             let (di_z, di_n) = rest.split_at_mut(bh);
             let (dh_r, rest) = ws.d_gh.as_mut_slice().split_at_mut(bh);
             let (dh_z, dh_n) = rest.split_at_mut(bh);
-            for k in 0..bh {
-                let (g, r, z, n) = (direct[k], r[k], z[k], n[k]);
-                let one = T::ONE;
-                let dn_pre = g * (one - z) * (one - n * n);
-                let dz_pre = g * (hv[k] - n) * z * (one - z);
-                let dr_pre = dn_pre * gh_n[k] * r * (one - r);
-                di_r[k] = dr_pre;
-                di_z[k] = dz_pre;
-                di_n[k] = dn_pre;
-                dh_r[k] = dr_pre;
-                dh_z[k] = dz_pre;
-                dh_n[k] = dn_pre * r;
-                // What remains in `direct` is the path h → h' through z ⊙ h.
-                direct[k] = g * z;
-            }
+            let (di_n, dh_z, dh_n) = (&mut di_n[..bh], &mut dh_z[..bh], &mut dh_n[..bh]);
+            let one = T::ONE;
+            // Every slice is exactly b·H long, so the indexing below is check-free and the loop vectorises.
+            fastmath::vectorize(|| {
+                for k in 0..bh {
+                    let (g, r, z, n) = (direct[k], r[k], z[k], n[k]);
+                    let dn_pre = g * (one - z) * (one - n * n);
+                    let dz_pre = g * (hv[k] - n) * z * (one - z);
+                    let dr_pre = dn_pre * gh_n[k] * r * (one - r);
+                    di_r[k] = dr_pre;
+                    di_z[k] = dz_pre;
+                    di_n[k] = dn_pre;
+                    dh_r[k] = dr_pre;
+                    dh_z[k] = dz_pre;
+                    dh_n[k] = dn_pre * r;
+                    // What remains in `direct` is the path h → h' through z ⊙ h.
+                    direct[k] = g * z;
+                }
+            });
         }
-        self.ih.backward(params, grads, x, ws.d_gi.view(), dx, par);
         let dh = match dh.into_parts() {
             None => InputGrad::Skip,
             Some((mut dst, accum)) => {
@@ -187,6 +244,7 @@ impl Gru {
             }
         };
         self.hh.backward(params, grads, h, ws.d_gh.view(), dh, par);
+        ws.d_gi.view()
     }
 }
 
@@ -254,4 +312,14 @@ impl<T: Scalar> GruWorkspace<T> {
         }
         self.batch = b;
     }
+}
+
+/// `dst[i] += src[i]` in one vectorised loop.
+fn add_assign<T: Scalar>(dst: &mut [T], src: &[T]) {
+    assert_eq!(dst.len(), src.len(), "add_assign: lengths");
+    fastmath::vectorize(|| {
+        for (d, &s) in dst.iter_mut().zip(src) {
+            *d += s;
+        }
+    });
 }

@@ -7,6 +7,7 @@ use rand::Rng;
 use super::init::orthogonal_into;
 use super::input_grad::InputGrad;
 use super::params::{Param, ParamBuf, ParamLayout};
+use super::reduce::add_column_sums;
 use super::scalar::Scalar;
 
 /// `y = x W + b`: `x` is `batch × input`, `W` is `input × output`, `b` is `1 × output`.
@@ -90,29 +91,12 @@ impl Linear {
         &self,
         params: &ParamBuf<T>,
         x: MatRef<'_, T>,
-        mut y: MatMut<'_, T>,
+        y: MatMut<'_, T>,
         accum: Accum,
         par: Par,
     ) {
-        assert_eq!(x.ncols(), self.input(), "Linear: input width");
-        assert_eq!(
-            y.nrows(),
-            x.nrows(),
-            "Linear: output rows must equal batch size"
-        );
-        assert_eq!(y.ncols(), self.output(), "Linear: output width");
-        let mut accum = accum;
-        if let Some(b) = self.bias {
-            // Broadcast the bias into y (a zero-row-stride view, no copy of b), then let the GEMM add x W.
-            let b = params.view(b);
-            let rows = MatRef::from_repeated_row(b.row(0), x.nrows());
-            match accum {
-                Accum::Replace => y.copy_from(rows),
-                Accum::Add => faer::zip!(y.as_mut(), rows).for_each(|faer::unzip!(y, b)| *y += *b),
-            }
-            accum = Accum::Add;
-        }
-        matmul(y, accum, x, params.view(self.weight), T::ONE, par);
+        let b = self.bias.map(|b| params.slice(b));
+        affine_forward(x, params.view(self.weight), b, y, accum, par);
     }
 
     /// Backward pass: `dW += xᵀ dy`, `db += 1ᵀ dy`, and `dx (=|+=) dy Wᵀ` unless skipped.
@@ -128,43 +112,80 @@ impl Linear {
         dx: InputGrad<'_, T>,
         par: Par,
     ) {
-        assert_eq!(x.ncols(), self.input(), "Linear: input width");
-        assert_eq!(
-            dy.nrows(),
-            x.nrows(),
-            "Linear: dy rows must equal batch size"
-        );
-        assert_eq!(dy.ncols(), self.output(), "Linear: dy width");
-        matmul(
-            grads.view_mut(self.weight),
-            Accum::Add,
-            x.transpose(),
-            dy,
-            T::ONE,
-            par,
-        );
-        if let Some(b) = self.bias {
-            let db = grads.slice_mut(b);
-            for (j, db) in db.iter_mut().enumerate() {
-                let col = dy.col(j);
-                let mut s = T::ZERO;
-                for i in 0..col.nrows() {
-                    s += col[i];
-                }
-                *db += s;
+        let (dw, db) = match self.bias {
+            // Weight and bias are two parameters of one buffer: split it once to borrow both.
+            Some(b) => {
+                let (dw, db) = grads.two_mut(self.weight, b);
+                (dw, Some(db))
+            }
+            None => (grads.view_mut(self.weight), None),
+        };
+        affine_backward(x, params.view(self.weight), dy, dw, db, dx, par);
+    }
+}
+
+/// `y (=|+=) x W + b` for a `batch × input` `x`, an `input × output` `W` and an optional bias of `output`
+/// values: the computation of [`Linear::forward_accum`] for weights that need not be parameters (e.g. a product
+/// of two layers' weights).
+#[track_caller]
+pub fn affine_forward<T: Scalar>(
+    x: MatRef<'_, T>,
+    w: MatRef<'_, T>,
+    b: Option<&[T]>,
+    mut y: MatMut<'_, T>,
+    accum: Accum,
+    par: Par,
+) {
+    assert_eq!(x.ncols(), w.nrows(), "Linear: input width");
+    assert_eq!(
+        y.nrows(),
+        x.nrows(),
+        "Linear: output rows must equal batch size"
+    );
+    assert_eq!(y.ncols(), w.ncols(), "Linear: output width");
+    let mut accum = accum;
+    if let Some(b) = b {
+        assert_eq!(b.len(), w.ncols(), "Linear: bias width");
+        // Write (or add) the bias column by column, each one contiguous fill, then let the GEMM add x W.
+        for (j, &b) in b.iter().enumerate() {
+            let mut col = y.as_mut().col_mut(j);
+            match accum {
+                Accum::Replace => col.fill(b),
+                Accum::Add => faer::zip!(col).for_each(|faer::unzip!(y)| *y += b),
             }
         }
-        if let Some((dx, accum)) = dx.into_parts() {
-            assert_eq!(dx.nrows(), x.nrows(), "Linear: dx rows");
-            assert_eq!(dx.ncols(), self.input(), "Linear: dx width");
-            matmul(
-                dx,
-                accum,
-                dy,
-                params.view(self.weight).transpose(),
-                T::ONE,
-                par,
-            );
-        }
+        accum = Accum::Add;
+    }
+    matmul(y, accum, x, w, T::ONE, par);
+}
+
+/// Backward pass of [`affine_forward`]: `dW += xᵀ dy`, `db += 1ᵀ dy` (when there is a bias) and
+/// `dx (=|+=) dy Wᵀ` unless skipped.
+#[track_caller]
+pub fn affine_backward<T: Scalar>(
+    x: MatRef<'_, T>,
+    w: MatRef<'_, T>,
+    dy: MatRef<'_, T>,
+    dw: MatMut<'_, T>,
+    db: Option<&mut [T]>,
+    dx: InputGrad<'_, T>,
+    par: Par,
+) {
+    assert_eq!(x.ncols(), w.nrows(), "Linear: input width");
+    assert_eq!(
+        dy.nrows(),
+        x.nrows(),
+        "Linear: dy rows must equal batch size"
+    );
+    assert_eq!(dy.ncols(), w.ncols(), "Linear: dy width");
+    assert_eq!(dw.shape(), w.shape(), "Linear: weight gradient shape");
+    matmul(dw, Accum::Add, x.transpose(), dy, T::ONE, par);
+    if let Some(db) = db {
+        add_column_sums(db, dy);
+    }
+    if let Some((dx, accum)) = dx.into_parts() {
+        assert_eq!(dx.nrows(), x.nrows(), "Linear: dx rows");
+        assert_eq!(dx.ncols(), w.nrows(), "Linear: dx width");
+        matmul(dx, accum, dy, w.transpose(), T::ONE, par);
     }
 }

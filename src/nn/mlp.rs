@@ -84,6 +84,27 @@ impl Mlp {
     pub fn layers(&self) -> &[Linear] {
         &self.layers
     }
+    /// The network without its last layer (its layers keep their activation, the last of them included), and
+    /// that last layer; `None` for a single-layer network.
+    ///
+    /// Both share this network's parameters: a caller that applies the last layer itself, e.g. folded into the
+    /// next linear map, computes the same function when the output activation is the identity.
+    pub fn split_last(&self) -> Option<(Mlp, Linear)> {
+        let (last, trunk) = self.layers.split_last()?;
+        if trunk.is_empty() {
+            return None;
+        }
+        let trunk = Mlp {
+            layers: trunk.to_vec(),
+            activation: self.activation,
+            output_activation: self.activation,
+        };
+        Some((trunk, last.clone()))
+    }
+    /// The activation after the last layer.
+    pub fn output_activation(&self) -> Activation {
+        self.output_activation
+    }
     /// Input width.
     pub fn input(&self) -> usize {
         self.layers[0].input()

@@ -75,6 +75,7 @@ pub mod io;
 pub mod linear;
 pub mod mlp;
 pub mod params;
+pub mod reduce;
 pub mod scalar;
 pub mod scratch;
 pub mod subequivariant;

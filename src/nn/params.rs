@@ -282,6 +282,33 @@ impl<T: Scalar> ParamBuf<T> {
         &mut self.data[p.range()]
     }
 
+    /// Two different parameters at once: `a` as a mutable matrix and `b` as a mutable flat slice (e.g. a
+    /// layer's weight and bias gradients).
+    ///
+    /// # Panics
+    /// If `a` and `b` are the same parameter.
+    #[track_caller]
+    pub fn two_mut(&mut self, a: Param, b: Param) -> (MatMut<'_, T>, &mut [T]) {
+        self.layout.check_handle(a);
+        self.layout.check_handle(b);
+        let (ra, rb) = (a.range(), b.range());
+        assert!(
+            ra.end <= rb.start || rb.end <= ra.start,
+            "ParamBuf::two_mut: a parameter cannot be borrowed twice"
+        );
+        let (a_data, b_data) = if ra.end <= rb.start {
+            let (lo, hi) = self.data.split_at_mut(rb.start);
+            (&mut lo[ra], &mut hi[..rb.len()])
+        } else {
+            let (lo, hi) = self.data.split_at_mut(ra.start);
+            (&mut hi[..ra.len()], &mut lo[rb])
+        };
+        (
+            MatMut::from_column_major_slice_mut(a_data, a.rows, a.cols),
+            b_data,
+        )
+    }
+
     /// Sets every value to zero (call on the gradient buffer before each minibatch: backward passes accumulate).
     pub fn fill_zero(&mut self) {
         self.data.fill(T::ZERO);

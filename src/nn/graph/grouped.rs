@@ -301,11 +301,43 @@ impl GroupedGru {
         x: MatRef<'_, T>,
         h: MatRef<'_, T>,
         batch: usize,
+        out: MatMut<'_, T>,
+        par: Par,
+    ) {
+        assert_eq!(x.nrows(), self.num_slots * batch, "GroupedGru: x rows");
+        self.forward_into_with(
+            params,
+            ws,
+            |g, rows, gates| {
+                self.cells[g].input_map().forward(
+                    params,
+                    x.subrows(rows.start, rows.len()),
+                    gates,
+                    par,
+                )
+            },
+            h,
+            batch,
+            out,
+            par,
+        );
+    }
+
+    /// [`GroupedGru::forward_into`] for a caller that computes the input gates `x W_i + b_i` itself:
+    /// `input_gates(g, rows, gates)` writes those of cell `g` for node-major `rows` into `gates`.
+    #[allow(clippy::too_many_arguments)]
+    #[track_caller]
+    pub fn forward_into_with<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        ws: &mut GroupedGruWorkspace<T>,
+        mut input_gates: impl FnMut(usize, Range<usize>, MatMut<'_, T>),
+        h: MatRef<'_, T>,
+        batch: usize,
         mut out: MatMut<'_, T>,
         par: Par,
     ) {
         let n = self.num_slots * batch;
-        assert_eq!(x.nrows(), n, "GroupedGru: x rows");
         assert_eq!(h.nrows(), n, "GroupedGru: h rows");
         assert_eq!(out.shape(), (n, self.hidden()), "GroupedGru: output shape");
         assert_eq!(
@@ -313,16 +345,20 @@ impl GroupedGru {
             self.cells.len(),
             "GroupedGru: workspace of another cell set"
         );
-        for ((cell, slots), w) in self.cells.iter().zip(&self.slots).zip(&mut ws.cells) {
+        for (g, ((cell, slots), w)) in self
+            .cells
+            .iter()
+            .zip(&self.slots)
+            .zip(&mut ws.cells)
+            .enumerate()
+        {
             if slots.is_empty() {
                 continue;
             }
             let rows = block_rows(slots, batch);
-            let (x, h) = (
-                x.subrows(rows.start, rows.len()),
-                h.subrows(rows.start, rows.len()),
-            );
-            let y = cell.forward(params, w, x, h, par);
+            input_gates(g, rows.clone(), cell.input_gates_mut(w, rows.len()));
+            let y =
+                cell.forward_from_input_gates(params, w, h.subrows(rows.start, rows.len()), par);
             out.as_mut()
                 .subrows_mut(rows.start, rows.len())
                 .copy_from(y);
@@ -346,28 +382,72 @@ impl GroupedGru {
         dh: InputGrad<'_, T>,
         par: Par,
     ) {
+        assert_eq!(x.nrows(), self.num_slots * batch, "GroupedGru: x rows");
+        let mut dx = dx.into_parts();
+        self.backward_with(
+            params,
+            grads,
+            ws,
+            |grads, g, rows, d_gates| {
+                self.cells[g].input_map().backward(
+                    params,
+                    grads,
+                    x.subrows(rows.start, rows.len()),
+                    d_gates,
+                    split_grad(&mut dx, rows),
+                    par,
+                )
+            },
+            h,
+            dh_new,
+            batch,
+            dh,
+            par,
+        );
+    }
+
+    /// [`GroupedGru::backward`] for input gates the caller computed ([`GroupedGru::forward_into_with`]):
+    /// `d_input_gates(grads, g, rows, d_gates)` receives dL/d(x W_i + b_i) of cell `g` for node-major `rows`.
+    #[allow(clippy::too_many_arguments)]
+    #[track_caller]
+    pub fn backward_with<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        grads: &mut ParamBuf<T>,
+        ws: &mut GroupedGruWorkspace<T>,
+        mut d_input_gates: impl FnMut(&mut ParamBuf<T>, usize, Range<usize>, MatRef<'_, T>),
+        h: MatRef<'_, T>,
+        dh_new: MatRef<'_, T>,
+        batch: usize,
+        dh: InputGrad<'_, T>,
+        par: Par,
+    ) {
         let n = self.num_slots * batch;
-        assert_eq!(x.nrows(), n, "GroupedGru: x rows");
         assert_eq!(h.nrows(), n, "GroupedGru: h rows");
         assert_eq!(dh_new.nrows(), n, "GroupedGru: dh' rows");
-        let (mut dx, mut dh) = (dx.into_parts(), dh.into_parts());
-        for ((cell, slots), w) in self.cells.iter().zip(&self.slots).zip(&mut ws.cells) {
+        let mut dh = dh.into_parts();
+        for (g, ((cell, slots), w)) in self
+            .cells
+            .iter()
+            .zip(&self.slots)
+            .zip(&mut ws.cells)
+            .enumerate()
+        {
             if slots.is_empty() {
                 continue;
             }
             let rows = block_rows(slots, batch);
             let (start, len) = (rows.start, rows.len());
-            cell.backward(
+            let d_gates = cell.backward_to_input_gates(
                 params,
                 grads,
                 w,
-                x.subrows(start, len),
                 h.subrows(start, len),
                 dh_new.subrows(start, len),
-                split_grad(&mut dx, rows.clone()),
                 split_grad(&mut dh, rows.clone()),
                 par,
             );
+            d_input_gates(grads, g, rows, d_gates);
         }
     }
 }

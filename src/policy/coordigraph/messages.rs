@@ -5,6 +5,7 @@ use faer::{Accum, MatMut, MatRef, Par};
 use rand::Rng;
 
 use crate::nn::graph::{symmetric_norm_weights, BlockMap};
+use crate::nn::reduce::add_column_sums;
 use crate::nn::{Activation, InputGrad, Linear, Param, ParamBuf, ParamLayout, Scalar, Scratch};
 
 /// The message network of one layer and the edges it sends along.
@@ -152,14 +153,7 @@ impl Messages {
         self.activation
             .backward_in_place(messages, dmessages.view_mut());
         let dpre = dmessages.view();
-        let db = grads.slice_mut(self.bias);
-        for (j, db) in db.iter_mut().enumerate() {
-            let mut s = T::ZERO;
-            for &v in dpre.col(j).iter() {
-                s += v;
-            }
-            *db += s;
-        }
+        add_column_sums(grads.slice_mut(self.bias), dpre);
         dprojections.resize(a.nrows(), 2 * h);
         let mut dproj = dprojections.view_mut();
         self.senders.apply_transpose(

@@ -24,9 +24,13 @@
 //!
 //! Node states are node-major matrices (`nn::graph`): the slots sort nodes by type, so every per-type network
 //! is one GEMM over `(batch · nodes of the type)` rows and each message MLP one GEMM over all
-//! `batch · nodes` rows; messages are computed per node and averaged along edges by a [`BlockMap`].
+//! `batch · nodes` rows; messages are computed per node and averaged along edges by a [`BlockMap`]. With one
+//! edge kind and every node receiving messages, the message output layer is folded into the GRU input maps
+//! (the `folded` module: the same function at fewer operations).
 
+mod folded;
 mod pass;
+mod propagate;
 mod workspace;
 
 use std::sync::Arc;
@@ -34,6 +38,7 @@ use std::sync::Arc;
 use rand::Rng;
 use rand_distr::StandardNormal;
 
+use self::folded::FoldedMessage;
 use super::checkpoint::PolicySpec;
 use super::config::NervenetConfig;
 use super::error::{PolicyError, PolicyResult};
@@ -41,7 +46,7 @@ use super::gaussian::LogStd;
 use super::graph_common::{check_spec_fits, output_heads, value_head, GraphIndex};
 use crate::graph::{EdgeKind, Morphology, NUM_VECTOR_CHANNELS};
 use crate::nn::graph::{BlockMap, GroupedColumns, GroupedGru, NodeHeads, PooledHead};
-use crate::nn::{Gru, Mlp, MlpConfig, Param, ParamBuf, ParamLayout, Scalar};
+use crate::nn::{Activation, Gru, Mlp, MlpConfig, Param, ParamBuf, ParamLayout, Scalar};
 
 pub use workspace::NervenetWorkspace;
 
@@ -80,6 +85,9 @@ pub struct NervenetPolicy {
     embeddings: Vec<Option<Param>>,
     /// Per edge kind present in the config (tree, then root_skip).
     messages: Vec<MessageKind>,
+    /// The single message network split for folding into the GRUs ([`folded`]), when the graph allows it and
+    /// folding is on.
+    folded: Option<FoldedMessage>,
     gru: GroupedGru,
     heads: NodeHeads,
     value: PooledHead,
@@ -142,7 +150,7 @@ impl NervenetPolicy {
         if config.root_skip {
             kinds.push(EdgeKind::RootSkip);
         }
-        let messages = kinds
+        let messages: Vec<MessageKind> = kinds
             .into_iter()
             .map(|kind| {
                 let name = match kind {
@@ -165,6 +173,7 @@ impl NervenetPolicy {
             })
             .collect();
 
+        let folded = foldable(&messages, &in_degree);
         let cells = m
             .node_types
             .iter()
@@ -196,12 +205,34 @@ impl NervenetPolicy {
             input_nets,
             embeddings,
             messages,
+            folded,
             gru,
             heads,
             value,
             log_std,
             layout: Arc::new(layout),
         })
+    }
+
+    /// Turns folding of the message output layer into the GRU input maps on or off (on by default wherever
+    /// the graph allows it: one edge kind, every node receiving messages). Both compute the same function; off
+    /// is the literal evaluation, kept to test the folded one against.
+    pub fn with_folded_messages(mut self, on: bool) -> Self {
+        let mut in_degree = vec![0usize; self.index.num_nodes()];
+        for e in self.morphology.edges(self.config.root_skip) {
+            in_degree[e.to] += 1;
+        }
+        self.folded = if on {
+            foldable(&self.messages, &in_degree)
+        } else {
+            None
+        };
+        self
+    }
+
+    /// Whether the message output layer is folded into the GRU input maps.
+    pub fn folds_messages(&self) -> bool {
+        self.folded.is_some()
     }
 
     /// Rebuilds the policy a [`PolicySpec`] describes (e.g. one read from a checkpoint) on `morphology`.
@@ -246,4 +277,18 @@ impl NervenetPolicy {
             .init_orthogonal(params, HIDDEN_GAIN, CRITIC_HEAD_GAIN, rng);
         self.log_std.init(params, self.init_log_std);
     }
+}
+
+/// The message network split for folding, when the mean over a node's incoming messages is one affine map
+/// of their hidden layers: a single edge kind, every node receiving at least one message, and a message
+/// network with a hidden layer and an identity output.
+fn foldable(messages: &[MessageKind], in_degree: &[usize]) -> Option<FoldedMessage> {
+    let [kind] = messages else {
+        return None;
+    };
+    if in_degree.iter().any(|&d| d == 0) || kind.mlp.output_activation() != Activation::Identity {
+        return None;
+    }
+    let (trunk, output) = kind.mlp.split_last()?;
+    Some(FoldedMessage { trunk, output })
 }

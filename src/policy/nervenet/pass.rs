@@ -1,13 +1,15 @@
-//! The [`Policy`] implementation of [`NervenetPolicy`]: forward and backward passes over node-major states.
+//! The [`Policy`] implementation of [`NervenetPolicy`]: input networks, heads and their gradients around the
+//! propagation steps of `propagate`.
 
 use std::sync::Arc;
 
-use faer::{Accum, MatRef, Par};
+use faer::{MatRef, Par};
 use rand::Rng;
 
 use super::workspace::NervenetWorkspace;
 use super::{NervenetPolicy, NERVENET_KIND};
 use crate::nn::graph::block_rows;
+use crate::nn::reduce::add_column_sums;
 use crate::nn::{InputGrad, Param, ParamBuf, ParamLayout, Scalar};
 use crate::policy::checkpoint::PolicySpec;
 use crate::policy::traits::{OutputGrads, Policy, PolicyOutput};
@@ -62,20 +64,8 @@ impl Policy for NervenetPolicy {
         let b = input.nrows();
         let (h, e) = (self.config.hidden, self.config.type_embedding);
         let rows = self.index.num_nodes() * b;
-        let NervenetWorkspace {
-            batch,
-            inputs,
-            input_nets,
-            states,
-            messages,
-            aggregated,
-            gru,
-            heads,
-            value,
-            ..
-        } = ws;
-        *batch = b;
-        for s in states.iter_mut().chain(aggregated.iter_mut()) {
+        ws.batch = b;
+        for s in ws.states.iter_mut() {
             s.resize(rows, h);
         }
 
@@ -87,10 +77,11 @@ impl Policy for NervenetPolicy {
                 continue;
             }
             let r = block_rows(&slots, b);
-            inputs[t].resize(r.len(), self.inputs.width(t));
-            self.inputs.gather_group(t, input, inputs[t].view_mut());
-            let y = self.input_nets[t].forward(params, &mut input_nets[t], inputs[t].view(), par);
-            let mut h0 = states[0].view_mut().subrows_mut(r.start, r.len());
+            let x = &mut ws.inputs[t];
+            x.resize(r.len(), self.inputs.width(t));
+            self.inputs.gather_group(t, input, x.view_mut());
+            let y = self.input_nets[t].forward(params, &mut ws.input_nets[t], x.view(), par);
+            let mut h0 = ws.states[0].view_mut().subrows_mut(r.start, r.len());
             h0.as_mut().subcols_mut(0, h - e).copy_from(y);
             if let Some(emb) = self.embeddings[t] {
                 let emb = params.view(emb);
@@ -100,29 +91,17 @@ impl Policy for NervenetPolicy {
         }
 
         // T steps of messages, mean aggregation and per-type GRU updates.
-        for step in 0..self.config.propagation_steps {
-            let (done, next) = states.split_at_mut(step + 1);
-            let state = done[step].view();
-            let mut m = aggregated[step].view_mut();
-            m.fill(T::ZERO);
-            for (kind, mws) in self.messages.iter().zip(&mut messages[step]) {
-                if kind.edges.entries().is_empty() {
-                    continue;
-                }
-                let msg = kind.mlp.forward(params, mws, state, par);
-                kind.edges.apply(msg, b, m.as_mut(), Accum::Add);
-            }
-            self.gru.forward_into(
-                params,
-                &mut gru[step],
-                aggregated[step].view(),
-                state,
-                b,
-                next[0].view_mut(),
-                par,
-            );
+        match &self.folded {
+            Some(message) => self.propagate_folded(params, message, ws, b, par),
+            None => self.propagate(params, ws, b, par),
         }
 
+        let NervenetWorkspace {
+            states,
+            heads,
+            value,
+            ..
+        } = ws;
         let last = states[self.config.propagation_steps].view();
         let mean = self.heads.forward(params, heads, last, b, par);
         let value = self.value.forward(params, value, last, b, par);
@@ -152,89 +131,42 @@ impl Policy for NervenetPolicy {
         let (h, e) = (self.config.hidden, self.config.type_embedding);
         let steps = self.config.propagation_steps;
         let rows = self.index.num_nodes() * b;
-        let NervenetWorkspace {
-            inputs,
-            input_nets,
-            states,
-            messages,
-            aggregated,
-            gru,
-            heads,
-            value,
-            d_state,
-            d_prev,
-            d_aggregated,
-            d_message,
-            ..
-        } = ws;
-        for s in [
-            &mut *d_state,
-            &mut *d_prev,
-            &mut *d_aggregated,
-            &mut *d_message,
-        ] {
+        for s in [&mut ws.d_state, &mut ws.d_prev] {
             s.resize(rows, h);
         }
 
         // dL/dh^T from the action heads (actuated rows) and the pooled value (every row).
-        let last = states[steps].view();
-        d_state.view_mut().fill(T::ZERO);
+        let last = ws.states[steps].view();
+        ws.d_state.view_mut().fill(T::ZERO);
         self.heads.backward(
             params,
             grads,
-            heads,
+            &mut ws.heads,
             last,
             dout.mean,
             b,
-            InputGrad::Add(d_state.view_mut()),
+            InputGrad::Add(ws.d_state.view_mut()),
             par,
         );
         self.value.backward(
             params,
             grads,
-            value,
+            &mut ws.value,
             dout.value,
-            InputGrad::Add(d_state.view_mut()),
+            InputGrad::Add(ws.d_state.view_mut()),
             par,
         );
 
-        for step in (0..steps).rev() {
-            let state = states[step].view();
-            // The GRU cells cover every slot, so dL/dm and dL/dh are written in full.
-            self.gru.backward(
-                params,
-                grads,
-                &mut gru[step],
-                aggregated[step].view(),
-                state,
-                d_state.view(),
-                b,
-                InputGrad::Write(d_aggregated.view_mut()),
-                InputGrad::Write(d_prev.view_mut()),
-                par,
-            );
-            for (kind, mws) in self.messages.iter().zip(&mut messages[step]) {
-                if kind.edges.entries().is_empty() {
-                    continue;
-                }
-                kind.edges.apply_transpose(
-                    d_aggregated.view(),
-                    b,
-                    d_message.view_mut(),
-                    Accum::Replace,
-                );
-                kind.mlp.backward(
-                    params,
-                    grads,
-                    mws,
-                    state,
-                    d_message.view(),
-                    InputGrad::Add(d_prev.view_mut()),
-                    par,
-                );
-            }
-            core::mem::swap(d_state, d_prev);
+        match &self.folded {
+            Some(message) => self.backpropagate_folded(params, grads, message, ws, b, par),
+            None => self.backpropagate(params, grads, ws, b, par),
         }
+        let NervenetWorkspace {
+            inputs,
+            input_nets,
+            d_state,
+            ..
+        } = ws;
 
         // d_state is now dL/dh⁰: its last E columns reach the embeddings, the rest the input networks.
         let groups = &self.index.groups;
@@ -246,15 +178,7 @@ impl Policy for NervenetPolicy {
             let r = block_rows(&slots, b);
             let dh0 = d_state.view().subrows(r.start, r.len());
             if let Some(emb) = self.embeddings[t] {
-                let g = grads.slice_mut(emb);
-                for (j, g) in g.iter_mut().enumerate() {
-                    let col = dh0.col(h - e + j);
-                    let mut s = T::ZERO;
-                    for i in 0..col.nrows() {
-                        s += col[i];
-                    }
-                    *g += s;
-                }
+                add_column_sums(grads.slice_mut(emb), dh0.subcols(h - e, e));
             }
             self.input_nets[t].backward(
                 params,

@@ -3,6 +3,7 @@
 use crate::nn::graph::{GroupedGruWorkspace, NodeHeadsWorkspace, PooledHeadWorkspace};
 use crate::nn::{MlpWorkspace, Scalar, Scratch};
 
+use super::folded::FoldedGates;
 use super::NervenetPolicy;
 
 /// Everything one forward pass keeps for its backward pass, sized for a maximum batch (a larger batch grows
@@ -17,10 +18,13 @@ pub struct NervenetWorkspace<T> {
     pub(super) input_nets: Vec<MlpWorkspace<T>>,
     /// Node states h⁰ … h^T, node-major `(batch · nodes) × H`.
     pub(super) states: Vec<Scratch<T>>,
-    /// Per step, per edge kind: the message network's caches (its output is `M_k(h)` for every node).
+    /// Per step, per edge kind: the message network's caches (its output is `M_k(h)` for every node), or,
+    /// folded, those of its hidden layers.
     pub(super) messages: Vec<Vec<MlpWorkspace<T>>>,
-    /// Per step: the aggregated messages `m`, node-major.
+    /// Per step: the aggregated messages `m`, node-major (folded: the aggregated hidden layers ā).
     pub(super) aggregated: Vec<Scratch<T>>,
+    /// Per node type, when folded: the folded GRU input maps and their gradients.
+    pub(super) folded: Vec<FoldedGates<T>>,
     /// Per step: the GRU cells' caches.
     pub(super) gru: Vec<GroupedGruWorkspace<T>>,
     pub(super) heads: NodeHeadsWorkspace<T>,
@@ -29,9 +33,9 @@ pub struct NervenetWorkspace<T> {
     pub(super) d_state: Scratch<T>,
     /// dL/dh of the step before it.
     pub(super) d_prev: Scratch<T>,
-    /// dL/dm.
+    /// dL/dm (folded: dL/dā).
     pub(super) d_aggregated: Scratch<T>,
-    /// dL/dM_k(h).
+    /// dL/dM_k(h) (folded: dL/da).
     pub(super) d_message: Scratch<T>,
 }
 
@@ -43,6 +47,11 @@ impl<T: Scalar> NervenetWorkspace<T> {
         let rows = p.index.num_nodes() * max_batch;
         let node_major = || Scratch::new(rows, h);
         let groups = &p.index.groups;
+        // Messages are aggregated at the hidden width of the message network when folded.
+        let message_width = match &p.folded {
+            Some(_) => p.config.node_hidden,
+            None => h,
+        };
         Self {
             batch: 0,
             inputs: (0..groups.num_groups())
@@ -56,14 +65,24 @@ impl<T: Scalar> NervenetWorkspace<T> {
                 .collect(),
             states: (0..=steps).map(|_| node_major()).collect(),
             messages: (0..steps)
-                .map(|_| {
-                    p.messages
+                .map(|_| match &p.folded {
+                    Some(f) => vec![MlpWorkspace::new(&f.trunk, rows)],
+                    None => p
+                        .messages
                         .iter()
                         .map(|k| MlpWorkspace::new(&k.mlp, rows))
-                        .collect()
+                        .collect(),
                 })
                 .collect(),
-            aggregated: (0..steps).map(|_| node_major()).collect(),
+            aggregated: (0..steps)
+                .map(|_| Scratch::new(rows, message_width))
+                .collect(),
+            folded: match &p.folded {
+                Some(_) => (0..groups.num_groups())
+                    .map(|_| FoldedGates::new(p.config.node_hidden, 3 * h))
+                    .collect(),
+                None => Vec::new(),
+            },
             gru: (0..steps)
                 .map(|_| GroupedGruWorkspace::new(&p.gru, max_batch))
                 .collect(),
@@ -71,8 +90,8 @@ impl<T: Scalar> NervenetWorkspace<T> {
             value: PooledHeadWorkspace::new(&p.value, max_batch),
             d_state: node_major(),
             d_prev: node_major(),
-            d_aggregated: node_major(),
-            d_message: node_major(),
+            d_aggregated: Scratch::new(rows, message_width),
+            d_message: Scratch::new(rows, message_width),
         }
     }
 
