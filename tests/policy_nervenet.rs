@@ -244,30 +244,33 @@ fn one_layout_for_centipedes_of_any_length() {
             .iter()
             .map(|&legs| policy(&config, &centipede(legs)))
             .collect();
-        let entries = |p: &NervenetPolicy| p.layout().entries().to_vec();
-        let (four, six) = (&policies[0], &policies[1]);
-        let shared_len = four.layout().len() - four.action_dim();
-        for p in &policies {
-            let (mut e, mut e4) = (entries(p), entries(four));
-            let (ls, ls4) = (e.pop().unwrap(), e4.pop().unwrap());
-            assert_eq!(e, e4, "{output:?}");
-            assert_eq!(
-                (ls.name.as_str(), ls.rows, ls.cols, ls.offset),
-                ("log_std", 1, p.action_dim(), shared_len)
-            );
-            assert_eq!(ls4.offset, shared_len);
-        }
-        assert_ne!(four.input_dim(), six.input_dim());
+        let four = &policies[0];
         let dims: Vec<usize> = policies.iter().map(|p| p.action_dim()).collect();
         assert_eq!(dims, [10, 16, 28]);
-        // Parameters trained on one Centipede run on another (log σ set per action).
+        // log σ is per joint type, so no parameter depends on the number of legs.
+        let log_std = four.layout().entry(four.log_std());
+        assert_eq!((log_std.rows, log_std.cols), (1, 4), "{output:?}");
         let params4 = random_params(four, 1);
-        let mut params6 = six.new_params::<f64>(&mut rng(0));
-        params6.as_mut_slice()[..shared_len].copy_from_slice(&params4.as_slice()[..shared_len]);
-        let x = gaussian::<f64>(2, six.input_dim(), 1.0, &mut rng(2));
-        let (mean, value) = run(six, &params6, x.as_ref());
-        assert!(mean.as_ref().is_all_finite() && value.as_ref().is_all_finite());
-        assert_eq!(mean.shape(), (2, 16));
+        for p in &policies[1..] {
+            assert_eq!(**p.layout(), **four.layout(), "{output:?}");
+            assert_ne!(four.input_dim(), p.input_dim());
+            // Parameters trained on one Centipede run unchanged on another.
+            let x = gaussian::<f64>(2, p.input_dim(), 1.0, &mut rng(2));
+            let mut ws = p.workspace::<f64>(2);
+            let out = p.forward(&params4, &mut ws, x.as_ref(), Par::Seq);
+            assert!(out.mean.is_all_finite() && out.value.is_all_finite());
+            assert_eq!(out.mean.shape(), (2, p.action_dim()));
+            // Every action of one joint type shares its type's log σ.
+            let ls = params4.slice(four.log_std());
+            for (a, node) in p
+                .morphology()
+                .nodes
+                .iter()
+                .filter_map(|n| n.action.map(|a| (a, n)))
+            {
+                assert_eq!(out.log_std[(0, a)], ls[node.node_type - 1]);
+            }
+        }
     }
 }
 

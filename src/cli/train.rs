@@ -33,6 +33,10 @@ pub struct EvalArgs {
     /// Act with the mean of the policy instead of sampling.
     #[arg(long)]
     deterministic: bool,
+    /// Evaluate zero-shot on this environment instead of the run's own (a graph policy on another agent of its
+    /// family, e.g. a CentipedeFour run on `centipede_ten`); its default settings are used.
+    #[arg(long)]
+    env: Option<String>,
 }
 
 fn print_summary(summary: &RunSummary) {
@@ -70,12 +74,18 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
 }
 
 pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
-    let result = evaluate_run(&args.run, args.episodes, args.deterministic)?;
+    let result = evaluate_run(
+        &args.run,
+        args.episodes,
+        args.deterministic,
+        args.env.as_deref(),
+    )?;
     for (i, (ret, len)) in result.returns.iter().zip(&result.lengths).enumerate() {
         println!("episode {i:>4}  return {ret:>10.3}  length {len:>5}");
     }
+    let on = args.env.map(|e| format!(" on {e}")).unwrap_or_default();
     println!(
-        "{}: return {:.3} ± {:.3} over {} {} episodes",
+        "{}{on}: return {:.3} ± {:.3} over {} {} episodes",
         args.run.display(),
         result.mean(),
         result.std(),

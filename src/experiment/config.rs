@@ -69,6 +69,11 @@ pub struct RunSettings {
     pub log_every: u64,
     /// Evaluate with the action mean instead of sampling.
     pub deterministic_eval: bool,
+    /// Start from the policy and the observation and reward statistics of this run directory's latest
+    /// checkpoint instead of a fresh initialisation (fine-tuning, e.g. a CentipedeFour policy on CentipedeSix);
+    /// the optimiser, learning-rate schedule and environments start fresh. Unset: a fresh policy.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub init_from: Option<std::path::PathBuf>,
 }
 
 impl Default for RunSettings {
@@ -83,6 +88,7 @@ impl Default for RunSettings {
             keep_checkpoints: 3,
             log_every: 1,
             deterministic_eval: true,
+            init_from: None,
         }
     }
 }

@@ -8,10 +8,10 @@ use anyhow::{bail, Context};
 use serde::{Deserialize, Serialize};
 
 use super::checkpoint::Checkpoint;
-use super::config::TrainConfig;
+use super::config::{EnvSection, TrainConfig};
 use super::metrics::{keys, MetricRow, MetricsLogger};
 use super::progress::{Progress, ProgressUpdate};
-use super::run_dir::{BuildRecord, CommandRecord, RunDir, RunLocation};
+use super::run_dir::{BuildRecord, CommandRecord, LoadedCheckpoint, RunDir, RunLocation};
 use crate::envs::EnvMaker;
 use crate::graph::{GraphObserver, Morphology};
 use crate::policy::{CoordigraphPolicy, MlpPolicy, NervenetPolicy, Policy, PolicyConfig};
@@ -39,6 +39,11 @@ pub struct RunSummary {
 
 /// Starts a run in `location` from `config`.
 pub fn train_new(config: TrainConfig, location: &RunLocation) -> anyhow::Result<RunSummary> {
+    if let Some(source) = &config.run.init_from {
+        // Checked before the run directory is made, like every other config error.
+        latest_checkpoint(source)
+            .with_context(|| format!("run.init_from: {}", source.display()))?;
+    }
     let threads = config.run.resolved_threads();
     let run_dir = RunDir::create(
         location,
@@ -92,11 +97,14 @@ pub fn train_resume(dir: &Path) -> anyhow::Result<RunSummary> {
     )
 }
 
-/// Evaluates the latest checkpoint of the run in `dir`, with the normaliser it was trained with.
+/// Evaluates the latest checkpoint of the run in `dir`, with the normaliser it was trained with: on its own
+/// environment, or zero-shot on `env` (another agent the policy fits, e.g. a CentipedeFour graph policy on
+/// CentipedeTen, with that environment's default settings).
 pub fn evaluate_run(
     dir: &Path,
     episodes: usize,
     deterministic: bool,
+    env: Option<&str>,
 ) -> anyhow::Result<EvalResult> {
     if episodes == 0 {
         bail!("--episodes must be at least 1");
@@ -105,15 +113,30 @@ pub fn evaluate_run(
     let Some(loaded) = resume.checkpoint else {
         bail!("{} has no checkpoint to evaluate", dir.display());
     };
-    let config = resume.config;
+    let mut config = resume.config;
+    let transfer_to = env.filter(|&name| name != config.env.name);
+    if let Some(name) = transfer_to {
+        config.env = EnvSection {
+            name: name.to_string(),
+            settings: serde_json::Value::Object(Default::default()),
+        };
+    }
     with_trainer(
         &config,
         EvaluateCheckpoint {
             checkpoint: &loaded.checkpoint,
             episodes,
             deterministic,
+            transferred: transfer_to.is_some(),
         },
     )
+    .with_context(|| match transfer_to {
+        Some(name) => format!(
+            "evaluating the policy of {} on {name}",
+            loaded.path.display()
+        ),
+        None => format!("evaluating {}", loaded.path.display()),
+    })
 }
 
 /// Work that needs a trainer for the configured policy. A trait rather than a closure because it is generic over
@@ -188,14 +211,35 @@ struct EvaluateCheckpoint<'a> {
     checkpoint: &'a Checkpoint,
     episodes: usize,
     deterministic: bool,
+    /// On another environment than the checkpoint's: only the policy and its statistics are loaded.
+    transferred: bool,
 }
 
 impl TrainerJob for EvaluateCheckpoint<'_> {
     type Output = EvalResult;
     fn run<P: Policy>(self, mut trainer: Trainer<P>) -> anyhow::Result<EvalResult> {
-        restore(&mut trainer, self.checkpoint)?;
+        if self.transferred {
+            transfer(&mut trainer, self.checkpoint)?;
+        } else {
+            restore(&mut trainer, self.checkpoint)?;
+        }
         Ok(trainer.evaluate(self.episodes, self.deterministic, u64::MAX)?)
     }
+}
+
+/// The newest valid checkpoint of the run in `dir` (warnings about skipped ones are printed).
+fn latest_checkpoint(dir: &Path) -> anyhow::Result<LoadedCheckpoint> {
+    let resume = RunDir::open_for_resume(dir)?;
+    for warning in &resume.warnings {
+        eprintln!("warning: {warning}");
+    }
+    resume
+        .checkpoint
+        .ok_or_else(|| anyhow::anyhow!("{} has no checkpoint yet", dir.display()))
+}
+
+fn transfer<P: Policy>(trainer: &mut Trainer<P>, checkpoint: &Checkpoint) -> anyhow::Result<()> {
+    Ok(trainer.load_transfer(&|name| checkpoint.section(name).ok().map(<[u8]>::to_vec))?)
 }
 
 fn restore<P: Policy>(trainer: &mut Trainer<P>, checkpoint: &Checkpoint) -> anyhow::Result<()> {
@@ -243,7 +287,20 @@ fn drive<P: Policy>(
             restore(&mut trainer, checkpoint)?;
             MetricsLogger::resume(run_dir.path(), checkpoint.header.iteration, &metadata)?
         }
-        None => MetricsLogger::resume(run_dir.path(), 0, &metadata)?,
+        None => {
+            if let Some(source) = &run.init_from {
+                let loaded = latest_checkpoint(source)
+                    .with_context(|| format!("run.init_from: {}", source.display()))?;
+                transfer(&mut trainer, &loaded.checkpoint).with_context(|| {
+                    format!(
+                        "run.init_from: the policy of {} does not fit this run",
+                        loaded.path.display()
+                    )
+                })?;
+                eprintln!("starting from the policy of {}", loaded.path.display());
+            }
+            MetricsLogger::resume(run_dir.path(), 0, &metadata)?
+        }
     };
     let total = trainer.total_iterations();
     let mut progress = Progress::new(total, config.ppo.total_steps, run.log_every);

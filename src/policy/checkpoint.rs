@@ -97,6 +97,20 @@ impl PolicySpec {
         }
     }
 
+    /// Errors unless a checkpoint with spec `found`, made on another agent, loads into a policy with this spec:
+    /// same kind and architecture settings; input width and action count may differ (the parameter layouts
+    /// are compared when the parameters load).
+    pub fn check_transferable(&self, found: &PolicySpec) -> PolicyResult<()> {
+        if self.kind == found.kind && self.config == found.config {
+            Ok(())
+        } else {
+            Err(PolicyError::ArchitectureMismatch {
+                expected: self.describe(),
+                found: found.describe(),
+            })
+        }
+    }
+
     /// Reads the spec at the start of a policy record, leaving `r` at the parameter record.
     pub fn read_record(r: &mut ByteReader<'_>) -> PolicyResult<PolicySpec> {
         r.magic(POLICY_MAGIC, "policy")?;
@@ -171,6 +185,26 @@ pub fn load_policy<P: Policy, T: Scalar>(
     let mut tmp = params.clone();
     let mut r = ByteReader::new(bytes);
     read_policy(policy, &mut tmp, &mut r)?;
+    r.finish()?;
+    params.copy_from(&tmp);
+    Ok(())
+}
+
+/// Loads a checkpoint of the same architecture made on another agent (see
+/// [`PolicySpec::check_transferable`]): for graph policies, whose parameters do not depend on the number of
+/// nodes, e.g. from CentipedeFour into CentipedeTen. On error `params` is unchanged.
+#[track_caller]
+pub fn load_policy_transfer<P: Policy, T: Scalar>(
+    policy: &P,
+    params: &mut ParamBuf<T>,
+    bytes: &[u8],
+) -> PolicyResult<()> {
+    assert_layout(policy, params);
+    let mut tmp = params.clone();
+    let mut r = ByteReader::new(bytes);
+    let found = PolicySpec::read_record(&mut r)?;
+    policy.spec().check_transferable(&found)?;
+    tmp.read_record(&mut r)?;
     r.finish()?;
     params.copy_from(&tmp);
     Ok(())

@@ -9,8 +9,11 @@ pub mod graph_common;
 pub mod mlp;
 pub mod nervenet;
 pub mod traits;
+mod type_log_std;
 
-pub use checkpoint::{load_policy, read_policy, save_policy, write_policy, PolicySpec};
+pub use checkpoint::{
+    load_policy, load_policy_transfer, read_policy, save_policy, write_policy, PolicySpec,
+};
 pub use config::{ActivationName, MlpPolicyConfig, PolicyConfig};
 pub use coordigraph::{CoordigraphPolicy, CoordigraphWorkspace, COORDIGRAPH_KIND};
 pub use error::{PolicyError, PolicyResult};

@@ -25,7 +25,7 @@ use super::rollout::Rollout;
 use super::schedule::LrState;
 use crate::envs::{env_rng, thread_pool, EnvMaker, EnvRng, VecEnv, VecEnvSnapshot};
 use crate::nn::{check, clip, Adam, AdamConfig, ParamBuf};
-use crate::policy::{load_policy, save_policy, Policy};
+use crate::policy::{load_policy, load_policy_transfer, save_policy, Policy};
 
 /// Minibatches are split into this many gradient chunks (the unit of parallel work), independent of threads.
 pub const GRAD_CHUNKS: usize = 2;
@@ -731,6 +731,44 @@ impl<P: Policy> Trainer<P> {
         self.params = params;
         self.adam = adam;
         self.state = state;
+        Ok(())
+    }
+}
+
+impl<P: Policy> Trainer<P> {
+    /// Starts from another run's policy: the policy parameters and the observation and reward statistics of
+    /// its checkpoint sections, e.g. a policy trained on CentipedeFour evaluated or fine-tuned on
+    /// CentipedeSix. The optimiser, schedule, counters and environments stay this trainer's own.
+    ///
+    /// The parameter layouts must be equal, and the observation groups must have the same kinds (graph
+    /// features pool statistics per node type and feature, so any Centipede fits another).
+    pub fn load_transfer(&mut self, section: &dyn Fn(&str) -> Option<Vec<u8>>) -> PpoResult<()> {
+        let get = |name: &str| {
+            section(name)
+                .ok_or_else(|| PpoError::State(format!("checkpoint has no {name:?} section")))
+        };
+        let mut params = self.params.clone();
+        load_policy_transfer(&self.policy, &mut params, &get("policy")?)?;
+        let source: TrainerState = serde_json::from_slice(&get("trainer")?)
+            .map_err(|e| PpoError::State(format!("trainer section: {e}")))?;
+        let kinds = |n: &ObsNormalizer| n.groups.as_ref().map(|g| g.kinds.clone());
+        let target = &self.state.obs_norm;
+        if kinds(&source.obs_norm) != kinds(target)
+            || source.obs_norm.stats.dim() != target.stats.dim()
+        {
+            return Err(PpoError::State(format!(
+                "the checkpoint's observation statistics ({} entries{}) do not fit this environment's ({} \
+                 entries{}): only policies on per-node graph features transfer between agents",
+                source.obs_norm.stats.dim(),
+                if source.obs_norm.groups.is_some() { ", grouped" } else { "" },
+                target.stats.dim(),
+                if target.groups.is_some() { ", grouped" } else { "" },
+            )));
+        }
+        self.params = params;
+        self.adam = Adam::new(&self.params, *self.adam.config());
+        self.state.obs_norm.stats = source.obs_norm.stats;
+        self.state.reward_scaler.stats = source.reward_scaler.stats;
         Ok(())
     }
 }

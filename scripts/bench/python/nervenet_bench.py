@@ -200,7 +200,9 @@ def build(args, graph):
             else:
                 self.out = nn.ModuleDict({type_name[t]: mlp(hidden, args.network, 1) for t in all_types if t != 0})
             self.value = mlp(hidden, args.network, 1)
-            self.log_std = nn.Parameter(torch.zeros(action_dim))
+            # One log sigma per joint node type (types after the root), shared by that type's actions.
+            self.log_std = nn.Parameter(torch.zeros(len(types) - 1))
+            self.register_buffer("log_std_column", torch.tensor([nodes[i]["node_type"] - 1 for i in action_nodes]))
             # Index tensors (buffers: not parameters).
             for t in used_types:
                 rows = torch.tensor([node_inputs(n) for n in type_nodes[t]])  # nodes_t x input width
@@ -261,7 +263,7 @@ def build(args, graph):
                     parts.append(self.out[type_name[t]](acting.reshape(-1, hidden)).reshape(len(acting), batch))
                 mean = torch.cat(parts, 0).index_select(0, self.out_unpermute)
             value = self.value(h.mean(0)).squeeze(1)
-            return mean.transpose(0, 1), self.log_std, value
+            return mean.transpose(0, 1), self.log_std.index_select(0, self.log_std_column), value
 
     return NerveNet(), feature_dim
 

@@ -40,7 +40,6 @@
 mod backward;
 mod forward;
 mod inputs;
-mod log_std;
 mod messages;
 mod workspace;
 
@@ -49,12 +48,12 @@ use std::sync::Arc;
 use rand::Rng;
 
 use self::inputs::NodeInputs;
-use self::log_std::TypeLogStd;
 use self::messages::Messages;
 use super::checkpoint::PolicySpec;
 use super::config::{CoordigraphConfig, OutputNetworks, TorqueHead};
 use super::error::{PolicyError, PolicyResult};
 use super::graph_common::{check_spec_fits, output_heads, value_head, GraphIndex};
+use super::type_log_std::TypeLogStd;
 use crate::graph::{Morphology, NUM_VECTOR_CHANNELS, SHAPE_DIM};
 use crate::nn::graph::{GroupedMlp, NodeHeads, PooledHead};
 use crate::nn::subequivariant::{AxisTorque, ChannelMix, EquivariantUpdate, NormalizedGram};

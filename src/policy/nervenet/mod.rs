@@ -7,13 +7,15 @@
 //! 2. T times: `m_v = mean_{u→v} M_{k(u→v)}(h_u)` with one message MLP `M_k(h) = W2 act(W1 h + b1) + b2` per
 //!    edge kind (`tree`, and `root_skip` when enabled), then `h_v ← GRU_t(m_v, h_v)` per node type;
 //! 3. action mean of actuated node v = `MLP_out(h_v^T)` (`shared`, or one per node type with `separate`);
-//! 4. value = `MLP_value(mean_n h_n^T)`; log σ is one state-independent parameter per action.
+//! 4. value = `MLP_value(mean_n h_n^T)`; log σ is one state-independent parameter per joint node type, shared
+//!    by that type's actions (as CoordiGraph's), so no parameter depends on the number of nodes.
 //!
 //! # Parameters
 //!
 //! Named by node-type and edge-kind name, never by node index, so one config on two Centipedes gives one
 //! [`ParamLayout`]: `input.{type}.l0`, `embedding.{type}` (1 × E), `message.{tree|root_skip}.l{0,1}`,
-//! `gru.{type}.{ih,hh}`, `output.l*` or `output.{type}.l*`, `value.l*`, `log_std`. The `root_skip` network is
+//! `gru.{type}.{ih,hh}`, `output.l*` or `output.{type}.l*`, `value.l*`, `log_std` (`1 × joint types`). The
+//! `root_skip` network is
 //! registered whenever the config enables it, even for a graph whose nodes are all tree-linked to the root.
 //!
 //! Initialisation (CleanRL's conventions where they apply): orthogonal weights with gain √2 in the input and
@@ -42,8 +44,8 @@ use self::folded::FoldedMessage;
 use super::checkpoint::PolicySpec;
 use super::config::NervenetConfig;
 use super::error::{PolicyError, PolicyResult};
-use super::gaussian::LogStd;
 use super::graph_common::{check_spec_fits, output_heads, value_head, GraphIndex};
+use super::type_log_std::TypeLogStd;
 use crate::graph::{EdgeKind, Morphology, NUM_VECTOR_CHANNELS};
 use crate::nn::graph::{BlockMap, GroupedColumns, GroupedGru, NodeHeads, PooledHead};
 use crate::nn::{Activation, Gru, Mlp, MlpConfig, Param, ParamBuf, ParamLayout, Scalar};
@@ -91,7 +93,7 @@ pub struct NervenetPolicy {
     gru: GroupedGru,
     heads: NodeHeads,
     value: PooledHead,
-    log_std: LogStd,
+    log_std: TypeLogStd,
     layout: Arc<ParamLayout>,
 }
 
@@ -195,7 +197,7 @@ impl NervenetPolicy {
             config.activation,
         );
         let value = value_head(&mut layout, "value", h, &config.network, config.activation);
-        let log_std = LogStd::new(&mut layout, "log_std", m.action_dim);
+        let log_std = TypeLogStd::new(&mut layout, "log_std", m);
         Ok(Self {
             config: config.clone(),
             morphology,

@@ -100,14 +100,17 @@ impl Policy for NervenetPolicy {
             states,
             heads,
             value,
+            log_std,
             ..
         } = ws;
+        log_std.resize(1, self.morphology.action_dim);
+        self.log_std.expand(params, log_std.view_mut());
         let last = states[self.config.propagation_steps].view();
         let mean = self.heads.forward(params, heads, last, b, par);
         let value = self.value.forward(params, value, last, b, par);
         PolicyOutput {
             mean,
-            log_std: self.log_std.view(params),
+            log_std: log_std.view(),
             value,
         }
     }

@@ -29,6 +29,8 @@ pub struct NervenetWorkspace<T> {
     pub(super) gru: Vec<GroupedGruWorkspace<T>>,
     pub(super) heads: NodeHeadsWorkspace<T>,
     pub(super) value: PooledHeadWorkspace<T>,
+    /// log σ per action, expanded from the per-type parameter.
+    pub(super) log_std: Scratch<T>,
     /// dL/dh of the step being back-propagated.
     pub(super) d_state: Scratch<T>,
     /// dL/dh of the step before it.
@@ -88,6 +90,7 @@ impl<T: Scalar> NervenetWorkspace<T> {
                 .collect(),
             heads: NodeHeadsWorkspace::new(&p.heads, max_batch),
             value: PooledHeadWorkspace::new(&p.value, max_batch),
+            log_std: Scratch::new(1, p.morphology.action_dim),
             d_state: node_major(),
             d_prev: node_major(),
             d_aggregated: Scratch::new(rows, message_width),
