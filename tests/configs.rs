@@ -5,6 +5,9 @@ use std::path::{Path, PathBuf};
 use coordigraph::envs::PAPER_ENVS;
 use coordigraph::experiment::TrainConfig;
 
+/// Folders of sweep files: the Table 1 sweeps and the paper's studies.
+const SWEEP_FOLDERS: [&str; 2] = ["sweeps", "studies"];
+
 fn configs_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("configs")
 }
@@ -14,7 +17,10 @@ fn json_files(dir: &Path, out: &mut Vec<PathBuf>) {
         let path = entry.unwrap().path();
         if path.is_dir() {
             // Sweep files are not training configs; `every_sweep_file_loads_and_validates` checks them.
-            if path.file_name().is_some_and(|name| name != "sweeps") {
+            if path
+                .file_name()
+                .is_some_and(|name| !SWEEP_FOLDERS.contains(&name.to_str().unwrap()))
+            {
                 json_files(&path, out);
             }
         } else if path.extension().is_some_and(|ext| ext == "json") {
@@ -26,16 +32,32 @@ fn json_files(dir: &Path, out: &mut Vec<PathBuf>) {
 #[test]
 fn every_sweep_file_loads_and_validates() {
     let mut files = Vec::new();
-    for entry in std::fs::read_dir(configs_dir().join("sweeps")).unwrap() {
-        files.push(entry.unwrap().path());
+    for folder in SWEEP_FOLDERS {
+        for entry in std::fs::read_dir(configs_dir().join(folder)).unwrap() {
+            files.push(entry.unwrap().path());
+        }
     }
-    assert!(files.len() >= 3, "{files:?}");
+    assert!(files.len() >= 8, "{files:?}");
     for file in files {
         let sweep = coordigraph::experiment::sweep::spec::SweepFile::load(&file)
             .unwrap_or_else(|e| panic!("{}: {e:#}", file.display()));
         for base in sweep.base_paths() {
             TrainConfig::from_file(&base, &[])
                 .unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+        }
+        // Expanding the plan applies `set` and the grid to every base and checks each run's config; the full
+        // Table 1 grid (tens of thousands of runs) is left to its sample.
+        let points: usize = sweep
+            .spec
+            .grid
+            .iter()
+            .flatten()
+            .map(|(_, v)| v.len())
+            .product();
+        if points <= 1000 {
+            let plan = coordigraph::experiment::sweep::plan::SweepPlan::from_file(&sweep)
+                .unwrap_or_else(|e| panic!("{}: {e:#}", file.display()));
+            assert!(!plan.runs.is_empty(), "{}", file.display());
         }
     }
 }

@@ -1,0 +1,76 @@
+#!/usr/bin/env bash
+# The paper's generalisation study: graph policies trained on CentipedeFour, evaluated zero-shot on CentipedeSix and
+# CentipedeTen (`eval --env`), and fine-tuned there for FT_STEPS (`run.init_from`) beside training from scratch for
+# the same budget. (The MLP reads a flat observation whose size grows with the legs, so it cannot transfer.)
+# Sources: the finished CentipedeFour runs of the complexity sweeps (configs/studies/complexity-*.json), i.e.
+#   coordigraph sweep --config configs/studies/complexity-coordigraph.json   (and -nervenet)
+# Usage: scripts/experiments/generalisation.sh [SWEEPS_DIR] [OUT_DIR]
+#   (defaults runs/sweeps, runs/generalisation; FT_STEPS=100000; JOBS=2 runs at a time; COORDIGRAPH_BIN).
+# Finished fine-tune/scratch runs are skipped, so a rerun completes an interrupted study. Prints a Markdown table.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+sweeps=${1:-runs/sweeps}
+out=${2:-runs/generalisation}
+ft_steps=${FT_STEPS:-100000}
+bin=${COORDIGRAPH_BIN:-target/release/coordigraph}
+[ -n "${COORDIGRAPH_BIN:-}" ] || cargo build --release --locked -q
+mkdir -p "$out"
+
+sources=()
+for kind in coordigraph nervenet; do
+    for dir in "$sweeps/complexity-$kind"/centipede_four-"$kind"-s*/; do
+        [ -f "$dir/summary.json" ] && sources+=("${dir%/}")
+    done
+done
+if [ ${#sources[@]} -eq 0 ]; then
+    echo "generalisation.sh: no finished CentipedeFour runs under $sweeps/complexity-{coordigraph,nervenet}/;" \
+        "train them first with coordigraph sweep --config configs/studies/complexity-<model>.json" >&2
+    exit 1
+fi
+
+# One fine-tune or scratch run: source, target env, mode (tuned|scratch).
+run_one() {
+    local source=$1 env=$2 mode=$3
+    local dir="$out/$(basename "$source")-to-$env-$mode"
+    [ -f "$dir/summary.json" ] && return 0
+    if [ -f "$dir/checkpoints/latest.ckpt" ]; then
+        "$bin" train --resume "$dir" >> "$dir.log" 2>&1
+        return
+    fi
+    rm -rf "$dir"
+    local init=()
+    [ "$mode" = tuned ] && init=(--set "run.init_from=$source")
+    # The source's own config (same architecture and PPO settings) on the target agent.
+    "$bin" train --config "$source/config.json" --set "env.name=$env" --set "ppo.total_steps=$ft_steps" \
+        "${init[@]}" --out "$dir" > "$dir.log" 2>&1
+}
+export -f run_one
+export out ft_steps bin
+for source in "${sources[@]}"; do
+    for env in centipede_six centipede_ten; do
+        for mode in tuned scratch; do echo "$source $env $mode"; done
+    done
+done | xargs -P "${JOBS:-2}" -L 1 bash -c 'run_one $0 $1 $2'
+
+final() { # run dir → its final average reward
+    printf '%.1f' "$(sed -n 's/.*"final_return_mean": *\([-0-9.e+]*\).*/\1/p' "$1/summary.json" | head -1)"
+}
+zero_shot() { # source, env → mean return of 10 deterministic episodes
+    printf '%.1f' "$("$bin" eval --run "$1" --env "$2" --episodes 10 --deterministic | tail -1 |
+        sed 's/.*: return \([-0-9.]*\) .*/\1/')"
+}
+echo "| model | seed | CentipedeFour (trained) | zero-shot Six | zero-shot Ten | fine-tuned Six | fine-tuned Ten | scratch Six | scratch Ten |"
+echo "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+for source in "${sources[@]}"; do
+    name=$(basename "$source")
+    kind=${name#centipede_four-}
+    kind=${kind%-s*}
+    row="| $kind | ${name##*-s} | $(final "$source")"
+    for env in centipede_six centipede_ten; do row="$row | $(zero_shot "$source" "$env")"; done
+    for mode in tuned scratch; do
+        for env in centipede_six centipede_ten; do row="$row | $(final "$out/$name-to-$env-$mode")"; done
+    done
+    echo "$row |"
+done
+echo
+echo "fine-tune and scratch budget: $ft_steps steps; zero-shot: 10 deterministic episodes of the final CentipedeFour policy"
