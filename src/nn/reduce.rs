@@ -39,7 +39,7 @@ pub fn sum_slice<T: Scalar>(xs: &[T]) -> T {
         while width > 1 {
             width /= 2;
             for l in 0..width {
-                acc[l] = acc[l] + acc[l + width];
+                acc[l] += acc[l + width];
             }
         }
         tail.iter().fold(acc[0], |s, &v| s + v)

@@ -288,7 +288,7 @@ fn foldable(messages: &[MessageKind], in_degree: &[usize]) -> Option<FoldedMessa
     let [kind] = messages else {
         return None;
     };
-    if in_degree.iter().any(|&d| d == 0) || kind.mlp.output_activation() != Activation::Identity {
+    if in_degree.contains(&0) || kind.mlp.output_activation() != Activation::Identity {
         return None;
     }
     let (trunk, output) = kind.mlp.split_last()?;
