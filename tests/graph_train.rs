@@ -1,7 +1,11 @@
 //! Both graph policies train through PPO from their shipped configs on all seven agents, and their checkpoints
 //! evaluate: one tiny iteration each (the policies keep their configured sizes; only the PPO batch shrinks).
 
+mod common;
+
 use std::process::Command;
+
+use common::TINY_TRAINING;
 
 const BIN: &str = env!("CARGO_BIN_EXE_coordigraph");
 const ENVS: [&str; 7] = [
@@ -13,30 +17,12 @@ const ENVS: [&str; 7] = [
     "centipede_six",
     "centipede_ten",
 ];
-const TINY: [&str; 16] = [
-    "--set",
-    "ppo.total_steps=32",
-    "--set",
-    "ppo.num_envs=2",
-    "--set",
-    "ppo.num_steps=16",
-    "--set",
-    "ppo.num_minibatches=2",
-    "--set",
-    "ppo.update_epochs=1",
-    "--set",
-    "run.eval_every=0",
-    "--set",
-    "run.final_eval_episodes=1",
-    "--set",
-    "env.settings.max_episode_steps=50",
-];
 
 fn train(kind: &str, env: &str, dir: &std::path::Path) -> serde_json::Value {
     let config = format!("configs/{kind}/{env}.json");
     let output = Command::new(BIN)
         .args(["train", "--config", &config, "--out", dir.to_str().unwrap()])
-        .args(TINY)
+        .args(TINY_TRAINING)
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
         .expect("run coordigraph");

@@ -6,26 +6,7 @@ mod common;
 
 use std::path::Path;
 
-use common::{cli_fails, cli_ok, repo_path};
-
-const TINY: [&str; 16] = [
-    "--set",
-    "ppo.total_steps=32",
-    "--set",
-    "ppo.num_envs=2",
-    "--set",
-    "ppo.num_steps=16",
-    "--set",
-    "ppo.num_minibatches=2",
-    "--set",
-    "ppo.update_epochs=1",
-    "--set",
-    "run.eval_every=0",
-    "--set",
-    "run.final_eval_episodes=1",
-    "--set",
-    "env.settings.max_episode_steps=50",
-];
+use common::{cli_fails, cli_ok, repo_path, TINY_TRAINING};
 
 fn train(config: &str, out: &Path, extra: &[&str]) {
     let config = repo_path(config);
@@ -36,7 +17,7 @@ fn train(config: &str, out: &Path, extra: &[&str]) {
         "--out",
         out.to_str().unwrap(),
     ];
-    args.extend(TINY);
+    args.extend(TINY_TRAINING);
     args.extend(extra);
     cli_ok(&args);
 }
@@ -103,7 +84,7 @@ fn policies_that_do_not_fit_are_refused_with_the_reason() {
         (mlp.as_path(), "does not fit"),
     ] {
         let init = format!("run.init_from={}", source.display());
-        let run = cli_fails(&[
+        let mut args = vec![
             "train",
             "--config",
             config.to_str().unwrap(),
@@ -111,15 +92,9 @@ fn policies_that_do_not_fit_are_refused_with_the_reason() {
             out.to_str().unwrap(),
             "--set",
             &init,
-            "--set",
-            "ppo.total_steps=32",
-            "--set",
-            "ppo.num_envs=2",
-            "--set",
-            "ppo.num_steps=16",
-            "--set",
-            "ppo.num_minibatches=2",
-        ]);
+        ];
+        args.extend(TINY_TRAINING);
+        let run = cli_fails(&args);
         assert!(run.stderr.contains(expect), "{}", run.stderr);
         // A source that does not exist is a config error: no run directory is made.
         if expect == "run.init_from" {

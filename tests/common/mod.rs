@@ -8,6 +8,27 @@ use serde_json::Value;
 
 use coordigraph::envs::{Env, Transition};
 
+/// `--set` arguments that shrink a training run to one tiny PPO iteration (32 steps of 2 environments, one
+/// epoch, 50-step episodes, one final evaluation episode) while keeping the config's policy.
+pub const TINY_TRAINING: [&str; 16] = [
+    "--set",
+    "ppo.total_steps=32",
+    "--set",
+    "ppo.num_envs=2",
+    "--set",
+    "ppo.num_steps=16",
+    "--set",
+    "ppo.num_minibatches=2",
+    "--set",
+    "ppo.update_epochs=1",
+    "--set",
+    "run.eval_every=0",
+    "--set",
+    "run.final_eval_episodes=1",
+    "--set",
+    "env.settings.max_episode_steps=50",
+];
+
 pub fn repo_path(relative: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(relative)
 }
