@@ -158,11 +158,38 @@ pub fn read_policy<P: Policy, T: Scalar>(
     params: &mut ParamBuf<T>,
     r: &mut ByteReader<'_>,
 ) -> PolicyResult<()> {
+    read_policy_checked(policy, params, r, PolicySpec::check_compatible)
+}
+
+/// [`read_policy`] with `check(policy's spec, checkpoint's spec)` deciding which architectures load.
+#[track_caller]
+fn read_policy_checked<P: Policy, T: Scalar>(
+    policy: &P,
+    params: &mut ParamBuf<T>,
+    r: &mut ByteReader<'_>,
+    check: fn(&PolicySpec, &PolicySpec) -> PolicyResult<()>,
+) -> PolicyResult<()> {
     assert_layout(policy, params);
     let found = PolicySpec::read_record(r)?;
-    policy.spec().check_compatible(&found)?;
+    check(&policy.spec(), &found)?;
     // `read_record` decodes into a temporary before copying, so a failure leaves `params` intact.
     params.read_record(r)?;
+    Ok(())
+}
+
+/// A standalone record read with `check`; on error (trailing bytes included) `params` is unchanged.
+#[track_caller]
+fn load_policy_checked<P: Policy, T: Scalar>(
+    policy: &P,
+    params: &mut ParamBuf<T>,
+    bytes: &[u8],
+    check: fn(&PolicySpec, &PolicySpec) -> PolicyResult<()>,
+) -> PolicyResult<()> {
+    let mut tmp = params.clone();
+    let mut r = ByteReader::new(bytes);
+    read_policy_checked(policy, &mut tmp, &mut r, check)?;
+    r.finish()?;
+    params.copy_from(&tmp);
     Ok(())
 }
 
@@ -182,12 +209,7 @@ pub fn load_policy<P: Policy, T: Scalar>(
     params: &mut ParamBuf<T>,
     bytes: &[u8],
 ) -> PolicyResult<()> {
-    let mut tmp = params.clone();
-    let mut r = ByteReader::new(bytes);
-    read_policy(policy, &mut tmp, &mut r)?;
-    r.finish()?;
-    params.copy_from(&tmp);
-    Ok(())
+    load_policy_checked(policy, params, bytes, PolicySpec::check_compatible)
 }
 
 /// Loads a checkpoint of the same architecture made on another agent (see
@@ -199,15 +221,7 @@ pub fn load_policy_transfer<P: Policy, T: Scalar>(
     params: &mut ParamBuf<T>,
     bytes: &[u8],
 ) -> PolicyResult<()> {
-    assert_layout(policy, params);
-    let mut tmp = params.clone();
-    let mut r = ByteReader::new(bytes);
-    let found = PolicySpec::read_record(&mut r)?;
-    policy.spec().check_transferable(&found)?;
-    tmp.read_record(&mut r)?;
-    r.finish()?;
-    params.copy_from(&tmp);
-    Ok(())
+    load_policy_checked(policy, params, bytes, PolicySpec::check_transferable)
 }
 
 #[track_caller]

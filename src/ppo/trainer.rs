@@ -702,10 +702,7 @@ impl<P: Policy> Trainer<P> {
 
     /// Restores a state saved by [`Trainer::save_sections`] (looked up by name) into this trainer.
     pub fn load_sections(&mut self, section: &dyn Fn(&str) -> Option<Vec<u8>>) -> PpoResult<()> {
-        let get = |name: &str| {
-            section(name)
-                .ok_or_else(|| PpoError::State(format!("checkpoint has no {name:?} section")))
-        };
+        let get = |name: &str| required_section(section, name);
         let mut params = self.params.clone();
         load_policy(&self.policy, &mut params, &get("policy")?)?;
         let mut adam = Adam::new(&params, *self.adam.config());
@@ -743,10 +740,7 @@ impl<P: Policy> Trainer<P> {
     /// The parameter layouts must be equal, and the observation groups must have the same kinds (graph
     /// features pool statistics per node type and feature, so any Centipede fits another).
     pub fn load_transfer(&mut self, section: &dyn Fn(&str) -> Option<Vec<u8>>) -> PpoResult<()> {
-        let get = |name: &str| {
-            section(name)
-                .ok_or_else(|| PpoError::State(format!("checkpoint has no {name:?} section")))
-        };
+        let get = |name: &str| required_section(section, name);
         let mut params = self.params.clone();
         load_policy_transfer(&self.policy, &mut params, &get("policy")?)?;
         let source: TrainerState = serde_json::from_slice(&get("trainer")?)
@@ -771,6 +765,11 @@ impl<P: Policy> Trainer<P> {
         self.state.reward_scaler.stats = source.reward_scaler.stats;
         Ok(())
     }
+}
+
+/// A checkpoint section that must be there.
+fn required_section(section: &dyn Fn(&str) -> Option<Vec<u8>>, name: &str) -> PpoResult<Vec<u8>> {
+    section(name).ok_or_else(|| PpoError::State(format!("checkpoint has no {name:?} section")))
 }
 
 fn accumulate(sum: &mut PpoLossStats, s: &PpoLossStats) {

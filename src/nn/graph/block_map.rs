@@ -257,8 +257,9 @@ pub fn symmetric_norm_weights(
         .collect()
 }
 
+/// Number of edges into each of `num_nodes` nodes, for edges with these receivers.
 #[track_caller]
-fn in_degrees(receivers: &[usize], num_nodes: usize) -> Vec<usize> {
+pub fn in_degrees(receivers: &[usize], num_nodes: usize) -> Vec<usize> {
     let mut deg = vec![0usize; num_nodes];
     for &v in receivers {
         assert!(v < num_nodes, "edge receiver {v} of {num_nodes} nodes");

@@ -59,7 +59,7 @@ pub mod grouped;
 pub mod groups;
 pub mod heads;
 
-pub use block_map::{mean_weights, symmetric_norm_weights, BlockEntry, BlockMap};
+pub use block_map::{in_degrees, mean_weights, symmetric_norm_weights, BlockEntry, BlockMap};
 pub use gather::GroupedColumns;
 pub use grouped::{GroupedGru, GroupedGruWorkspace, GroupedMlp, GroupedMlpWorkspace};
 pub use groups::{block_rows, NodeGroups};

@@ -46,8 +46,8 @@ use super::config::NervenetConfig;
 use super::error::{PolicyError, PolicyResult};
 use super::graph_common::{check_spec_fits, output_heads, value_head, GraphIndex};
 use super::type_log_std::TypeLogStd;
-use crate::graph::{EdgeKind, Morphology, NUM_VECTOR_CHANNELS};
-use crate::nn::graph::{BlockMap, GroupedColumns, GroupedGru, NodeHeads, PooledHead};
+use crate::graph::{Edge, EdgeKind, Morphology, NUM_VECTOR_CHANNELS};
+use crate::nn::graph::{in_degrees, BlockMap, GroupedColumns, GroupedGru, NodeHeads, PooledHead};
 use crate::nn::{Activation, Gru, Mlp, MlpConfig, Param, ParamBuf, ParamLayout, Scalar};
 
 pub use workspace::NervenetWorkspace;
@@ -143,11 +143,7 @@ impl NervenetPolicy {
         }
 
         let edges = m.edges(config.root_skip);
-        let receivers: Vec<usize> = edges.iter().map(|e| e.to).collect();
-        let mut in_degree = vec![0usize; num_nodes];
-        for &v in &receivers {
-            in_degree[v] += 1;
-        }
+        let in_degree = receiver_degrees(&edges, num_nodes);
         let mut kinds = vec![EdgeKind::Tree];
         if config.root_skip {
             kinds.push(EdgeKind::RootSkip);
@@ -220,12 +216,12 @@ impl NervenetPolicy {
     /// the graph allows it: one edge kind, every node receiving messages). Both compute the same function; off
     /// is the literal evaluation, kept to test the folded one against.
     pub fn with_folded_messages(mut self, on: bool) -> Self {
-        let mut in_degree = vec![0usize; self.index.num_nodes()];
-        for e in self.morphology.edges(self.config.root_skip) {
-            in_degree[e.to] += 1;
-        }
+        let edges = self.morphology.edges(self.config.root_skip);
         self.folded = if on {
-            foldable(&self.messages, &in_degree)
+            foldable(
+                &self.messages,
+                &receiver_degrees(&edges, self.index.num_nodes()),
+            )
         } else {
             None
         };
@@ -279,6 +275,12 @@ impl NervenetPolicy {
             .init_orthogonal(params, HIDDEN_GAIN, CRITIC_HEAD_GAIN, rng);
         self.log_std.init(params, self.init_log_std);
     }
+}
+
+/// Messages each node receives over `edges` (every kind).
+fn receiver_degrees(edges: &[Edge], num_nodes: usize) -> Vec<usize> {
+    let receivers: Vec<usize> = edges.iter().map(|e| e.to).collect();
+    in_degrees(&receivers, num_nodes)
 }
 
 /// The message network split for folding, when the mean over a node's incoming messages is one affine map
