@@ -92,3 +92,62 @@ fn a_broken_policy_fails_against_a_reference_the_working_one_meets() {
         "{stderr}"
     );
 }
+
+#[test]
+fn chosen_cells_are_measured_alone_and_the_others_keep_their_reference() {
+    let tmp = tempfile::tempdir().unwrap();
+    let configs = tiny_regression(tmp.path());
+    // A second cell in the folder that `--cells` leaves out: it is never trained here.
+    std::fs::copy(
+        repo("configs/regression/hopper-mlp.json"),
+        configs.join("hopper-mlp.json"),
+    )
+    .unwrap();
+    let expected = tmp.path().join("expected.json");
+    let hopper =
+        serde_json::json!({"config": "hopper-mlp.json", "reference": 123.0, "tolerance": 1.0});
+    std::fs::write(
+        &expected,
+        serde_json::json!({"notes": ["kept"], "tolerance_rule": "", "cells": {"hopper/mlp": hopper}})
+            .to_string(),
+    )
+    .unwrap();
+    let regress = |out: &str, extra: &[&str]| {
+        let out = tmp.path().join(out);
+        let mut args = vec![
+            "regress",
+            "--dir",
+            configs.to_str().unwrap(),
+            "--expected",
+            expected.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        coordigraph(&args)
+    };
+    let unknown = fails(&regress("unknown", &["--cells", "ant/mlp"]));
+    assert!(
+        unknown
+            .contains("no config makes the cell ant/mlp; the cells are hopper/mlp, walker2d/mlp"),
+        "{unknown}"
+    );
+    let update = ok(&regress(
+        "update",
+        &[
+            "--update",
+            "--spread-seeds",
+            "1,2",
+            "--cells",
+            "walker2d/mlp",
+        ],
+    ));
+    assert!(update.contains("+ walker2d/mlp: reference"), "{update}");
+    assert!(!update.contains("hopper/mlp"), "{update}");
+    let reference: serde_json::Value = serde_json::from_str(&read(&expected)).unwrap();
+    assert_eq!(reference["cells"]["hopper/mlp"], hopper, "not chosen: kept");
+    assert_eq!(reference["notes"], serde_json::json!(["kept"]));
+    // Checking one cell does not call the other a stale reference.
+    let checked = ok(&regress("check", &["--cells", "walker2d/mlp"]));
+    assert!(checked.contains("regression passed"), "{checked}");
+}

@@ -30,6 +30,10 @@ pub struct RegressArgs {
     /// Also train these seeds of every config to measure the spread (with --update: sets the tolerances).
     #[arg(long, value_delimiter = ',')]
     spread_seeds: Vec<u64>,
+    /// Only these cells, e.g. `--cells humanoid/nervenet,humanoid/coordigraph` (with --update, the other cells'
+    /// references are kept as they are).
+    #[arg(long, value_delimiter = ',', value_name = "ENV/POLICY")]
+    cells: Vec<String>,
 }
 
 pub fn run(args: RegressArgs) -> anyhow::Result<()> {
@@ -45,6 +49,7 @@ pub fn run(args: RegressArgs) -> anyhow::Result<()> {
         overrides: args.overrides,
         update: args.update,
         spread_seeds: args.spread_seeds,
+        cells: args.cells,
         exe: std::env::current_exe().context("cannot find the coordigraph binary")?,
     };
     let report = regress(&options)?;

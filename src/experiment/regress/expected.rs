@@ -115,7 +115,9 @@ impl Expected {
                 .with_context(|| format!("cannot create {}", parent.display()))?;
         }
         let text = serde_json::to_string_pretty(self).expect("the reference serialises") + "\n";
-        std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
+        // Atomic: an interrupted update leaves the old reference, never half a file.
+        crate::experiment::atomic_file::write_atomic(path, text.as_bytes())
+            .with_context(|| format!("cannot write {}", path.display()))
     }
 }
 

@@ -16,6 +16,7 @@ use anyhow::{bail, Context};
 
 pub use expected::{diff, tolerance_rule, Expected, ExpectedCell, Spread};
 
+use super::config::TrainConfig;
 use super::sweep::{available_cores, default_jobs, run_local, SweepDir, SweepPlan, TaskStatus};
 
 /// What `regress` runs against what.
@@ -34,6 +35,9 @@ pub struct RegressOptions {
     pub update: bool,
     /// Seeds trained besides each config's own to measure the spread (with `update`, sets the tolerances).
     pub spread_seeds: Vec<u64>,
+    /// Only these cells (`<env>/<policy>`); empty: every config of the folder. With `update`, the reference keeps
+    /// the other cells as they are, so a new cell is measured without retraining the rest.
+    pub cells: Vec<String>,
     /// The coordigraph binary the workers run.
     pub exe: PathBuf,
 }
@@ -58,7 +62,11 @@ pub struct RegressReport {
 
 /// Runs the regression.
 pub fn regress(options: &RegressOptions) -> anyhow::Result<RegressReport> {
-    let configs = config_files(&options.configs)?;
+    let configs = selected_configs(
+        config_files(&options.configs)?,
+        &options.cells,
+        &options.overrides,
+    )?;
     let mut entries = Vec::new();
     // (cell config file, index of its own-seed run, indices of all its runs)
     let mut cells_runs: Vec<(String, usize, Vec<usize>)> = Vec::new();
@@ -167,7 +175,7 @@ pub fn regress(options: &RegressOptions) -> anyhow::Result<RegressReport> {
     );
     text.push_str(&compare_table(&results, &old));
     if options.update {
-        let new = updated(&old, &results)?;
+        let new = updated(&old, &results, !options.cells.is_empty())?;
         new.save(&options.expected)?;
         let _ = writeln!(text, "\nupdated {}:", options.expected.display());
         text.push_str(&diff(&old, &new));
@@ -176,7 +184,7 @@ pub fn regress(options: &RegressOptions) -> anyhow::Result<RegressReport> {
             failures: Vec::new(),
         });
     }
-    let failures = failures(&old, &results);
+    let failures = failures(&old, &results, !options.cells.is_empty());
     if failures.is_empty() {
         let _ = writeln!(
             text,
@@ -203,6 +211,39 @@ fn config_files(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
         bail!("{} holds no *.json configs", dir.display());
     }
     Ok(files)
+}
+
+/// The configs of the chosen cells (all when none are named); an unknown cell is an error naming the known ones.
+fn selected_configs(
+    files: Vec<PathBuf>,
+    cells: &[String],
+    overrides: &[String],
+) -> anyhow::Result<Vec<PathBuf>> {
+    if cells.is_empty() {
+        return Ok(files);
+    }
+    let mut named = Vec::new();
+    for path in files {
+        let config = TrainConfig::from_file(&path, overrides)?;
+        named.push((cell_name(&config.env.name, config.policy.kind()), path));
+    }
+    let mut chosen = Vec::new();
+    for cell in cells {
+        match named.iter().find(|(name, _)| name == cell) {
+            Some((_, path)) if !chosen.contains(path) => chosen.push(path.clone()),
+            Some(_) => bail!("--cells names {cell} twice"),
+            None => bail!(
+                "--cells: no config makes the cell {cell}; the cells are {}",
+                named
+                    .iter()
+                    .map(|(name, _)| name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        }
+    }
+    chosen.sort();
+    Ok(chosen)
 }
 
 fn compare_table(results: &[CellResult], expected: &Expected) -> String {
@@ -253,7 +294,8 @@ fn compare_table(results: &[CellResult], expected: &Expected) -> String {
     out
 }
 
-fn failures(expected: &Expected, results: &[CellResult]) -> Vec<String> {
+/// Cells below their floor or without a reference; with `subset` false, also reference cells no config produced.
+fn failures(expected: &Expected, results: &[CellResult], subset: bool) -> Vec<String> {
     let mut failures = Vec::new();
     for r in results {
         match expected.cells.get(&r.name) {
@@ -273,7 +315,7 @@ fn failures(expected: &Expected, results: &[CellResult]) -> Vec<String> {
             )),
         }
     }
-    for name in expected.cells.keys() {
+    for name in expected.cells.keys().filter(|_| !subset) {
         if !results.iter().any(|r| &r.name == name) {
             failures.push(format!(
                 "{name}: the reference has this cell but no config produced it (config {} removed?)",
@@ -284,9 +326,14 @@ fn failures(expected: &Expected, results: &[CellResult]) -> Vec<String> {
     failures
 }
 
-/// The reference rewritten from `results`: tolerances from a measured spread, else kept from `old`.
-fn updated(old: &Expected, results: &[CellResult]) -> anyhow::Result<Expected> {
-    let mut cells = BTreeMap::new();
+/// The reference rewritten from `results`: tolerances from a measured spread, else kept from `old`. With `subset`,
+/// the cells of `old` that were not run stay as they were; otherwise they are dropped.
+fn updated(old: &Expected, results: &[CellResult], subset: bool) -> anyhow::Result<Expected> {
+    let mut cells = if subset {
+        old.cells.clone()
+    } else {
+        BTreeMap::new()
+    };
     for r in results {
         let before = old.cells.get(&r.name);
         let tolerance = match (&r.spread, before) {
@@ -360,11 +407,11 @@ mod tests {
         let reference = expected(&[("hopper/mlp", 500.0, 100.0), ("walker2d/mlp", 300.0, 50.0)]);
         let ok = [result("hopper/mlp", 400.0), result("walker2d/mlp", 900.0)];
         assert!(
-            failures(&reference, &ok).is_empty(),
+            failures(&reference, &ok, false).is_empty(),
             "exactly at the floor passes"
         );
         let low = [result("hopper/mlp", 399.9), result("walker2d/mlp", 249.9)];
-        let found = failures(&reference, &low);
+        let found = failures(&reference, &low, false);
         assert_eq!(found.len(), 2);
         assert!(
             found[0].starts_with("hopper/mlp: average reward 399.9 is below its floor 400.0"),
@@ -377,10 +424,16 @@ mod tests {
     #[test]
     fn new_and_stale_cells_fail_the_check() {
         let reference = expected(&[("hopper/mlp", 500.0, 100.0)]);
-        let found = failures(&reference, &[result("walker2d/mlp", 1.0)]);
+        let found = failures(&reference, &[result("walker2d/mlp", 1.0)], false);
         assert_eq!(found.len(), 2, "{found:?}");
         assert!(found[0].contains("walker2d/mlp: no reference"));
         assert!(found[1].contains("hopper/mlp: the reference has this cell but no config"));
+        let chosen = failures(&reference, &[result("walker2d/mlp", 1.0)], true);
+        assert_eq!(
+            chosen.len(),
+            1,
+            "a cell not chosen is not stale: {chosen:?}"
+        );
     }
 
     #[test]
@@ -388,13 +441,26 @@ mod tests {
         let old = expected(&[("hopper/mlp", 500.0, 100.0)]);
         let mut measured = result("walker2d/mlp", 200.0);
         measured.spread = Spread::of(vec![0, 1, 2], vec![200.0, 210.0, 220.0]);
-        let new = updated(&old, &[result("hopper/mlp", 450.0), measured]).unwrap();
+        let new = updated(
+            &old,
+            &[result("hopper/mlp", 450.0), measured.clone()],
+            false,
+        )
+        .unwrap();
         assert_eq!(new.cells["hopper/mlp"].reference, 450.0);
         assert_eq!(new.cells["hopper/mlp"].tolerance, 100.0, "kept");
         assert_eq!(new.cells["walker2d/mlp"].tolerance, 30.0, "3 × std 10");
         assert_eq!(new.notes, ["kept"]);
         assert!(new.tolerance_rule.contains("max(3"));
-        let error = updated(&old, &[result("humanoid/mlp", 1.0)])
+        let only_new = updated(&old, &[measured], true).unwrap();
+        assert_eq!(
+            only_new.cells["hopper/mlp"].reference, 500.0,
+            "not run: kept"
+        );
+        assert_eq!(only_new.cells["walker2d/mlp"].reference, 200.0);
+        let dropped = updated(&old, &[result("walker2d/mlp", 1.0)], false);
+        assert!(dropped.is_err(), "walker2d/mlp has no tolerance yet");
+        let error = updated(&old, &[result("humanoid/mlp", 1.0)], false)
             .unwrap_err()
             .to_string();
         assert!(
