@@ -37,7 +37,17 @@ fn every_sweep_file_loads_and_validates() {
             files.push(entry.unwrap().path());
         }
     }
-    assert!(files.len() >= 8, "{files:?}");
+    for expected in [
+        "table1.json",
+        "table1-sample.json",
+        "subequivariance.json",
+        "directionality.json",
+    ] {
+        assert!(
+            files.iter().any(|f| f.ends_with(expected)),
+            "{expected} not among {files:?}"
+        );
+    }
     for file in files {
         let sweep = coordigraph::experiment::sweep::spec::SweepFile::load(&file)
             .unwrap_or_else(|e| panic!("{}: {e:#}", file.display()));

@@ -2,7 +2,7 @@
 
 use std::process::Command;
 
-use coordigraph::experiment::table::{render, TableFormat, TableOptions};
+use coordigraph::experiment::table::{render, table_of, TableFormat, TableOptions};
 use coordigraph::experiment::RunSummary;
 
 fn summary(env: &str, policy: &str, seed: u64, ret: f64) -> RunSummary {
@@ -168,5 +168,65 @@ fn a_directory_without_a_finished_run_is_named() {
     assert!(
         stderr.contains(&*tmp.path().to_string_lossy()) && stderr.contains("summary.json"),
         "{stderr}"
+    );
+}
+
+/// A finished run directory with just what `table` reads: summary.json and config.json.
+fn run_dir(
+    root: &std::path::Path,
+    env: &str,
+    seed: u64,
+    ret: f64,
+    subequivariant: bool,
+) -> std::path::PathBuf {
+    let dir = root.join(format!("{env}-{seed}-{subequivariant}"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut s = summary(env, "coordigraph", seed, ret);
+    s.run_dir = dir.clone();
+    std::fs::write(dir.join("summary.json"), serde_json::to_string(&s).unwrap()).unwrap();
+    let config =
+        serde_json::json!({"policy": {"kind": "coordigraph", "subequivariant": subequivariant}});
+    std::fs::write(dir.join("config.json"), config.to_string()).unwrap();
+    dir
+}
+
+#[test]
+fn variant_keys_give_an_ablation_rows_of_its_own() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dirs = [
+        run_dir(tmp.path(), "hopper", 0, 100.0, true),
+        run_dir(tmp.path(), "hopper", 0, 40.0, false),
+        run_dir(tmp.path(), "hopper", 1, 60.0, false),
+    ];
+    let options = TableOptions::new(TableFormat::Md);
+    // Without the key the same (model, agent, seed) slot is filled twice.
+    let error = table_of(&dirs, &options, &[]).unwrap_err().to_string();
+    assert!(error.contains("--variant"), "{error}");
+    let md = table_of(&dirs, &options, &["policy.subequivariant".into()]).unwrap();
+    let lines: Vec<&str> = md.lines().collect();
+    assert_eq!(
+        lines[2], "| CoordiGraph (subequivariant=false) run 1 | 40.0 (s0) |",
+        "{md}"
+    );
+    assert_eq!(
+        lines[3], "| CoordiGraph (subequivariant=false) run 2 | 60.0 (s1) |",
+        "{md}"
+    );
+    assert_eq!(
+        lines[4], "| CoordiGraph (subequivariant=false) mean ± std | 50.0 ± 10.0 |",
+        "{md}"
+    );
+    assert_eq!(
+        lines[5], "| CoordiGraph (subequivariant=true) run 1 | 100.0 (s0) |",
+        "{md}"
+    );
+    let typo = table_of(&dirs, &options, &["policy.subequivariance".into()])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        typo.contains(
+            "--variant policy.subequivariance: none of the 3 runs' config.json has this key"
+        ),
+        "{typo}"
     );
 }

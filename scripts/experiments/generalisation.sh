@@ -2,14 +2,14 @@
 # The paper's generalisation study: graph policies trained on CentipedeFour, evaluated zero-shot on CentipedeSix and
 # CentipedeTen (`eval --env`), and fine-tuned there for FT_STEPS (`run.init_from`) beside training from scratch for
 # the same budget. (The MLP reads a flat observation whose size grows with the legs, so it cannot transfer.)
-# Sources: the finished CentipedeFour runs of the complexity sweeps (configs/studies/complexity-*.json), i.e.
-#   coordigraph sweep --config configs/studies/complexity-coordigraph.json   (and -nervenet)
-# Usage: scripts/experiments/generalisation.sh [SWEEPS_DIR] [OUT_DIR]
-#   (defaults runs/sweeps, runs/generalisation; FT_STEPS=100000; JOBS=2 runs at a time; COORDIGRAPH_BIN).
+# Sources: the finished CentipedeFour graph runs of Table 2 / the learning evidence (300k steps, benchmark size), i.e.
+#   scripts/experiments/graph_evidence.sh   (or table2.sh; both write runs/evidence)
+# Usage: scripts/experiments/generalisation.sh [EVIDENCE_DIR] [OUT_DIR]
+#   (defaults runs/evidence, runs/generalisation; FT_STEPS=100000; JOBS=2 runs at a time; COORDIGRAPH_BIN).
 # Finished fine-tune/scratch runs are skipped, so a rerun completes an interrupted study. Prints a Markdown table.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-sweeps=${1:-runs/sweeps}
+evidence=${1:-runs/evidence}
 out=${2:-runs/generalisation}
 ft_steps=${FT_STEPS:-100000}
 bin=${COORDIGRAPH_BIN:-target/release/coordigraph}
@@ -18,13 +18,13 @@ mkdir -p "$out"
 
 sources=()
 for kind in coordigraph nervenet; do
-    for dir in "$sweeps/complexity-$kind"/centipede_four-"$kind"-s*/; do
+    for dir in "$evidence"/centipede_four-"$kind"-s*/; do
         [ -f "$dir/summary.json" ] && sources+=("${dir%/}")
     done
 done
 if [ ${#sources[@]} -eq 0 ]; then
-    echo "generalisation.sh: no finished CentipedeFour runs under $sweeps/complexity-{coordigraph,nervenet}/;" \
-        "train them first with coordigraph sweep --config configs/studies/complexity-<model>.json" >&2
+    echo "generalisation.sh: no finished CentipedeFour graph runs in $evidence (centipede_four-{coordigraph,nervenet}-s*);" \
+        "train them first with scripts/experiments/graph_evidence.sh $evidence" >&2
     exit 1
 fi
 

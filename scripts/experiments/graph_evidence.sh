@@ -4,7 +4,9 @@
 # The graph policies run at the benchmark size (hidden 64, 4 propagation steps, network [64, 64]; CoordiGraph
 # with a matrix embedding of 8 and node hidden 32), not the paper's, so they fit this 2-core machine.
 # Usage: scripts/experiments/graph_evidence.sh [OUT_DIR]   (default runs/evidence; STEPS=… sets the budget,
-# default 300000; an interrupted run resumes from its latest checkpoint; MODELS="mlp nervenet" and ENVS=hopper run a subset; JOBS=1 runs one at a time). Skips runs that already have a summary; prints the table and writes curves.svg at the end.
+# default 300000; an interrupted run resumes from its latest checkpoint; MODELS="mlp nervenet" and ENVS=hopper run
+# a subset, ENVS=all the seven agents (scripts/experiments/table2.sh); JOBS=1 runs one at a time; TABLE_ARGS=--paper
+# adds the paper's numbers). Skips runs that already have a summary; prints the table at the end.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 out=${1:-runs/evidence}
@@ -23,7 +25,9 @@ settings() { # model
 }
 
 jobs=()
-for env in ${ENVS:-hopper centipede_four}; do
+envs=${ENVS:-hopper centipede_four}
+[ "$envs" = all ] && envs="centipede_four humanoid half_cheetah centipede_six walker2d hopper centipede_ten"
+for env in $envs; do
     for model in ${MODELS:-mlp nervenet coordigraph}; do
         for seed in 0 1 2; do jobs+=("$env $model $seed"); done
     done
@@ -46,4 +50,5 @@ run_one() { # env model seed
 export -f run_one settings
 export out steps bin graph
 printf '%s\n' "${jobs[@]}" | xargs -P "${JOBS:-2}" -L 1 bash -c 'run_one $0 $1 $2'
-"$bin" table "$out"/*/
+# shellcheck disable=SC2086
+"$bin" table "$out"/*/ ${TABLE_ARGS:-}

@@ -17,6 +17,9 @@ pub struct TableArgs {
     /// Put the paper's Table 2 means (and ours as a fraction of them) beside ours.
     #[arg(long)]
     paper: bool,
+    /// A config key whose value gets rows of its own, e.g. `--variant policy.subequivariant` (repeatable).
+    #[arg(long = "variant", value_name = "KEY")]
+    variants: Vec<String>,
 }
 
 pub fn run(args: TableArgs) -> anyhow::Result<()> {
@@ -31,6 +34,6 @@ pub fn run(args: TableArgs) -> anyhow::Result<()> {
         format: args.format,
         paper: args.paper,
     };
-    print!("{}", table_of(&dirs, &options)?);
+    print!("{}", table_of(&dirs, &options, &args.variants)?);
     Ok(())
 }

@@ -2,6 +2,8 @@
 //! paper's order) a row per seed and a mean ± std row, a column per agent in the paper's column order. The cell
 //! value is a run's "average reward": the mean return of its final evaluation episodes (`final_return_mean` in
 //! `summary.json`). With `paper`, the paper's published means (and ours as a fraction of them) follow each model.
+//! With variant keys (e.g. `policy.subequivariant`), runs of one model that differ in those config keys get rows
+//! of their own, labelled `CoordiGraph (subequivariant=false)`: an ablation study reads as one table.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -12,6 +14,7 @@ use serde::Serialize;
 use super::paper::{
     env_rank, model_name, model_rank, paper_mean, PAPER_RUNS_PER_MEAN, TABLE2_MEANS,
 };
+use super::run_dir::CONFIG_JSON;
 use super::stats::mean_std;
 use super::train::{RunSummary, SUMMARY_JSON};
 
@@ -72,20 +75,25 @@ struct Cell {
     paper: Option<f64>,
 }
 
+/// A row group: a policy kind and its variant label (empty without variant keys).
+type Model = (String, String);
+
 /// The table's content: models in the paper's order, each with its cells by agent, and the agent columns.
 struct Grid {
     envs: Vec<String>,
-    models: Vec<(String, BTreeMap<String, Cell>)>,
+    models: Vec<(Model, BTreeMap<String, Cell>)>,
 }
 
-fn grid(summaries: &[RunSummary], paper: bool) -> anyhow::Result<Grid> {
-    let mut by_model: BTreeMap<String, BTreeMap<String, Cell>> = BTreeMap::new();
-    let mut seen: BTreeMap<(&str, &str, u64), &PathBuf> = BTreeMap::new();
-    for s in summaries {
-        if let Some(first) = seen.insert((&s.policy, &s.env, s.seed), &s.run_dir) {
+fn grid(runs: &[(RunSummary, String)], paper: bool) -> anyhow::Result<Grid> {
+    let summaries: Vec<&RunSummary> = runs.iter().map(|(s, _)| s).collect();
+    let mut by_model: BTreeMap<Model, BTreeMap<String, Cell>> = BTreeMap::new();
+    let mut seen: BTreeMap<(&str, &str, &str, u64), &PathBuf> = BTreeMap::new();
+    for (s, variant) in runs {
+        if let Some(first) = seen.insert((&s.policy, variant, &s.env, s.seed), &s.run_dir) {
             bail!(
                 "two {} runs on {} with seed {}: {} and {} (a table takes one run per model, agent and seed; \
-                 for a sweep, pass the runs of one setting, e.g. from `coordigraph sweep best`)",
+                 for a sweep, pass the runs of one setting, e.g. from `coordigraph sweep best`, or name the \
+                 config keys they differ in with --variant)",
                 s.policy,
                 s.env,
                 s.seed,
@@ -94,7 +102,7 @@ fn grid(summaries: &[RunSummary], paper: bool) -> anyhow::Result<Grid> {
             );
         }
         by_model
-            .entry(s.policy.clone())
+            .entry((s.policy.clone(), variant.clone()))
             .or_default()
             .entry(s.env.clone())
             .or_default()
@@ -104,12 +112,14 @@ fn grid(summaries: &[RunSummary], paper: bool) -> anyhow::Result<Grid> {
     let mut envs: Vec<String> = summaries.iter().map(|s| s.env.clone()).collect();
     envs.sort_by(|a, b| env_rank(a).cmp(&env_rank(b)));
     envs.dedup();
-    if paper {
+    if paper && runs.iter().all(|(_, variant)| variant.is_empty()) {
         for (kind, _) in TABLE2_MEANS {
-            by_model.entry(kind.to_string()).or_default();
+            by_model
+                .entry((kind.to_string(), String::new()))
+                .or_default();
         }
     }
-    for (policy, cells) in &mut by_model {
+    for ((policy, _), cells) in &mut by_model {
         for cell in cells.values_mut() {
             cell.seeds.sort_by_key(|(seed, _)| *seed);
             let returns: Vec<f64> = cell.seeds.iter().map(|(_, r)| *r).collect();
@@ -125,24 +135,43 @@ fn grid(summaries: &[RunSummary], paper: bool) -> anyhow::Result<Grid> {
             }
         }
     }
-    let mut models: Vec<(String, BTreeMap<String, Cell>)> = by_model.into_iter().collect();
-    models.sort_by(|(a, _), (b, _)| model_rank(a).cmp(&model_rank(b)));
+    let mut models: Vec<(Model, BTreeMap<String, Cell>)> = by_model.into_iter().collect();
+    models.sort_by(|((a, va), _), ((b, vb), _)| (model_rank(a), va).cmp(&(model_rank(b), vb)));
     Ok(Grid { envs, models })
 }
 
 /// Renders the table of `summaries`; fails when two runs fill the same (model, agent, seed) slot.
 pub fn render(summaries: &[RunSummary], options: &TableOptions) -> anyhow::Result<String> {
-    let Grid { envs, models } = grid(summaries, options.paper)?;
+    let runs: Vec<(RunSummary, String)> = summaries
+        .iter()
+        .map(|s| (s.clone(), String::new()))
+        .collect();
+    render_variants(&runs, options)
+}
+
+/// As [`render`], each run with its variant label (see [`variant_labels`]): one row group per model and label.
+pub fn render_variants(
+    runs: &[(RunSummary, String)],
+    options: &TableOptions,
+) -> anyhow::Result<String> {
+    let Grid { envs, models } = grid(runs, options.paper)?;
+    let label = |variant: &str, name: &str| {
+        if variant.is_empty() {
+            name.to_string()
+        } else {
+            format!("{name} ({variant})")
+        }
+    };
     if options.format == TableFormat::Json {
-        let object: BTreeMap<&str, &BTreeMap<String, Cell>> = models
+        let object: BTreeMap<String, &BTreeMap<String, Cell>> = models
             .iter()
-            .map(|(p, cells)| (p.as_str(), cells))
+            .map(|((p, v), cells)| (label(v, p), cells))
             .collect();
         return Ok(serde_json::to_string_pretty(&object).expect("a table serialises") + "\n");
     }
     let mut rows: Vec<Vec<String>> = Vec::new();
-    for (policy, cells) in &models {
-        let name = model_name(policy);
+    for ((policy, variant), cells) in &models {
+        let name = label(variant, model_name(policy));
         let row = |label: String, cell_text: &dyn Fn(&Cell) -> Option<String>| {
             std::iter::once(label)
                 .chain(
@@ -190,7 +219,56 @@ pub fn render(summaries: &[RunSummary], options: &TableOptions) -> anyhow::Resul
     })
 }
 
-/// Loads and renders in one go.
-pub fn table_of(dirs: &[PathBuf], options: &TableOptions) -> anyhow::Result<String> {
-    render(&load_summaries(dirs)?, options)
+/// Each run's variant label: `key=value` for each of `keys` (dotted config paths, labelled by their last part) that
+/// its `config.json` has, joined by ", ". A key no run has is an error (a typo would otherwise merge the rows).
+pub fn variant_labels(dirs: &[PathBuf], keys: &[String]) -> anyhow::Result<Vec<String>> {
+    let mut labels = vec![Vec::new(); dirs.len()];
+    if keys.is_empty() {
+        return Ok(vec![String::new(); dirs.len()]);
+    }
+    let configs: Vec<serde_json::Value> = dirs
+        .iter()
+        .map(|dir| {
+            let path = dir.join(CONFIG_JSON);
+            let text = std::fs::read_to_string(&path)
+                .with_context(|| format!("--variant: cannot read {}", path.display()))?;
+            serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    for key in keys {
+        let pointer = format!("/{}", key.replace('.', "/"));
+        let short = key.rsplit('.').next().unwrap_or(key);
+        let mut found = false;
+        for (config, label) in configs.iter().zip(&mut labels) {
+            if let Some(value) = config.pointer(&pointer) {
+                found = true;
+                let text = match value {
+                    serde_json::Value::String(s) => s.clone(),
+                    other => other.to_string(),
+                };
+                label.push(format!("{short}={text}"));
+            }
+        }
+        if !found {
+            bail!(
+                "--variant {key}: none of the {} runs' {CONFIG_JSON} has this key",
+                dirs.len()
+            );
+        }
+    }
+    Ok(labels.into_iter().map(|parts| parts.join(", ")).collect())
+}
+
+/// Loads and renders in one go, with a row group per model and combination of the `variants` keys.
+pub fn table_of(
+    dirs: &[PathBuf],
+    options: &TableOptions,
+    variants: &[String],
+) -> anyhow::Result<String> {
+    let summaries = load_summaries(dirs)?;
+    let labels = variant_labels(dirs, variants)?;
+    render_variants(
+        &summaries.into_iter().zip(labels).collect::<Vec<_>>(),
+        options,
+    )
 }
