@@ -41,24 +41,28 @@ fn tiny_regression(dir: &Path) -> std::path::PathBuf {
     configs
 }
 
+/// `coordigraph regress` on a config folder and reference of a test's own, into `out`.
+fn regress_in(configs: &Path, expected: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "regress",
+        "--dir",
+        configs.to_str().unwrap(),
+        "--expected",
+        expected.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend(extra);
+    coordigraph(&args)
+}
+
 #[test]
 fn a_broken_policy_fails_against_a_reference_the_working_one_meets() {
     let tmp = tempfile::tempdir().unwrap();
     let configs = tiny_regression(tmp.path());
     let expected = tmp.path().join("expected.json");
-    let regress = |out: &str, extra: &[&str]| {
-        let mut args = vec![
-            "regress",
-            "--dir",
-            configs.to_str().unwrap(),
-            "--expected",
-            expected.to_str().unwrap(),
-        ];
-        let out = tmp.path().join(out);
-        args.extend(["--out", out.to_str().unwrap()]);
-        args.extend(extra);
-        coordigraph(&args)
-    };
+    let regress =
+        |out: &str, extra: &[&str]| regress_in(&configs, &expected, &tmp.path().join(out), extra);
     // The reference: the working config, tolerance from its spread over seeds 0, 1, 2.
     let update = ok(&regress("update", &["--update", "--spread-seeds", "1,2"]));
     assert!(update.contains("+ walker2d/mlp: reference"), "{update}");
@@ -112,20 +116,8 @@ fn chosen_cells_are_measured_alone_and_the_others_keep_their_reference() {
             .to_string(),
     )
     .unwrap();
-    let regress = |out: &str, extra: &[&str]| {
-        let out = tmp.path().join(out);
-        let mut args = vec![
-            "regress",
-            "--dir",
-            configs.to_str().unwrap(),
-            "--expected",
-            expected.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ];
-        args.extend(extra);
-        coordigraph(&args)
-    };
+    let regress =
+        |out: &str, extra: &[&str]| regress_in(&configs, &expected, &tmp.path().join(out), extra);
     let unknown = fails(&regress("unknown", &["--cells", "ant/mlp"]));
     assert!(
         unknown
