@@ -30,6 +30,47 @@ fn check_ranges(what: &str, num_slots: usize, ranges: &[Range<usize>]) {
     }
 }
 
+/// Layers of equal widths (networks or cells) and the disjoint slot range each runs on.
+#[derive(Clone, Debug, PartialEq, Eq)]
+struct SlotGroups<L> {
+    members: Vec<L>,
+    slots: Vec<Range<usize>>,
+    num_slots: usize,
+}
+
+impl<L> SlotGroups<L> {
+    /// # Panics
+    /// If there is no member, the `widths` (input, output) differ, or the slot ranges overlap or leave
+    /// `0..num_slots`.
+    #[track_caller]
+    fn new(
+        what: &str,
+        unit: &str,
+        num_slots: usize,
+        members: Vec<(L, Range<usize>)>,
+        widths: impl Fn(&L) -> (usize, usize),
+    ) -> Self {
+        assert!(!members.is_empty(), "{what}: at least one {unit}");
+        let (members, slots): (Vec<L>, Vec<Range<usize>>) = members.into_iter().unzip();
+        let first = widths(&members[0]);
+        for (g, member) in members.iter().enumerate() {
+            let (input, output) = widths(member);
+            assert!(
+                (input, output) == first,
+                "{what}: {unit} {g} is {input} → {output}, {unit} 0 is {} → {}",
+                first.0,
+                first.1
+            );
+        }
+        check_ranges(what, num_slots, &slots);
+        Self {
+            members,
+            slots,
+            num_slots,
+        }
+    }
+}
+
 /// Splits an [`InputGrad`] over all rows into one per row range (same mode; ranges must be disjoint).
 fn split_grad<'a, T>(
     dx: &'a mut Option<(MatMut<'_, T>, faer::Accum)>,
@@ -46,9 +87,7 @@ fn split_grad<'a, T>(
 /// Slots covered by no network are left alone: their output rows and input-gradient rows are not touched.
 #[derive(Clone, Debug, PartialEq)]
 pub struct GroupedMlp {
-    nets: Vec<Mlp>,
-    slots: Vec<Range<usize>>,
-    num_slots: usize,
+    groups: SlotGroups<Mlp>,
 }
 
 impl GroupedMlp {
@@ -58,45 +97,32 @@ impl GroupedMlp {
     /// If there is no network, the widths differ, or the slot ranges overlap or leave `0..num_slots`.
     #[track_caller]
     pub fn new(num_slots: usize, nets: Vec<(Mlp, Range<usize>)>) -> Self {
-        assert!(!nets.is_empty(), "GroupedMlp: at least one network");
-        let (nets, slots): (Vec<Mlp>, Vec<Range<usize>>) = nets.into_iter().unzip();
-        for (g, n) in nets.iter().enumerate() {
-            assert!(
-                n.input() == nets[0].input() && n.output() == nets[0].output(),
-                "GroupedMlp: network {g} is {} → {}, network 0 is {} → {}",
-                n.input(),
-                n.output(),
-                nets[0].input(),
-                nets[0].output()
-            );
-        }
-        check_ranges("GroupedMlp", num_slots, &slots);
         Self {
-            nets,
-            slots,
-            num_slots,
+            groups: SlotGroups::new("GroupedMlp", "network", num_slots, nets, |n| {
+                (n.input(), n.output())
+            }),
         }
     }
 
     /// The networks, in group order.
     pub fn nets(&self) -> &[Mlp] {
-        &self.nets
+        &self.groups.members
     }
     /// The slots network `g` runs on.
     pub fn slots(&self, g: usize) -> Range<usize> {
-        self.slots[g].clone()
+        self.groups.slots[g].clone()
     }
     /// Slots of the node-major matrices this runs on.
     pub fn num_slots(&self) -> usize {
-        self.num_slots
+        self.groups.num_slots
     }
     /// Input width.
     pub fn input(&self) -> usize {
-        self.nets[0].input()
+        self.groups.members[0].input()
     }
     /// Output width.
     pub fn output(&self) -> usize {
-        self.nets[0].output()
+        self.groups.members[0].output()
     }
 
     /// [`Mlp::init_orthogonal`] on every network.
@@ -107,7 +133,7 @@ impl GroupedMlp {
         output_gain: f64,
         rng: &mut impl Rng,
     ) {
-        for n in &self.nets {
+        for n in &self.groups.members {
             n.init_orthogonal(params, hidden_gain, output_gain, rng);
         }
     }
@@ -123,13 +149,23 @@ impl GroupedMlp {
         batch: usize,
         par: Par,
     ) {
-        assert_eq!(x.nrows(), self.num_slots * batch, "GroupedMlp: input rows");
+        assert_eq!(
+            x.nrows(),
+            self.groups.num_slots * batch,
+            "GroupedMlp: input rows"
+        );
         assert_eq!(
             ws.nets.len(),
-            self.nets.len(),
+            self.groups.members.len(),
             "GroupedMlp: workspace of another network"
         );
-        for ((net, slots), w) in self.nets.iter().zip(&self.slots).zip(&mut ws.nets) {
+        for ((net, slots), w) in self
+            .groups
+            .members
+            .iter()
+            .zip(&self.groups.slots)
+            .zip(&mut ws.nets)
+        {
             if !slots.is_empty() {
                 let rows = block_rows(slots, batch);
                 net.forward(params, w, x.subrows(rows.start, rows.len()), par);
@@ -151,11 +187,11 @@ impl GroupedMlp {
     ) {
         assert_eq!(
             out.shape(),
-            (self.num_slots * batch, self.output()),
+            (self.groups.num_slots * batch, self.output()),
             "GroupedMlp: output shape"
         );
         self.forward(params, ws, x, batch, par);
-        for (slots, w) in self.slots.iter().zip(&ws.nets) {
+        for (slots, w) in self.groups.slots.iter().zip(&ws.nets) {
             if !slots.is_empty() {
                 let rows = block_rows(slots, batch);
                 out.as_mut()
@@ -180,10 +216,24 @@ impl GroupedMlp {
         dx: InputGrad<'_, T>,
         par: Par,
     ) {
-        assert_eq!(x.nrows(), self.num_slots * batch, "GroupedMlp: input rows");
-        assert_eq!(dy.nrows(), self.num_slots * batch, "GroupedMlp: dy rows");
+        assert_eq!(
+            x.nrows(),
+            self.groups.num_slots * batch,
+            "GroupedMlp: input rows"
+        );
+        assert_eq!(
+            dy.nrows(),
+            self.groups.num_slots * batch,
+            "GroupedMlp: dy rows"
+        );
         let mut dx = dx.into_parts();
-        for ((net, slots), w) in self.nets.iter().zip(&self.slots).zip(&mut ws.nets) {
+        for ((net, slots), w) in self
+            .groups
+            .members
+            .iter()
+            .zip(&self.groups.slots)
+            .zip(&mut ws.nets)
+        {
             if slots.is_empty() {
                 continue;
             }
@@ -212,9 +262,10 @@ impl<T: Scalar> GroupedMlpWorkspace<T> {
     pub fn new(mlp: &GroupedMlp, max_batch: usize) -> Self {
         Self {
             nets: mlp
-                .nets
+                .groups
+                .members
                 .iter()
-                .zip(&mlp.slots)
+                .zip(&mlp.groups.slots)
                 .map(|(n, s)| MlpWorkspace::new(n, s.len() * max_batch))
                 .collect(),
         }
@@ -229,9 +280,7 @@ impl<T: Scalar> GroupedMlpWorkspace<T> {
 /// One [`Gru`] cell per group of slots (e.g. per node type), all with the same input and hidden widths.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct GroupedGru {
-    cells: Vec<Gru>,
-    slots: Vec<Range<usize>>,
-    num_slots: usize,
+    groups: SlotGroups<Gru>,
 }
 
 impl GroupedGru {
@@ -241,41 +290,28 @@ impl GroupedGru {
     /// If there is no cell, the widths differ, or the slot ranges overlap or leave `0..num_slots`.
     #[track_caller]
     pub fn new(num_slots: usize, cells: Vec<(Gru, Range<usize>)>) -> Self {
-        assert!(!cells.is_empty(), "GroupedGru: at least one cell");
-        let (cells, slots): (Vec<Gru>, Vec<Range<usize>>) = cells.into_iter().unzip();
-        for (g, c) in cells.iter().enumerate() {
-            assert!(
-                c.input() == cells[0].input() && c.hidden() == cells[0].hidden(),
-                "GroupedGru: cell {g} is {} → {}, cell 0 is {} → {}",
-                c.input(),
-                c.hidden(),
-                cells[0].input(),
-                cells[0].hidden()
-            );
-        }
-        check_ranges("GroupedGru", num_slots, &slots);
         Self {
-            cells,
-            slots,
-            num_slots,
+            groups: SlotGroups::new("GroupedGru", "cell", num_slots, cells, |c| {
+                (c.input(), c.hidden())
+            }),
         }
     }
 
     /// The cells, in group order.
     pub fn cells(&self) -> &[Gru] {
-        &self.cells
+        &self.groups.members
     }
     /// The slots cell `g` runs on.
     pub fn slots(&self, g: usize) -> Range<usize> {
-        self.slots[g].clone()
+        self.groups.slots[g].clone()
     }
     /// Input width.
     pub fn input(&self) -> usize {
-        self.cells[0].input()
+        self.groups.members[0].input()
     }
     /// Hidden width.
     pub fn hidden(&self) -> usize {
-        self.cells[0].hidden()
+        self.groups.members[0].hidden()
     }
 
     /// [`Gru::init_orthogonal`] on every cell.
@@ -285,7 +321,7 @@ impl GroupedGru {
         gain: f64,
         rng: &mut impl Rng,
     ) {
-        for c in &self.cells {
+        for c in &self.groups.members {
             c.init_orthogonal(params, gain, rng);
         }
     }
@@ -304,12 +340,16 @@ impl GroupedGru {
         out: MatMut<'_, T>,
         par: Par,
     ) {
-        assert_eq!(x.nrows(), self.num_slots * batch, "GroupedGru: x rows");
+        assert_eq!(
+            x.nrows(),
+            self.groups.num_slots * batch,
+            "GroupedGru: x rows"
+        );
         self.forward_into_with(
             params,
             ws,
             |g, rows, gates| {
-                self.cells[g].input_map().forward(
+                self.groups.members[g].input_map().forward(
                     params,
                     x.subrows(rows.start, rows.len()),
                     gates,
@@ -337,18 +377,19 @@ impl GroupedGru {
         mut out: MatMut<'_, T>,
         par: Par,
     ) {
-        let n = self.num_slots * batch;
+        let n = self.groups.num_slots * batch;
         assert_eq!(h.nrows(), n, "GroupedGru: h rows");
         assert_eq!(out.shape(), (n, self.hidden()), "GroupedGru: output shape");
         assert_eq!(
             ws.cells.len(),
-            self.cells.len(),
+            self.groups.members.len(),
             "GroupedGru: workspace of another cell set"
         );
         for (g, ((cell, slots), w)) in self
-            .cells
+            .groups
+            .members
             .iter()
-            .zip(&self.slots)
+            .zip(&self.groups.slots)
             .zip(&mut ws.cells)
             .enumerate()
         {
@@ -382,14 +423,18 @@ impl GroupedGru {
         dh: InputGrad<'_, T>,
         par: Par,
     ) {
-        assert_eq!(x.nrows(), self.num_slots * batch, "GroupedGru: x rows");
+        assert_eq!(
+            x.nrows(),
+            self.groups.num_slots * batch,
+            "GroupedGru: x rows"
+        );
         let mut dx = dx.into_parts();
         self.backward_with(
             params,
             grads,
             ws,
             |grads, g, rows, d_gates| {
-                self.cells[g].input_map().backward(
+                self.groups.members[g].input_map().backward(
                     params,
                     grads,
                     x.subrows(rows.start, rows.len()),
@@ -422,14 +467,15 @@ impl GroupedGru {
         dh: InputGrad<'_, T>,
         par: Par,
     ) {
-        let n = self.num_slots * batch;
+        let n = self.groups.num_slots * batch;
         assert_eq!(h.nrows(), n, "GroupedGru: h rows");
         assert_eq!(dh_new.nrows(), n, "GroupedGru: dh' rows");
         let mut dh = dh.into_parts();
         for (g, ((cell, slots), w)) in self
-            .cells
+            .groups
+            .members
             .iter()
-            .zip(&self.slots)
+            .zip(&self.groups.slots)
             .zip(&mut ws.cells)
             .enumerate()
         {
@@ -463,9 +509,10 @@ impl<T: Scalar> GroupedGruWorkspace<T> {
     pub fn new(gru: &GroupedGru, max_batch: usize) -> Self {
         Self {
             cells: gru
-                .cells
+                .groups
+                .members
                 .iter()
-                .zip(&gru.slots)
+                .zip(&gru.groups.slots)
                 .map(|(c, s)| GruWorkspace::new(c, s.len() * max_batch))
                 .collect(),
         }
