@@ -16,11 +16,12 @@ use coordigraph::nn::{Adam, AdamConfig, ParamBuf};
 use coordigraph::policy::config::{CoordigraphConfig, OutputNetworks, TorqueHead};
 use coordigraph::policy::{
     load_policy, save_policy, ActivationName, CoordigraphPolicy, OutputGrads, Policy, PolicyError,
-    PolicySpec,
 };
 use faer::{Mat, MatRef, Par};
 use serde_json::Value;
-use synthetic_graphs::{assert_workspaces_reusable, centipede, features};
+use synthetic_graphs::{
+    assert_checkpoint_round_trip, assert_workspaces_reusable, centipede, features,
+};
 
 /// A small CoordiGraph: H 5, node_hidden 4, network [3], k 4.
 fn small(
@@ -486,32 +487,14 @@ fn checkpoints_round_trip_and_specs_rebuild() {
     let p = CoordigraphPolicy::new(&config, m.clone(), -0.3).unwrap();
     let params = p.new_params::<f32>(&mut rng(1));
     assert!(params.slice(p.log_std()).iter().all(|&v| v == -0.3));
-    let bytes = save_policy(&p, &params);
-    let spec = PolicySpec::from_checkpoint(&bytes).unwrap();
-    assert_eq!(spec.kind, "coordigraph");
-    assert_eq!(spec, p.spec());
-    let rebuilt = CoordigraphPolicy::from_spec(&spec, m.clone()).unwrap();
-    let mut loaded = ParamBuf::<f32>::zeros(rebuilt.layout());
-    load_policy(&rebuilt, &mut loaded, &bytes).unwrap();
-    assert_eq!(loaded.as_slice(), params.as_slice());
-
-    let err = CoordigraphPolicy::from_spec(&spec, Arc::new(centipede(4))).unwrap_err();
-    assert!(
-        matches!(err, PolicyError::BadSpec(_)) && err.to_string().contains("SyntheticCentipede4"),
-        "{err}"
+    assert_checkpoint_round_trip(
+        &p,
+        "coordigraph",
+        "nervenet",
+        serde_json::json!({ "matrix_embedding": "large" }),
+        CoordigraphPolicy::from_spec,
     );
-    let mut other = spec.clone();
-    other.kind = "nervenet".into();
-    assert!(matches!(
-        CoordigraphPolicy::from_spec(&other, m.clone()),
-        Err(PolicyError::BadSpec(_))
-    ));
-    let mut other = spec.clone();
-    other.config = serde_json::json!({ "matrix_embedding": "large" });
-    assert!(matches!(
-        CoordigraphPolicy::from_spec(&other, m.clone()),
-        Err(PolicyError::BadSpec(_))
-    ));
+    let bytes = save_policy(&p, &params);
     // root_skip changes no parameter shape: only the spec tells the two architectures apart.
     let no_skip = CoordigraphPolicy::new(
         &CoordigraphConfig {

@@ -18,7 +18,8 @@ use coordigraph::policy::{
 };
 use faer::{Mat, MatRef, Par};
 use synthetic_graphs::{
-    assert_workspaces_reusable, centipede, features, permute_features, permuted, rotate_about_z,
+    assert_checkpoint_round_trip, assert_workspaces_reusable, centipede, features,
+    permute_features, permuted, rotate_about_z,
 };
 
 fn small_config(
@@ -384,33 +385,15 @@ fn checkpoints_round_trip_and_specs_rebuild() {
     let p = NervenetPolicy::new(&config, m.clone(), -0.3).unwrap();
     let params = p.new_params::<f32>(&mut rng(1));
     assert!(params.slice(p.log_std()).iter().all(|&v| v == -0.3));
-    let bytes = save_policy(&p, &params);
-    let spec = coordigraph::policy::PolicySpec::from_checkpoint(&bytes).unwrap();
-    assert_eq!(spec.kind, "nervenet");
-    assert_eq!(spec, p.spec());
-    let rebuilt = NervenetPolicy::from_spec(&spec, m.clone()).unwrap();
-    let mut loaded = ParamBuf::<f32>::zeros(rebuilt.layout());
-    load_policy(&rebuilt, &mut loaded, &bytes).unwrap();
-    assert_eq!(loaded.as_slice(), params.as_slice());
-
     // A spec for another morphology, another kind or a broken config is refused.
-    let err = NervenetPolicy::from_spec(&spec, Arc::new(centipede(4))).unwrap_err();
-    assert!(
-        matches!(err, PolicyError::BadSpec(_)) && err.to_string().contains("SyntheticCentipede4"),
-        "{err}"
+    assert_checkpoint_round_trip(
+        &p,
+        "nervenet",
+        "mlp",
+        serde_json::json!({ "hidden": "wide" }),
+        NervenetPolicy::from_spec,
     );
-    let mut other = spec.clone();
-    other.kind = "mlp".into();
-    assert!(matches!(
-        NervenetPolicy::from_spec(&other, m.clone()),
-        Err(PolicyError::BadSpec(_))
-    ));
-    let mut other = spec.clone();
-    other.config = serde_json::json!({ "hidden": "wide" });
-    assert!(matches!(
-        NervenetPolicy::from_spec(&other, m.clone()),
-        Err(PolicyError::BadSpec(_))
-    ));
+    let bytes = save_policy(&p, &params);
     // Same layout, different root_skip: the checkpoint of a policy with a different config does not load.
     let shared = NervenetPolicy::new(
         &small_config(OutputNetworks::Shared, true, ActivationName::Tanh),

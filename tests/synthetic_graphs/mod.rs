@@ -6,9 +6,11 @@ use coordigraph::graph::{
     Edge, EdgeKind, FeatureLayout, Morphology, Node, NodeType, NUM_GLOBAL_VECTORS,
     NUM_VECTOR_CHANNELS, SHAPE_DIM,
 };
+use std::sync::Arc;
+
 use coordigraph::nn::init::{gaussian, rng};
 use coordigraph::nn::ParamBuf;
-use coordigraph::policy::{OutputGrads, Policy};
+use coordigraph::policy::{load_policy, save_policy, OutputGrads, Policy, PolicyError, PolicySpec};
 use faer::{Mat, Par};
 
 /// Node types of every Centipede: root, then the joint types sorted by name.
@@ -243,4 +245,41 @@ pub fn assert_workspaces_reusable<P: Policy>(policy: &P, params: &ParamBuf<f64>,
     let (mean, value, grads) = grads_of(&mut ws, 9, Par::rayon(2));
     assert_eq!((mean, value), (ref_mean, ref_value));
     assert_eq!(grads.as_slice(), ref_grads.as_slice());
+}
+
+/// A graph policy's checkpoint round trip on CentipedeSix: its spec rebuilds it and the parameters load back
+/// exactly; a spec for another morphology (CentipedeFour), of `other_kind`, or with the broken `bad_config` is
+/// refused by `from_spec`.
+pub fn assert_checkpoint_round_trip<P: Policy>(
+    policy: &P,
+    kind: &str,
+    other_kind: &str,
+    bad_config: serde_json::Value,
+    from_spec: impl Fn(&PolicySpec, Arc<Morphology>) -> Result<P, PolicyError>,
+) {
+    let m = Arc::new(centipede(6));
+    let params = policy.new_params::<f32>(&mut rng(1));
+    let bytes = save_policy(policy, &params);
+    let spec = PolicySpec::from_checkpoint(&bytes).unwrap();
+    assert_eq!(spec.kind, kind);
+    assert_eq!(spec, policy.spec());
+    let rebuilt = from_spec(&spec, m.clone()).unwrap();
+    let mut loaded = ParamBuf::<f32>::zeros(rebuilt.layout());
+    load_policy(&rebuilt, &mut loaded, &bytes).unwrap();
+    assert_eq!(loaded.as_slice(), params.as_slice());
+
+    let err = from_spec(&spec, Arc::new(centipede(4))).err().unwrap();
+    assert!(
+        matches!(err, PolicyError::BadSpec(_)) && err.to_string().contains("SyntheticCentipede4"),
+        "{err}"
+    );
+    let mut other = spec.clone();
+    other.kind = other_kind.into();
+    assert!(matches!(
+        from_spec(&other, m.clone()),
+        Err(PolicyError::BadSpec(_))
+    ));
+    let mut other = spec;
+    other.config = bad_config;
+    assert!(matches!(from_spec(&other, m), Err(PolicyError::BadSpec(_))));
 }
