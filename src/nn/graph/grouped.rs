@@ -69,6 +69,11 @@ impl<L> SlotGroups<L> {
             num_slots,
         }
     }
+
+    /// Each member with its slots, in group order.
+    fn iter(&self) -> impl Iterator<Item = (&L, &Range<usize>)> {
+        self.members.iter().zip(&self.slots)
+    }
 }
 
 /// Splits an [`InputGrad`] over all rows into one per row range (same mode; ranges must be disjoint).
@@ -159,13 +164,7 @@ impl GroupedMlp {
             self.groups.members.len(),
             "GroupedMlp: workspace of another network"
         );
-        for ((net, slots), w) in self
-            .groups
-            .members
-            .iter()
-            .zip(&self.groups.slots)
-            .zip(&mut ws.nets)
-        {
+        for ((net, slots), w) in self.groups.iter().zip(&mut ws.nets) {
             if !slots.is_empty() {
                 let rows = block_rows(slots, batch);
                 net.forward(params, w, x.subrows(rows.start, rows.len()), par);
@@ -227,13 +226,7 @@ impl GroupedMlp {
             "GroupedMlp: dy rows"
         );
         let mut dx = dx.into_parts();
-        for ((net, slots), w) in self
-            .groups
-            .members
-            .iter()
-            .zip(&self.groups.slots)
-            .zip(&mut ws.nets)
-        {
+        for ((net, slots), w) in self.groups.iter().zip(&mut ws.nets) {
             if slots.is_empty() {
                 continue;
             }
@@ -263,9 +256,7 @@ impl<T: Scalar> GroupedMlpWorkspace<T> {
         Self {
             nets: mlp
                 .groups
-                .members
                 .iter()
-                .zip(&mlp.groups.slots)
                 .map(|(n, s)| MlpWorkspace::new(n, s.len() * max_batch))
                 .collect(),
         }
@@ -385,14 +376,7 @@ impl GroupedGru {
             self.groups.members.len(),
             "GroupedGru: workspace of another cell set"
         );
-        for (g, ((cell, slots), w)) in self
-            .groups
-            .members
-            .iter()
-            .zip(&self.groups.slots)
-            .zip(&mut ws.cells)
-            .enumerate()
-        {
+        for (g, ((cell, slots), w)) in self.groups.iter().zip(&mut ws.cells).enumerate() {
             if slots.is_empty() {
                 continue;
             }
@@ -471,14 +455,7 @@ impl GroupedGru {
         assert_eq!(h.nrows(), n, "GroupedGru: h rows");
         assert_eq!(dh_new.nrows(), n, "GroupedGru: dh' rows");
         let mut dh = dh.into_parts();
-        for (g, ((cell, slots), w)) in self
-            .groups
-            .members
-            .iter()
-            .zip(&self.groups.slots)
-            .zip(&mut ws.cells)
-            .enumerate()
-        {
+        for (g, ((cell, slots), w)) in self.groups.iter().zip(&mut ws.cells).enumerate() {
             if slots.is_empty() {
                 continue;
             }
@@ -510,9 +487,7 @@ impl<T: Scalar> GroupedGruWorkspace<T> {
         Self {
             cells: gru
                 .groups
-                .members
                 .iter()
-                .zip(&gru.groups.slots)
                 .map(|(c, s)| GruWorkspace::new(c, s.len() * max_batch))
                 .collect(),
         }
