@@ -26,7 +26,8 @@ settings() { # model
 
 jobs=()
 envs=${ENVS:-hopper centipede_four}
-[ "$envs" = all ] && envs="centipede_four humanoid half_cheetah centipede_six walker2d hopper centipede_ten"
+# "all": every registered agent, as `coordigraph envs` lists them (the seven of Table 2).
+[ "$envs" = all ] && envs=$("$bin" envs | awk 'NR > 1 { print $1 }')
 for env in $envs; do
     for model in ${MODELS:-mlp nervenet coordigraph}; do
         for seed in 0 1 2; do jobs+=("$env $model $seed"); done

@@ -84,11 +84,11 @@ struct Grid {
     models: Vec<(Model, BTreeMap<String, Cell>)>,
 }
 
-fn grid(runs: &[(RunSummary, String)], paper: bool) -> anyhow::Result<Grid> {
-    let summaries: Vec<&RunSummary> = runs.iter().map(|(s, _)| s).collect();
+/// `summaries[i]` goes in the row group of its policy and `variants[i]`.
+fn grid(summaries: &[RunSummary], variants: &[String], paper: bool) -> anyhow::Result<Grid> {
     let mut by_model: BTreeMap<Model, BTreeMap<String, Cell>> = BTreeMap::new();
     let mut seen: BTreeMap<(&str, &str, &str, u64), &PathBuf> = BTreeMap::new();
-    for (s, variant) in runs {
+    for (s, variant) in summaries.iter().zip(variants) {
         if let Some(first) = seen.insert((&s.policy, variant, &s.env, s.seed), &s.run_dir) {
             bail!(
                 "two {} runs on {} with seed {}: {} and {} (a table takes one run per model, agent and seed; \
@@ -112,7 +112,7 @@ fn grid(runs: &[(RunSummary, String)], paper: bool) -> anyhow::Result<Grid> {
     let mut envs: Vec<String> = summaries.iter().map(|s| s.env.clone()).collect();
     envs.sort_by(|a, b| env_rank(a).cmp(&env_rank(b)));
     envs.dedup();
-    if paper && runs.iter().all(|(_, variant)| variant.is_empty()) {
+    if paper && variants.iter().all(String::is_empty) {
         for (kind, _) in TABLE2_MEANS {
             by_model
                 .entry((kind.to_string(), String::new()))
@@ -142,19 +142,22 @@ fn grid(runs: &[(RunSummary, String)], paper: bool) -> anyhow::Result<Grid> {
 
 /// Renders the table of `summaries`; fails when two runs fill the same (model, agent, seed) slot.
 pub fn render(summaries: &[RunSummary], options: &TableOptions) -> anyhow::Result<String> {
-    let runs: Vec<(RunSummary, String)> = summaries
-        .iter()
-        .map(|s| (s.clone(), String::new()))
-        .collect();
-    render_variants(&runs, options)
+    render_variants(summaries, &vec![String::new(); summaries.len()], options)
 }
 
-/// As [`render`], each run with its variant label (see [`variant_labels`]): one row group per model and label.
+/// As [`render`], `summaries[i]` with the variant label `variants[i]` (see [`variant_labels`]): one row group per
+/// model and label.
+///
+/// # Panics
+/// If the two slices differ in length.
+#[track_caller]
 pub fn render_variants(
-    runs: &[(RunSummary, String)],
+    summaries: &[RunSummary],
+    variants: &[String],
     options: &TableOptions,
 ) -> anyhow::Result<String> {
-    let Grid { envs, models } = grid(runs, options.paper)?;
+    assert_eq!(summaries.len(), variants.len(), "one variant label per run");
+    let Grid { envs, models } = grid(summaries, variants, options.paper)?;
     let label = |variant: &str, name: &str| {
         if variant.is_empty() {
             name.to_string()
@@ -222,10 +225,10 @@ pub fn render_variants(
 /// Each run's variant label: `key=value` for each of `keys` (dotted config paths, labelled by their last part) that
 /// its `config.json` has, joined by ", ". A key no run has is an error (a typo would otherwise merge the rows).
 pub fn variant_labels(dirs: &[PathBuf], keys: &[String]) -> anyhow::Result<Vec<String>> {
-    let mut labels = vec![Vec::new(); dirs.len()];
     if keys.is_empty() {
         return Ok(vec![String::new(); dirs.len()]);
     }
+    let mut labels = vec![Vec::new(); dirs.len()];
     let configs: Vec<serde_json::Value> = dirs
         .iter()
         .map(|dir| {
@@ -265,10 +268,9 @@ pub fn table_of(
     options: &TableOptions,
     variants: &[String],
 ) -> anyhow::Result<String> {
-    let summaries = load_summaries(dirs)?;
-    let labels = variant_labels(dirs, variants)?;
     render_variants(
-        &summaries.into_iter().zip(labels).collect::<Vec<_>>(),
+        &load_summaries(dirs)?,
+        &variant_labels(dirs, variants)?,
         options,
     )
 }

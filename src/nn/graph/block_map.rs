@@ -221,7 +221,7 @@ fn run<T: Scalar>(
 /// Per-edge weight `1 / in-degree(receiver)`: with [`BlockMap::scatter`] (or node-to-node terms) the receiver
 /// gets the mean of its incoming messages. A node without incoming edges receives zero.
 pub fn mean_weights(receivers: &[usize], num_nodes: usize) -> Vec<f64> {
-    let deg = in_degrees(receivers, num_nodes);
+    let deg = in_degrees(receivers.iter().copied(), num_nodes);
     receivers.iter().map(|&v| 1.0 / deg[v] as f64).collect()
 }
 
@@ -242,7 +242,7 @@ pub fn symmetric_norm_weights(
         receivers.len(),
         "symmetric_norm_weights: one sender per receiver"
     );
-    let deg = in_degrees(receivers, num_nodes);
+    let deg = in_degrees(receivers.iter().copied(), num_nodes);
     senders
         .iter()
         .zip(receivers)
@@ -259,9 +259,9 @@ pub fn symmetric_norm_weights(
 
 /// Number of edges into each of `num_nodes` nodes, for edges with these receivers.
 #[track_caller]
-pub fn in_degrees(receivers: &[usize], num_nodes: usize) -> Vec<usize> {
+pub fn in_degrees(receivers: impl IntoIterator<Item = usize>, num_nodes: usize) -> Vec<usize> {
     let mut deg = vec![0usize; num_nodes];
-    for &v in receivers {
+    for v in receivers {
         assert!(v < num_nodes, "edge receiver {v} of {num_nodes} nodes");
         deg[v] += 1;
     }

@@ -279,8 +279,7 @@ impl NervenetPolicy {
 
 /// Messages each node receives over `edges` (every kind).
 fn receiver_degrees(edges: &[Edge], num_nodes: usize) -> Vec<usize> {
-    let receivers: Vec<usize> = edges.iter().map(|e| e.to).collect();
-    in_degrees(&receivers, num_nodes)
+    in_degrees(edges.iter().map(|e| e.to), num_nodes)
 }
 
 /// The message network split for folding, when the mean over a node's incoming messages is one affine map
