@@ -6,6 +6,7 @@
 //! count, each chunk's GEMMs run with `Par::Seq`, and the chunk gradients are summed in a fixed order: the result is
 //! bit-identical on 1 and 2 threads.
 
+use std::ops::Range;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -197,6 +198,8 @@ pub struct Trainer<P: Policy> {
     /// log σ of the policy that collected the rollout (the "old" policy of the KL penalty).
     rollout_log_std: Mat<f32>,
     env_actions: Vec<f64>,
+    /// The environments' raw observations, one row each, and their normalised copy.
+    raw_obs: Vec<f64>,
     scratch_obs: Vec<f32>,
     scratch_rewards: Vec<f64>,
     scratch_done: Vec<bool>,
@@ -270,6 +273,7 @@ impl<P: Policy> Trainer<P> {
             act_log_prob: vec![0.0; n],
             rollout_log_std: Mat::zeros(1, a),
             env_actions: vec![0.0; n * a],
+            raw_obs: vec![0.0; n * d],
             scratch_obs: vec![0.0; n * d],
             scratch_rewards: vec![0.0; n],
             scratch_done: vec![false; n],
@@ -315,22 +319,31 @@ impl<P: Policy> Trainer<P> {
     }
 
     /// Writes normalised observations (row-major) into the acting input matrix.
-    fn load_inputs(&mut self, obs: &[f64]) {
-        let d = self.rollout.input_dim;
-        let rows = obs.len() / d;
-        self.state
-            .obs_norm
-            .normalize_into(obs, &mut self.scratch_obs[..rows * d]);
-        for r in 0..rows {
-            for j in 0..d {
-                self.act_input[(r, j)] = self.scratch_obs[r * d + j];
-            }
-        }
+    /// Normalises the environments' current observations (copied into `raw_obs`) into the policy's input rows.
+    fn load_current_inputs(&mut self) {
+        self.raw_obs.copy_from_slice(self.envs.observations());
+        normalize_inputs(
+            &self.state.obs_norm,
+            &self.raw_obs,
+            &mut self.scratch_obs,
+            &mut self.act_input,
+        );
     }
 
-    /// The value of one normalised observation row (used for truncated episodes' final observations).
-    fn value_of(&mut self, obs: &[f64]) -> f64 {
-        self.load_inputs(obs);
+    /// The value of environment `env`'s final observation (of a truncated episode), through the first input row.
+    fn final_value(&mut self, env: usize) -> f64 {
+        let d = self.rollout.input_dim;
+        let final_obs = self
+            .envs
+            .final_observation(env)
+            .expect("a truncated slot has a final observation");
+        self.raw_obs[..d].copy_from_slice(final_obs);
+        normalize_inputs(
+            &self.state.obs_norm,
+            &self.raw_obs[..d],
+            &mut self.scratch_obs,
+            &mut self.act_input,
+        );
         let out = self.policy.forward(
             &self.params,
             &mut self.act_ws,
@@ -349,9 +362,8 @@ impl<P: Policy> Trainer<P> {
         );
         for t in 0..self.rollout.num_steps {
             let rows = self.rollout.step_rows(t);
-            let obs = self.envs.observations().to_vec();
-            self.state.obs_norm.update(&obs);
-            self.load_inputs(&obs);
+            self.state.obs_norm.update(self.envs.observations());
+            self.load_current_inputs();
             self.rollout.inputs[rows.start * d..rows.end * d]
                 .copy_from_slice(&self.scratch_obs[..n * d]);
             let out = self.policy.forward(
@@ -401,18 +413,12 @@ impl<P: Policy> Trainer<P> {
             }
             for r in 0..n {
                 if self.rollout.truncated[rows.start + r] {
-                    let final_obs = self
-                        .envs
-                        .final_observation(r)
-                        .expect("a truncated slot has a final observation")
-                        .to_vec();
-                    self.rollout.final_values[rows.start + r] = self.value_of(&final_obs);
+                    self.rollout.final_values[rows.start + r] = self.final_value(r);
                 }
             }
             self.state.global_step += n as u64;
         }
-        let obs = self.envs.observations().to_vec();
-        self.load_inputs(&obs);
+        self.load_current_inputs();
         let out = self.policy.forward(
             &self.params,
             &mut self.act_ws,
@@ -427,7 +433,8 @@ impl<P: Policy> Trainer<P> {
     }
 
     /// Runs the gradient chunks of one minibatch (on the pool if there is one) and sums them into `grads`.
-    fn minibatch_gradient(&mut self, indices: &[usize]) -> PpoLossStats {
+    fn minibatch_gradient(&mut self, positions: Range<usize>) -> PpoLossStats {
+        let indices = &self.permutation[positions];
         let advantages = &mut self.minibatch_advantages[..indices.len()];
         for (adv, &i) in advantages.iter_mut().zip(indices) {
             *adv = self.rollout.advantages[i];
@@ -494,8 +501,7 @@ impl<P: Policy> Trainer<P> {
             epoch_kl = 0.0;
             let mut epoch_count = 0;
             for start in (0..batch - batch % mb_size).step_by(mb_size) {
-                let indices = self.permutation[start..start + mb_size].to_vec();
-                let stats = self.minibatch_gradient(&indices);
+                let stats = self.minibatch_gradient(start..start + mb_size);
                 if !stats.loss.is_finite() {
                     return Err(PpoError::NonFinite {
                         iteration: self.state.iteration,
@@ -648,14 +654,12 @@ impl<P: Policy> Trainer<P> {
         let mut sample = Mat::<f32>::zeros(episodes, a);
         let mut result: Vec<Option<(f64, usize)>> = vec![None; episodes];
         while result.iter().any(Option::is_none) {
-            self.state
-                .obs_norm
-                .normalize_into(envs.observations(), &mut normalized);
-            for r in 0..episodes {
-                for j in 0..d {
-                    input[(r, j)] = normalized[r * d + j];
-                }
-            }
+            normalize_inputs(
+                &self.state.obs_norm,
+                envs.observations(),
+                &mut normalized,
+                &mut input,
+            );
             let out = self
                 .policy
                 .forward(&self.params, &mut ws, input.as_ref(), Par::Seq);
@@ -768,6 +772,18 @@ impl<P: Policy> Trainer<P> {
 }
 
 /// A checkpoint section that must be there.
+/// Normalises raw observation rows (`input`'s width each) into `flat` and the first rows of the policy's `input`.
+fn normalize_inputs(norm: &ObsNormalizer, raw: &[f64], flat: &mut [f32], input: &mut Mat<f32>) {
+    let d = input.ncols();
+    let rows = raw.len() / d;
+    norm.normalize_into(raw, &mut flat[..rows * d]);
+    for r in 0..rows {
+        for j in 0..d {
+            input[(r, j)] = flat[r * d + j];
+        }
+    }
+}
+
 fn required_section(section: &dyn Fn(&str) -> Option<Vec<u8>>, name: &str) -> PpoResult<Vec<u8>> {
     section(name).ok_or_else(|| PpoError::State(format!("checkpoint has no {name:?} section")))
 }
