@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The paper's generalisation study: graph policies trained on CentipedeFour, evaluated zero-shot on CentipedeSix and
 # CentipedeTen (`eval --env`), and fine-tuned there for FT_STEPS (`run.init_from`) beside training from scratch for
-# the same budget. (The MLP reads a flat observation whose size grows with the legs, so it cannot transfer.)
+# the same budget. The MLP reads a flat observation whose size grows with the legs, so it cannot transfer: its rows
+# give the MLP trained from scratch on CentipedeSix and CentipedeTen for the same budget, the baseline to beat.
 # Sources: the finished CentipedeFour graph runs of Table 2 / the learning evidence (300k steps, benchmark size), i.e.
 #   scripts/experiments/graph_evidence.sh   (or table2.sh; both write runs/evidence)
 # Usage: scripts/experiments/generalisation.sh [EVIDENCE_DIR] [OUT_DIR]
@@ -17,13 +18,13 @@ bin=${COORDIGRAPH_BIN:-target/release/coordigraph}
 mkdir -p "$out"
 
 sources=()
-for kind in coordigraph nervenet; do
+for kind in coordigraph nervenet mlp; do
     for dir in "$evidence"/centipede_four-"$kind"-s*/; do
         [ -f "$dir/summary.json" ] && sources+=("${dir%/}")
     done
 done
 if [ ${#sources[@]} -eq 0 ]; then
-    echo "generalisation.sh: no finished CentipedeFour graph runs in $evidence (centipede_four-{coordigraph,nervenet}-s*);" \
+    echo "generalisation.sh: no finished CentipedeFour runs in $evidence (centipede_four-{coordigraph,nervenet,mlp}-s*);" \
         "train them first with scripts/experiments/graph_evidence.sh $evidence" >&2
     exit 1
 fi
@@ -46,9 +47,12 @@ run_one() {
 }
 export -f run_one
 export out ft_steps bin
+modes() { # source → the runs it needs: the MLP cannot be fine-tuned across agents
+    case $1 in *-mlp-s*) echo scratch ;; *) echo tuned scratch ;; esac
+}
 for source in "${sources[@]}"; do
     for env in centipede_six centipede_ten; do
-        for mode in tuned scratch; do echo "$source $env $mode"; done
+        for mode in $(modes "$source"); do echo "$source $env $mode"; done
     done
 done | xargs -P "${JOBS:-2}" -L 1 bash -c 'run_one $0 $1 $2'
 
@@ -66,11 +70,15 @@ for source in "${sources[@]}"; do
     kind=${name#centipede_four-}
     kind=${kind%-s*}
     row="| $kind | ${name##*-s} | $(final "$source")"
-    for env in centipede_six centipede_ten; do row="$row | $(zero_shot "$source" "$env")"; done
-    for mode in tuned scratch; do
-        for env in centipede_six centipede_ten; do row="$row | $(final "$out/$name-to-$env-$mode")"; done
-    done
+    if [ "$kind" = mlp ]; then
+        row="$row | — | — | — | —"
+    else
+        for env in centipede_six centipede_ten; do row="$row | $(zero_shot "$source" "$env")"; done
+        for env in centipede_six centipede_ten; do row="$row | $(final "$out/$name-to-$env-tuned")"; done
+    fi
+    for env in centipede_six centipede_ten; do row="$row | $(final "$out/$name-to-$env-scratch")"; done
     echo "$row |"
 done
 echo
-echo "fine-tune and scratch budget: $ft_steps steps; zero-shot: 10 deterministic episodes of the final CentipedeFour policy"
+echo "fine-tune and scratch budget: $ft_steps steps; zero-shot: 10 deterministic episodes of the final CentipedeFour policy;" \
+    "— : the MLP's input size is fixed by the agent, so it has no zero-shot or fine-tuned policy"

@@ -6,7 +6,8 @@
 # Usage: scripts/experiments/graph_evidence.sh [OUT_DIR]   (default runs/evidence; STEPS=… sets the budget,
 # default 300000; an interrupted run resumes from its latest checkpoint; MODELS="mlp nervenet" and ENVS=hopper run
 # a subset, ENVS=all the seven agents (scripts/experiments/table2.sh); JOBS=1 runs one at a time; TABLE_ARGS=--paper
-# adds the paper's numbers). Skips runs that already have a summary; prints the table at the end.
+# adds the paper's numbers; SET="--set KEY=VALUE ..." adds overrides to every new run, after the script's own).
+# Skips runs that already have a summary; prints the table at the end.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 out=${1:-runs/evidence}
@@ -44,12 +45,12 @@ run_one() { # env model seed
         rm -rf "$dir"
         # shellcheck disable=SC2046
         "$bin" train --config "configs/$2/$1.json" $(settings "$2") --set "ppo.total_steps=$steps" \
-            --set run.threads=1 --set "run.seed=$3" --set run.eval_every=25 --out "$dir" > "$dir.log" 2>&1
+            --set run.threads=1 --set "run.seed=$3" --set run.eval_every=25 ${SET:-} --out "$dir" > "$dir.log" 2>&1
     fi
     tail -2 "$dir.log" | head -1
 }
 export -f run_one settings
-export out steps bin graph
+export out steps bin graph SET
 printf '%s\n' "${jobs[@]}" | xargs -P "${JOBS:-2}" -L 1 bash -c 'run_one $0 $1 $2'
 # shellcheck disable=SC2086
 "$bin" table "$out"/*/ ${TABLE_ARGS:-}

@@ -1,0 +1,118 @@
+//! The experiment scripts end to end at tiny scale: `graph_evidence.sh` trains every model and seed into its run
+//! directories and prints their table, skips finished runs when rerun, and `generalisation.sh` builds its
+//! transfer table from those runs (zero-shot, fine-tuned and from-scratch columns; the MLP only from scratch).
+
+mod common;
+
+use std::path::Path;
+use std::process::Command;
+
+use common::{repo_path, TINY_TRAINING};
+use serde_json::Value;
+
+/// Runs a script from `scripts/experiments` with the test's binary and `vars`; returns its stdout.
+fn script(name: &str, args: &[&Path], vars: &[(&str, &str)]) -> String {
+    let output = Command::new("bash")
+        .arg(repo_path(&format!("scripts/experiments/{name}")))
+        .args(args)
+        .env("COORDIGRAPH_BIN", env!("CARGO_BIN_EXE_coordigraph"))
+        .envs(vars.iter().copied())
+        .output()
+        .expect("run bash");
+    let stdout = String::from_utf8(output.stdout).unwrap();
+    assert!(
+        output.status.success(),
+        "{name} failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    stdout
+}
+
+fn final_return(run: &Path) -> f64 {
+    let text = std::fs::read_to_string(run.join("summary.json"))
+        .unwrap_or_else(|e| panic!("{}: {e}", run.display()));
+    let summary: Value = serde_json::from_str(&text).unwrap();
+    summary["final_return_mean"].as_f64().unwrap()
+}
+
+/// The Markdown row of `table` whose first cells are `model` and `seed`, split into cells.
+fn row<'a>(table: &'a str, model: &str, seed: &str) -> Vec<&'a str> {
+    table
+        .lines()
+        .map(|line| {
+            line.trim_matches('|')
+                .split('|')
+                .map(str::trim)
+                .collect::<Vec<_>>()
+        })
+        .find(|cells| cells.len() > 2 && cells[0] == model && cells[1] == seed)
+        .unwrap_or_else(|| panic!("no row for {model} seed {seed} in:\n{table}"))
+}
+
+#[test]
+fn evidence_then_generalisation_at_tiny_scale() {
+    let tmp = tempfile::tempdir().unwrap();
+    let evidence = tmp.path().join("evidence");
+    // TINY_TRAINING's overrides, except the step budget, which the script sets from STEPS.
+    let set = TINY_TRAINING[2..].join(" ");
+    let vars = [
+        ("ENVS", "centipede_four"),
+        ("STEPS", "32"),
+        ("SET", set.as_str()),
+    ];
+    let table = script("graph_evidence.sh", &[&evidence], &vars);
+    for model in ["mlp", "nervenet", "coordigraph"] {
+        for seed in 0..3 {
+            let run = evidence.join(format!("centipede_four-{model}-s{seed}"));
+            let config = std::fs::read_to_string(run.join("config.json")).unwrap();
+            let config: Value = serde_json::from_str(&config).unwrap();
+            assert_eq!(config["run"]["seed"], seed, "{}", run.display());
+            assert_eq!(config["ppo"]["num_steps"], 16, "SET did not reach the run");
+            let shown = format!("{:.1} (s{seed})", final_return(&run));
+            assert!(table.contains(&shown), "{shown} missing from:\n{table}");
+        }
+    }
+    // A rerun trains nothing: every run has its summary, so no log grows.
+    let log = evidence.join("centipede_four-nervenet-s1.log");
+    let before = std::fs::read_to_string(&log).unwrap();
+    script("graph_evidence.sh", &[&evidence], &vars);
+    assert_eq!(std::fs::read_to_string(&log).unwrap(), before);
+
+    let out = tmp.path().join("generalisation");
+    let table = script(
+        "generalisation.sh",
+        &[&evidence, &out],
+        &[("FT_STEPS", "32")],
+    );
+    for model in ["coordigraph", "nervenet"] {
+        let cells = row(&table, model, "2");
+        assert_eq!(cells.len(), 9, "{cells:?}");
+        let source = evidence.join(format!("centipede_four-{model}-s2"));
+        assert_eq!(cells[2], format!("{:.1}", final_return(&source)));
+        for (column, env, mode) in [
+            (5, "centipede_six", "tuned"),
+            (6, "centipede_ten", "tuned"),
+            (7, "centipede_six", "scratch"),
+            (8, "centipede_ten", "scratch"),
+        ] {
+            let run = out.join(format!("centipede_four-{model}-s2-to-{env}-{mode}"));
+            assert_eq!(
+                cells[column],
+                format!("{:.1}", final_return(&run)),
+                "{model} {env} {mode}"
+            );
+        }
+        for zero_shot in &cells[3..5] {
+            zero_shot
+                .parse::<f64>()
+                .unwrap_or_else(|_| panic!("zero-shot cell {zero_shot:?}"));
+        }
+    }
+    let mlp = row(&table, "mlp", "0");
+    assert_eq!(&mlp[3..7], ["—"; 4]);
+    let scratch = out.join("centipede_four-mlp-s0-to-centipede_ten-scratch");
+    assert_eq!(mlp[8], format!("{:.1}", final_return(&scratch)));
+    assert!(!out
+        .join("centipede_four-mlp-s0-to-centipede_ten-tuned")
+        .exists());
+}
