@@ -87,6 +87,34 @@ pub struct PpoLossStats {
     pub kl_penalty: f64,
 }
 
+impl PpoLossStats {
+    /// Adds `weight ×` each of `other`'s fields (weighted means over chunks, sums over minibatches).
+    pub fn add_scaled(&mut self, other: &PpoLossStats, weight: f64) {
+        self.loss += weight * other.loss;
+        self.policy_loss += weight * other.policy_loss;
+        self.value_loss += weight * other.value_loss;
+        self.entropy += weight * other.entropy;
+        self.approx_kl += weight * other.approx_kl;
+        self.old_approx_kl += weight * other.old_approx_kl;
+        self.clip_fraction += weight * other.clip_fraction;
+        self.kl_penalty += weight * other.kl_penalty;
+    }
+
+    /// These statistics with every field multiplied by `factor`.
+    pub fn scaled(&self, factor: f64) -> PpoLossStats {
+        PpoLossStats {
+            loss: factor * self.loss,
+            policy_loss: factor * self.policy_loss,
+            value_loss: factor * self.value_loss,
+            entropy: factor * self.entropy,
+            approx_kl: factor * self.approx_kl,
+            old_approx_kl: factor * self.old_approx_kl,
+            clip_fraction: factor * self.clip_fraction,
+            kl_penalty: factor * self.kl_penalty,
+        }
+    }
+}
+
 /// Gradient buffers and per-row scratch of [`ppo_loss`], reused across minibatches.
 #[derive(Clone, Debug, Default)]
 pub struct PpoLossWorkspace<T> {

@@ -15,18 +15,23 @@ use rand::seq::SliceRandom;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::config::PpoConfig;
-use super::error::{PpoError, PpoResult};
-use super::gae::{compute_gae, explained_variance, GaeInputs};
-use super::loss::{
-    normalize_advantages, ppo_loss, PpoLossConfig, PpoLossStats, PpoLossWorkspace, PpoMinibatch,
-};
-use super::normalize::{ObsNormalizer, RewardScaler};
-use super::rollout::Rollout;
-use super::schedule::LrState;
-use crate::envs::{env_rng, thread_pool, EnvMaker, EnvRng, VecEnv, VecEnvSnapshot};
+use crate::envs::{env_rng, thread_pool, EnvMaker, EnvRng, VecEnv};
 use crate::nn::{check, clip, Adam, AdamConfig, ParamBuf};
-use crate::policy::{load_policy, load_policy_transfer, save_policy, Policy};
+use crate::policy::Policy;
+use crate::ppo::config::PpoConfig;
+use crate::ppo::error::{PpoError, PpoResult};
+use crate::ppo::gae::{compute_gae, explained_variance, GaeInputs};
+use crate::ppo::loss::{normalize_advantages, PpoLossConfig, PpoLossStats};
+use crate::ppo::normalize::{ObsNormalizer, RewardScaler};
+use crate::ppo::rollout::Rollout;
+use crate::ppo::schedule::LrState;
+
+mod evaluate;
+mod grad_worker;
+mod sections;
+
+pub use evaluate::EvalResult;
+use grad_worker::GradWorker;
 
 /// Minibatches are split into this many gradient chunks (the unit of parallel work), independent of threads.
 pub const GRAD_CHUNKS: usize = 2;
@@ -64,115 +69,6 @@ impl IterationMetrics {
             .chain(&self.timing)
             .find(|(n, _)| *n == name)
             .map(|(_, v)| *v)
-    }
-}
-
-/// Returns of evaluation episodes.
-#[derive(Debug, Clone, PartialEq)]
-pub struct EvalResult {
-    pub returns: Vec<f64>,
-    pub lengths: Vec<usize>,
-}
-
-impl EvalResult {
-    pub fn mean(&self) -> f64 {
-        self.returns.iter().sum::<f64>() / self.returns.len() as f64
-    }
-
-    /// Population standard deviation of the returns.
-    pub fn std(&self) -> f64 {
-        let mean = self.mean();
-        (self.returns.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / self.returns.len() as f64)
-            .sqrt()
-    }
-}
-
-/// One gradient chunk's buffers: the gathered rows, the policy's and the loss's workspaces, its gradients.
-struct GradWorker<P: Policy> {
-    ws: P::Workspace<f32>,
-    loss_ws: PpoLossWorkspace<f32>,
-    grads: ParamBuf<f32>,
-    inputs: Mat<f32>,
-    actions: Mat<f32>,
-    old_means: Mat<f32>,
-    old_log_probs: Vec<f32>,
-    advantages: Vec<f32>,
-    returns: Vec<f32>,
-    old_values: Vec<f32>,
-    stats: PpoLossStats,
-    rows: usize,
-}
-
-impl<P: Policy> GradWorker<P> {
-    fn new(policy: &P, params: &ParamBuf<f32>, max_rows: usize) -> GradWorker<P> {
-        let (input_dim, action_dim) = (policy.input_dim(), policy.action_dim());
-        GradWorker {
-            ws: policy.workspace(max_rows),
-            loss_ws: PpoLossWorkspace::new(max_rows, action_dim),
-            grads: params.zeros_like(),
-            inputs: Mat::zeros(max_rows, input_dim),
-            actions: Mat::zeros(max_rows, action_dim),
-            old_means: Mat::zeros(max_rows, action_dim),
-            old_log_probs: vec![0.0; max_rows],
-            advantages: vec![0.0; max_rows],
-            returns: vec![0.0; max_rows],
-            old_values: vec![0.0; max_rows],
-            stats: PpoLossStats::default(),
-            rows: 0,
-        }
-    }
-
-    /// Copies the rollout rows `indices` (with their minibatch-normalised advantages) into this worker.
-    fn gather(&mut self, rollout: &Rollout, indices: &[usize], advantages: &[f64]) {
-        let (d, a) = (rollout.input_dim, rollout.action_dim);
-        self.rows = indices.len();
-        for (row, (&i, &adv)) in indices.iter().zip(advantages).enumerate() {
-            for j in 0..d {
-                self.inputs[(row, j)] = rollout.inputs[i * d + j];
-            }
-            for j in 0..a {
-                self.actions[(row, j)] = rollout.actions[i * a + j];
-                self.old_means[(row, j)] = rollout.means[i * a + j];
-            }
-            self.old_log_probs[row] = rollout.log_probs[i] as f32;
-            self.advantages[row] = adv as f32;
-            self.returns[row] = rollout.returns[i] as f32;
-            self.old_values[row] = rollout.values[i] as f32;
-        }
-    }
-
-    /// Loss and gradients of the gathered rows, scaled by `weight` (their share of the minibatch).
-    fn compute(
-        &mut self,
-        policy: &P,
-        params: &ParamBuf<f32>,
-        old_log_std: &Mat<f32>,
-        loss: &PpoLossConfig,
-        weight: f32,
-    ) {
-        let n = self.rows;
-        let inputs = self.inputs.as_ref().subrows(0, n);
-        let out = policy.forward(params, &mut self.ws, inputs, Par::Seq);
-        let minibatch = PpoMinibatch {
-            actions: self.actions.as_ref().subrows(0, n),
-            old_log_prob: &self.old_log_probs[..n],
-            old_mean: self.old_means.as_ref().subrows(0, n),
-            old_log_std: old_log_std.as_ref(),
-            advantages: &self.advantages[..n],
-            returns: &self.returns[..n],
-            old_values: &self.old_values[..n],
-        };
-        self.stats = ppo_loss(loss, &out, &minibatch, &mut self.loss_ws);
-        self.grads.fill_zero();
-        policy.backward(
-            params,
-            &mut self.grads,
-            &mut self.ws,
-            inputs,
-            self.loss_ws.grads(),
-            Par::Seq,
-        );
-        self.grads.scale(weight);
     }
 }
 
@@ -471,16 +367,7 @@ impl<P: Policy> Trainer<P> {
         let mut stats = PpoLossStats::default();
         for worker in self.workers.iter().filter(|w| w.rows > 0) {
             self.grads.add_assign(&worker.grads);
-            let w = worker.rows as f64 / indices.len() as f64;
-            let s = &worker.stats;
-            stats.loss += w * s.loss;
-            stats.policy_loss += w * s.policy_loss;
-            stats.value_loss += w * s.value_loss;
-            stats.entropy += w * s.entropy;
-            stats.approx_kl += w * s.approx_kl;
-            stats.old_approx_kl += w * s.old_approx_kl;
-            stats.clip_fraction += w * s.clip_fraction;
-            stats.kl_penalty += w * s.kl_penalty;
+            stats.add_scaled(&worker.stats, worker.rows as f64 / indices.len() as f64);
         }
         stats
     }
@@ -523,7 +410,7 @@ impl<P: Policy> Trainer<P> {
                         what: e.to_string(),
                     }
                 })?;
-                accumulate(&mut sum, &stats);
+                sum.add_scaled(&stats, 1.0);
                 count += 1;
                 epoch_kl += stats.approx_kl;
                 epoch_count += 1;
@@ -538,8 +425,8 @@ impl<P: Policy> Trainer<P> {
                 break;
             }
         }
-        scale(&mut sum, 1.0 / count.max(1) as f64);
-        Ok((sum, grad_norm_sum / count.max(1) as f64, count))
+        let mean = sum.scaled(1.0 / count.max(1) as f64);
+        Ok((mean, grad_norm_sum / count.max(1) as f64, count))
     }
 
     /// One PPO iteration: a rollout and the update on it. Runs inside the thread pool (if any), so the parallel
@@ -622,156 +509,8 @@ impl<P: Policy> Trainer<P> {
             episodes,
         })
     }
-
-    /// Runs `episodes` evaluation episodes (one per environment of a fresh vectorised environment seeded from the
-    /// run's seed and `eval_index`), with the current normaliser frozen. `deterministic` acts with the mean.
-    pub fn evaluate(
-        &mut self,
-        episodes: usize,
-        deterministic: bool,
-        eval_index: u64,
-    ) -> PpoResult<EvalResult> {
-        match self.pool.clone() {
-            Some(pool) => pool.install(|| self.evaluate_inner(episodes, deterministic, eval_index)),
-            None => self.evaluate_inner(episodes, deterministic, eval_index),
-        }
-    }
-
-    fn evaluate_inner(
-        &mut self,
-        episodes: usize,
-        deterministic: bool,
-        eval_index: u64,
-    ) -> PpoResult<EvalResult> {
-        let seed = self.seed ^ EVAL_SEED_SALT ^ eval_index.wrapping_mul(0x9E37_79B9_7F4A_7C15);
-        let mut envs = VecEnv::with_pool(&self.maker, episodes, seed, self.pool.clone())?;
-        let (d, a) = (self.rollout.input_dim, self.rollout.action_dim);
-        let mut input = Mat::<f32>::zeros(episodes, d);
-        let mut ws = self.policy.workspace(episodes);
-        let mut normalized = vec![0.0f32; episodes * d];
-        let mut actions = vec![0.0; episodes * a];
-        let mut rng = env_rng(seed, TRAINER_STREAM);
-        let mut sample = Mat::<f32>::zeros(episodes, a);
-        let mut result: Vec<Option<(f64, usize)>> = vec![None; episodes];
-        while result.iter().any(Option::is_none) {
-            normalize_inputs(
-                &self.state.obs_norm,
-                envs.observations(),
-                &mut normalized,
-                &mut input,
-            );
-            let out = self
-                .policy
-                .forward(&self.params, &mut ws, input.as_ref(), Par::Seq);
-            if deterministic {
-                sample.as_mut().copy_from(out.mean);
-            } else {
-                out.distribution().sample(&mut rng, sample.as_mut());
-            }
-            for r in 0..episodes {
-                for j in 0..a {
-                    actions[r * a + j] = sample[(r, j)] as f64;
-                }
-            }
-            envs.step(&actions)?;
-            for episode in envs.finished_episodes() {
-                result[episode.slot].get_or_insert((episode.episode_return, episode.length));
-            }
-        }
-        let (returns, lengths) = result
-            .into_iter()
-            .map(|r| r.expect("every slot finished"))
-            .unzip();
-        Ok(EvalResult { returns, lengths })
-    }
-
-    /// The trainer's state as named checkpoint sections.
-    pub fn save_sections(&self) -> PpoResult<Vec<(String, Vec<u8>)>> {
-        let encode = |what: &str, e: String| PpoError::State(format!("cannot encode {what}: {e}"));
-        Ok(vec![
-            ("policy".into(), save_policy(&self.policy, &self.params)),
-            ("adam".into(), self.adam.to_bytes()),
-            (
-                "trainer".into(),
-                serde_json::to_vec(&self.state)
-                    .map_err(|e| encode("trainer state", e.to_string()))?,
-            ),
-            (
-                "envs".into(),
-                bincode::serialize(&self.envs.snapshot())
-                    .map_err(|e| encode("environments", e.to_string()))?,
-            ),
-        ])
-    }
-
-    /// Restores a state saved by [`Trainer::save_sections`] (looked up by name) into this trainer.
-    pub fn load_sections(&mut self, section: &dyn Fn(&str) -> Option<Vec<u8>>) -> PpoResult<()> {
-        let get = |name: &str| required_section(section, name);
-        let mut params = self.params.clone();
-        load_policy(&self.policy, &mut params, &get("policy")?)?;
-        let mut adam = Adam::new(&params, *self.adam.config());
-        adam.load_bytes(&get("adam")?)?;
-        let state: TrainerState = serde_json::from_slice(&get("trainer")?)
-            .map_err(|e| PpoError::State(format!("trainer section: {e}")))?;
-        let envs: VecEnvSnapshot = bincode::deserialize(&get("envs")?)
-            .map_err(|e| PpoError::State(format!("envs section: {e}")))?;
-        self.envs.restore(&envs)?;
-        if state.obs_norm.dim() != self.rollout.input_dim
-            || state.obs_norm.stats.dim() != self.state.obs_norm.stats.dim()
-            || state.reward_scaler.returns.len() != self.rollout.num_envs
-        {
-            return Err(PpoError::State(
-                "normaliser sizes do not match this environment".into(),
-            ));
-        }
-        if state.obs_norm.groups != self.state.obs_norm.groups {
-            return Err(PpoError::State(
-                "the checkpoint's observation groups are not this environment's".into(),
-            ));
-        }
-        self.params = params;
-        self.adam = adam;
-        self.state = state;
-        Ok(())
-    }
 }
 
-impl<P: Policy> Trainer<P> {
-    /// Starts from another run's policy: the policy parameters and the observation and reward statistics of
-    /// its checkpoint sections, e.g. a policy trained on CentipedeFour evaluated or fine-tuned on
-    /// CentipedeSix. The optimiser, schedule, counters and environments stay this trainer's own.
-    ///
-    /// The parameter layouts must be equal, and the observation groups must have the same kinds (graph
-    /// features pool statistics per node type and feature, so any Centipede fits another).
-    pub fn load_transfer(&mut self, section: &dyn Fn(&str) -> Option<Vec<u8>>) -> PpoResult<()> {
-        let get = |name: &str| required_section(section, name);
-        let mut params = self.params.clone();
-        load_policy_transfer(&self.policy, &mut params, &get("policy")?)?;
-        let source: TrainerState = serde_json::from_slice(&get("trainer")?)
-            .map_err(|e| PpoError::State(format!("trainer section: {e}")))?;
-        let kinds = |n: &ObsNormalizer| n.groups.as_ref().map(|g| g.kinds.clone());
-        let target = &self.state.obs_norm;
-        if kinds(&source.obs_norm) != kinds(target)
-            || source.obs_norm.stats.dim() != target.stats.dim()
-        {
-            return Err(PpoError::State(format!(
-                "the checkpoint's observation statistics ({} entries{}) do not fit this environment's ({} \
-                 entries{}): only policies on per-node graph features transfer between agents",
-                source.obs_norm.stats.dim(),
-                if source.obs_norm.groups.is_some() { ", grouped" } else { "" },
-                target.stats.dim(),
-                if target.groups.is_some() { ", grouped" } else { "" },
-            )));
-        }
-        self.params = params;
-        self.adam = Adam::new(&self.params, *self.adam.config());
-        self.state.obs_norm.stats = source.obs_norm.stats;
-        self.state.reward_scaler.stats = source.reward_scaler.stats;
-        Ok(())
-    }
-}
-
-/// A checkpoint section that must be there.
 /// Normalises raw observation rows (`input`'s width each) into `flat` and the first rows of the policy's `input`.
 fn normalize_inputs(norm: &ObsNormalizer, raw: &[f64], flat: &mut [f32], input: &mut Mat<f32>) {
     let d = input.ncols();
@@ -782,30 +521,4 @@ fn normalize_inputs(norm: &ObsNormalizer, raw: &[f64], flat: &mut [f32], input: 
             input[(r, j)] = flat[r * d + j];
         }
     }
-}
-
-fn required_section(section: &dyn Fn(&str) -> Option<Vec<u8>>, name: &str) -> PpoResult<Vec<u8>> {
-    section(name).ok_or_else(|| PpoError::State(format!("checkpoint has no {name:?} section")))
-}
-
-fn accumulate(sum: &mut PpoLossStats, s: &PpoLossStats) {
-    sum.loss += s.loss;
-    sum.policy_loss += s.policy_loss;
-    sum.value_loss += s.value_loss;
-    sum.entropy += s.entropy;
-    sum.approx_kl += s.approx_kl;
-    sum.old_approx_kl += s.old_approx_kl;
-    sum.clip_fraction += s.clip_fraction;
-    sum.kl_penalty += s.kl_penalty;
-}
-
-fn scale(sum: &mut PpoLossStats, factor: f64) {
-    sum.loss *= factor;
-    sum.policy_loss *= factor;
-    sum.value_loss *= factor;
-    sum.entropy *= factor;
-    sum.approx_kl *= factor;
-    sum.old_approx_kl *= factor;
-    sum.clip_fraction *= factor;
-    sum.kl_penalty *= factor;
 }
