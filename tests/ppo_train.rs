@@ -3,7 +3,7 @@
 
 use coordigraph::envs::EnvMaker;
 use coordigraph::policy::{MlpPolicy, MlpPolicyConfig};
-use coordigraph::ppo::config::PpoConfig;
+use coordigraph::ppo::config::{LrSchedule, PpoConfig};
 use coordigraph::ppo::{IterationMetrics, Trainer};
 
 fn small_config() -> PpoConfig {
@@ -18,9 +18,12 @@ fn small_config() -> PpoConfig {
 }
 
 fn trainer(env: &str, threads: usize, seed: u64) -> Trainer<MlpPolicy> {
+    trainer_with(env, threads, seed, small_config())
+}
+
+fn trainer_with(env: &str, threads: usize, seed: u64, config: PpoConfig) -> Trainer<MlpPolicy> {
     let maker = EnvMaker::new(env);
     let spec = maker.build().unwrap().spec().clone();
-    let config = small_config();
     let policy = MlpPolicy::new(
         &MlpPolicyConfig::default(),
         spec.obs_dim,
@@ -90,4 +93,32 @@ fn ppo_improves_half_cheetah_returns_quickly() {
     let after = t.evaluate(4, true, 0).unwrap().mean();
     assert!(after.is_finite() && before.is_finite());
     eprintln!("half_cheetah eval return {before:.1} -> {after:.1}");
+}
+
+#[test]
+fn target_kl_stops_the_epochs_early_except_under_the_adaptive_schedule() {
+    let updates = |target_kl: Option<f64>, lr_schedule: LrSchedule| {
+        let config = PpoConfig {
+            target_kl,
+            lr_schedule,
+            ..small_config()
+        };
+        let (epochs, minibatches) = (config.update_epochs, config.num_minibatches);
+        let metrics = trainer_with("hopper", 1, 6, config).iteration().unwrap();
+        (
+            metrics.get("updates").unwrap() as usize,
+            epochs * minibatches,
+            minibatches,
+        )
+    };
+    // Any update moves the policy by more than 1e-12 in KL: the first epoch ends the iteration.
+    let (stopped, all, one_epoch) = updates(Some(1e-12), LrSchedule::Linear);
+    assert_eq!(stopped, one_epoch);
+    let (unbounded, ..) = updates(None, LrSchedule::Linear);
+    assert_eq!(unbounded, all);
+    let (loose, ..) = updates(Some(1e3), LrSchedule::Constant);
+    assert_eq!(loose, all);
+    // The adaptive schedule steers the rate with the KL instead of cutting epochs.
+    let (adaptive, ..) = updates(Some(1e-12), LrSchedule::Adaptive);
+    assert_eq!(adaptive, all);
 }
