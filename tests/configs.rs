@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 
 use coordigraph::envs::PAPER_ENVS;
 use coordigraph::experiment::TrainConfig;
+use coordigraph::ppo::config::PpoConfig;
 
 /// Folders of sweep files: the Table 1 sweeps and the paper's studies.
 const SWEEP_FOLDERS: [&str; 2] = ["sweeps", "studies"];
@@ -102,6 +103,29 @@ fn the_mlp_configs_cover_the_paper_envs_with_cleanrl_settings() {
         assert_eq!(config.ppo.update_epochs, 10, "{env}");
         assert_eq!(config.ppo.total_steps, 1_000_000, "{env}");
         assert_eq!(config.ppo.lr, 3e-4, "{env}");
+    }
+}
+
+#[test]
+fn the_graph_configs_are_the_mlp_settings_with_early_stopping_on_the_kl() {
+    for env in PAPER_ENVS {
+        let mlp =
+            TrainConfig::from_file(configs_dir().join(format!("mlp/{env}.json")), &[]).unwrap();
+        assert_eq!(
+            mlp.ppo.target_kl, None,
+            "{env}: the MLP keeps CleanRL's settings"
+        );
+        for kind in ["nervenet", "coordigraph"] {
+            let file = configs_dir().join(format!("{kind}/{env}.json"));
+            let config = TrainConfig::from_file(&file, &[]).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(config.env.name, env);
+            assert_eq!(config.policy.kind(), kind);
+            let expected = PpoConfig {
+                target_kl: Some(0.02),
+                ..mlp.ppo.clone()
+            };
+            assert_eq!(config.ppo, expected, "{}", file.display());
+        }
     }
 }
 
