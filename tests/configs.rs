@@ -107,7 +107,7 @@ fn the_mlp_configs_cover_the_paper_envs_with_cleanrl_settings() {
 }
 
 #[test]
-fn the_graph_configs_are_the_mlp_settings_with_early_stopping_on_the_kl() {
+fn the_graph_configs_are_the_mlp_settings_nervenet_with_early_stopping_on_the_kl() {
     for env in PAPER_ENVS {
         let mlp =
             TrainConfig::from_file(configs_dir().join(format!("mlp/{env}.json")), &[]).unwrap();
@@ -115,13 +115,13 @@ fn the_graph_configs_are_the_mlp_settings_with_early_stopping_on_the_kl() {
             mlp.ppo.target_kl, None,
             "{env}: the MLP keeps CleanRL's settings"
         );
-        for kind in ["nervenet", "coordigraph"] {
+        for (kind, target_kl) in [("nervenet", Some(0.02)), ("coordigraph", None)] {
             let file = configs_dir().join(format!("{kind}/{env}.json"));
             let config = TrainConfig::from_file(&file, &[]).unwrap_or_else(|e| panic!("{e}"));
             assert_eq!(config.env.name, env);
             assert_eq!(config.policy.kind(), kind);
             let expected = PpoConfig {
-                target_kl: Some(0.02),
+                target_kl,
                 ..mlp.ppo.clone()
             };
             assert_eq!(config.ppo, expected, "{}", file.display());
