@@ -3,15 +3,18 @@
 //! normalisation groups, and the observation plumbing (`ObservedEnv`, `EnvMaker::with_observer`, `VecEnv`, PPO's
 //! grouped normaliser and its checkpoint sections).
 
+mod common;
+
 use std::f64::consts::FRAC_PI_2;
 use std::sync::Arc;
 
+use common::mlp_trainer;
 use coordigraph::envs::models::builtin_xml;
 use coordigraph::envs::{
     make_env, Env, EnvError, EnvMaker, GroupKind, ObservedEnv, Observer, VecEnv,
 };
 use coordigraph::graph::{GraphObserver, Morphology, NUM_VECTOR_CHANNELS};
-use coordigraph::policy::{MlpPolicy, MlpPolicyConfig};
+use coordigraph::policy::MlpPolicy;
 use coordigraph::ppo::config::PpoConfig;
 use coordigraph::ppo::{PpoError, Trainer};
 use coordigraph::sim::{Data, JointType, Model};
@@ -536,7 +539,6 @@ fn an_observer_of_another_model_is_refused_when_the_env_is_built() {
 }
 
 fn graph_trainer(maker: EnvMaker, seed: u64) -> Trainer<MlpPolicy> {
-    let spec = maker.build().unwrap().spec().clone();
     let config = PpoConfig {
         total_steps: 4 * 128,
         num_envs: 2,
@@ -545,14 +547,7 @@ fn graph_trainer(maker: EnvMaker, seed: u64) -> Trainer<MlpPolicy> {
         update_epochs: 2,
         ..PpoConfig::default()
     };
-    let policy = MlpPolicy::new(
-        &MlpPolicyConfig::default(),
-        spec.obs_dim,
-        spec.action_dim,
-        config.init_log_std,
-    )
-    .unwrap();
-    Trainer::new(config, policy, maker, seed, 1).unwrap()
+    mlp_trainer(maker, config, seed, 1)
 }
 
 #[test]

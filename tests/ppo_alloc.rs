@@ -4,18 +4,17 @@
 //! Counted with dhat's heap-testing mode as this test binary's global allocator; a single #[test] so no other
 //! test thread allocates during the measurement.
 
+mod common;
+
+use common::mlp_trainer;
 use coordigraph::envs::EnvMaker;
-use coordigraph::policy::{MlpPolicy, MlpPolicyConfig};
 use coordigraph::ppo::config::PpoConfig;
-use coordigraph::ppo::Trainer;
 
 #[global_allocator]
 static ALLOC: dhat::Alloc = dhat::Alloc;
 
 /// Heap blocks allocated by the second iteration of a one-thread trainer collecting `num_steps` per env.
 fn blocks_in_one_iteration(env: &str, num_steps: usize) -> u64 {
-    let maker = EnvMaker::new(env);
-    let spec = maker.build().unwrap().spec().clone();
     let config = PpoConfig {
         total_steps: 8 * 2 * num_steps as u64,
         num_envs: 2,
@@ -24,14 +23,7 @@ fn blocks_in_one_iteration(env: &str, num_steps: usize) -> u64 {
         update_epochs: 2,
         ..PpoConfig::default()
     };
-    let policy = MlpPolicy::new(
-        &MlpPolicyConfig::default(),
-        spec.obs_dim,
-        spec.action_dim,
-        config.init_log_std,
-    )
-    .unwrap();
-    let mut trainer = Trainer::new(config, policy, maker, 5, 1).unwrap();
+    let mut trainer = mlp_trainer(EnvMaker::new(env), config, 5, 1);
     trainer.iteration().unwrap();
     let before = dhat::HeapStats::get().total_blocks;
     trainer.iteration().unwrap();

@@ -1,8 +1,11 @@
 //! The PPO loop end to end at small scale: it learns, it is deterministic across thread counts, and a run
 //! resumed from saved state continues exactly as the uninterrupted run.
 
+mod common;
+
+use common::mlp_trainer;
 use coordigraph::envs::EnvMaker;
-use coordigraph::policy::{MlpPolicy, MlpPolicyConfig};
+use coordigraph::policy::MlpPolicy;
 use coordigraph::ppo::config::{LrSchedule, PpoConfig};
 use coordigraph::ppo::{IterationMetrics, Trainer};
 
@@ -22,16 +25,7 @@ fn trainer(env: &str, threads: usize, seed: u64) -> Trainer<MlpPolicy> {
 }
 
 fn trainer_with(env: &str, threads: usize, seed: u64, config: PpoConfig) -> Trainer<MlpPolicy> {
-    let maker = EnvMaker::new(env);
-    let spec = maker.build().unwrap().spec().clone();
-    let policy = MlpPolicy::new(
-        &MlpPolicyConfig::default(),
-        spec.obs_dim,
-        spec.action_dim,
-        config.init_log_std,
-    )
-    .unwrap();
-    Trainer::new(config, policy, maker, seed, threads).unwrap()
+    mlp_trainer(EnvMaker::new(env), config, seed, threads)
 }
 
 fn run(trainer: &mut Trainer<MlpPolicy>, iterations: usize) -> Vec<Vec<(&'static str, f64)>> {

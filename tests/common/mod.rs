@@ -6,7 +6,10 @@ use std::path::PathBuf;
 
 use serde_json::Value;
 
-use coordigraph::envs::{Env, Transition};
+use coordigraph::envs::{Env, EnvMaker, Transition};
+use coordigraph::policy::{MlpPolicy, MlpPolicyConfig};
+use coordigraph::ppo::config::PpoConfig;
+use coordigraph::ppo::Trainer;
 
 /// `--set` arguments that shrink a training run to one tiny PPO iteration (32 steps of 2 environments, one
 /// epoch, 50-step episodes, one final evaluation episode) while keeping the config's policy.
@@ -212,4 +215,22 @@ pub fn cli_fails(args: &[&str]) -> CliRun {
         run.stderr
     );
     run
+}
+
+/// A PPO trainer of the default MLP policy (sized from `maker`'s environment) with `config`.
+pub fn mlp_trainer(
+    maker: EnvMaker,
+    config: PpoConfig,
+    seed: u64,
+    threads: usize,
+) -> Trainer<MlpPolicy> {
+    let spec = maker.build().unwrap().spec().clone();
+    let policy = MlpPolicy::new(
+        &MlpPolicyConfig::default(),
+        spec.obs_dim,
+        spec.action_dim,
+        config.init_log_std,
+    )
+    .unwrap();
+    Trainer::new(config, policy, maker, seed, threads).unwrap()
 }
