@@ -7,6 +7,7 @@ cd "$(dirname "$0")"
 bash scripts/install-deps.sh
 [ -x "$HOME/.cargo/bin/cargo" ] && export PATH="$HOME/.cargo/bin:$PATH"
 cargo build --release --locked
+bin="${CARGO_TARGET_DIR:-target}/release/coordigraph"
 out="runs/default-$(date +%Y%m%d-%H%M%S)"
-./target/release/coordigraph train --config configs/default.json --out "$out" "$@"
-./target/release/coordigraph table "$out"
+"$bin" train --config configs/default.json --out "$out" "$@"
+"$bin" table "$out"

@@ -5,7 +5,7 @@
 # Usage: scripts/bench/train_policies.sh   (ITERATIONS=2 timed PPO iterations per line; COORDIGRAPH_BIN)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-bin=${COORDIGRAPH_BIN:-target/release/coordigraph}
+bin=${COORDIGRAPH_BIN:-${CARGO_TARGET_DIR:-target}/release/coordigraph}
 [ -n "${COORDIGRAPH_BIN:-}" ] || cargo build --release --locked -q
 iterations=${ITERATIONS:-2}
 graph="--set policy.hidden=64 --set policy.network=[64,64] --set policy.propagation_steps=4"

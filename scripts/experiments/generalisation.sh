@@ -13,7 +13,7 @@ cd "$(dirname "$0")/../.."
 evidence=${1:-runs/evidence}
 out=${2:-runs/generalisation}
 ft_steps=${FT_STEPS:-100000}
-bin=${COORDIGRAPH_BIN:-target/release/coordigraph}
+bin=${COORDIGRAPH_BIN:-${CARGO_TARGET_DIR:-target}/release/coordigraph}
 [ -n "${COORDIGRAPH_BIN:-}" ] || cargo build --release --locked -q
 mkdir -p "$out"
 

@@ -12,7 +12,7 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 out=${1:-runs/evidence}
 steps=${STEPS:-300000}
-bin=${COORDIGRAPH_BIN:-target/release/coordigraph}
+bin=${COORDIGRAPH_BIN:-${CARGO_TARGET_DIR:-target}/release/coordigraph}
 [ -n "${COORDIGRAPH_BIN:-}" ] || cargo build --release --locked -q
 mkdir -p "$out"
 

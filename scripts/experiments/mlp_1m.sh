@@ -4,7 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 out=${1:-runs/mlp-1m}
-bin=${COORDIGRAPH_BIN:-target/release/coordigraph}
+bin=${COORDIGRAPH_BIN:-${CARGO_TARGET_DIR:-target}/release/coordigraph}
 cargo build --release --locked -q
 mkdir -p "$out"
 run() { # env seed
