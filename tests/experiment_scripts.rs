@@ -1,6 +1,7 @@
 //! The experiment scripts end to end at tiny scale: `graph_evidence.sh` trains every model and seed into its run
 //! directories and prints their table, skips finished runs when rerun, and `generalisation.sh` builds its
-//! transfer table from those runs (zero-shot, fine-tuned and from-scratch columns; the MLP only from scratch).
+//! transfer table from those runs (zero-shot, fine-tuned and from-scratch columns; the MLP only from scratch);
+//! `lib.sh`'s `train_run`, which all of them use, trains, skips, resumes and reports a failed run by its log.
 
 mod common;
 
@@ -115,4 +116,59 @@ fn evidence_then_generalisation_at_tiny_scale() {
     assert!(!out
         .join("centipede_four-mlp-s0-to-centipede_ten-tuned")
         .exists());
+}
+
+/// Sources `scripts/experiments/lib.sh` and calls `train_run dir args...` with the test's binary.
+fn train_run(dir: &Path, args: &[&str]) -> std::process::Output {
+    let lib = repo_path("scripts/experiments/lib.sh");
+    Command::new("bash")
+        .arg("-c")
+        .arg(format!("source '{}' && train_run \"$@\"", lib.display()))
+        .arg("train_run")
+        .arg(dir)
+        .args(args)
+        .env("bin", env!("CARGO_BIN_EXE_coordigraph"))
+        .output()
+        .expect("run bash")
+}
+
+#[test]
+fn train_run_trains_skips_resumes_and_names_the_log_of_a_failed_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    let log = tmp.path().join("run.log");
+    let config = repo_path("configs/mlp/hopper.json");
+    let mut args = vec!["--config", config.to_str().unwrap()];
+    args.extend(TINY_TRAINING);
+    let fresh = train_run(&dir, &args);
+    assert!(fresh.status.success(), "{fresh:?}");
+    assert!(String::from_utf8_lossy(&fresh.stdout).contains("final return"));
+    let trained = final_return(&dir);
+
+    // Finished: nothing runs, nothing printed.
+    let log_before = std::fs::read_to_string(&log).unwrap();
+    let skipped = train_run(&dir, &args);
+    assert!(
+        skipped.status.success() && skipped.stdout.is_empty(),
+        "{skipped:?}"
+    );
+    assert_eq!(std::fs::read_to_string(&log).unwrap(), log_before);
+
+    // Interrupted (a checkpoint, no summary): continues from the checkpoint, to the same result.
+    std::fs::remove_file(dir.join("summary.json")).unwrap();
+    let resumed = train_run(&dir, &args);
+    assert!(resumed.status.success(), "{resumed:?}");
+    assert!(std::fs::read_to_string(&log).unwrap()[log_before.len()..].contains("resuming"));
+    assert_eq!(final_return(&dir), trained);
+
+    // A run that cannot continue fails the call, and the message names its log.
+    std::fs::remove_file(dir.join("summary.json")).unwrap();
+    std::fs::write(dir.join("config.json"), "{").unwrap();
+    let failed = train_run(&dir, &args);
+    assert!(!failed.status.success());
+    let stderr = String::from_utf8_lossy(&failed.stderr);
+    assert!(
+        stderr.contains("failed") && stderr.contains(&log.display().to_string()),
+        "{stderr}"
+    );
 }

@@ -30,22 +30,17 @@ if [ ${#sources[@]} -eq 0 ]; then
 fi
 
 # One fine-tune or scratch run: source, target env, mode (tuned|scratch).
+# shellcheck source=scripts/experiments/lib.sh
+source scripts/experiments/lib.sh
 run_one() {
     local source=$1 env=$2 mode=$3
-    local dir="$out/$(basename "$source")-to-$env-$mode"
-    [ -f "$dir/summary.json" ] && return 0
-    if [ -f "$dir/checkpoints/latest.ckpt" ]; then
-        "$bin" train --resume "$dir" >> "$dir.log" 2>&1
-        return
-    fi
-    rm -rf "$dir"
     local init=()
     [ "$mode" = tuned ] && init=(--set "run.init_from=$source")
     # The source's own config (same architecture and PPO settings) on the target agent.
-    "$bin" train --config "$source/config.json" --set "env.name=$env" --set "ppo.total_steps=$ft_steps" \
-        "${init[@]}" --out "$dir" > "$dir.log" 2>&1
+    train_run "$out/$(basename "$source")-to-$env-$mode" --config "$source/config.json" --set "env.name=$env" \
+        --set "ppo.total_steps=$ft_steps" "${init[@]}" > /dev/null
 }
-export -f run_one
+export -f run_one train_run
 export out ft_steps bin
 modes() { # source → the runs it needs: the MLP cannot be fine-tuned across agents
     case $1 in *-mlp-s*) echo scratch ;; *) echo tuned scratch ;; esac

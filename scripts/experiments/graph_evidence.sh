@@ -35,21 +35,14 @@ for env in $envs; do
     done
 done
 
+# shellcheck source=scripts/experiments/lib.sh
+source scripts/experiments/lib.sh
 run_one() { # env model seed
-    local dir="$out/$1-$2-s$3"
-    [ -f "$dir/summary.json" ] && return 0
-    if [ -f "$dir/checkpoints/latest.ckpt" ]; then
-        # An interrupted run continues from its latest checkpoint (bit-identical to an uninterrupted one).
-        "$bin" train --resume "$dir" >> "$dir.log" 2>&1
-    else
-        rm -rf "$dir"
-        # shellcheck disable=SC2046
-        "$bin" train --config "configs/$2/$1.json" $(settings "$2") --set "ppo.total_steps=$steps" \
-            --set run.threads=1 --set "run.seed=$3" --set run.eval_every=25 ${SET:-} --out "$dir" > "$dir.log" 2>&1
-    fi
-    tail -2 "$dir.log" | head -1
+    # shellcheck disable=SC2046,SC2086
+    train_run "$out/$1-$2-s$3" --config "configs/$2/$1.json" $(settings "$2") --set "ppo.total_steps=$steps" \
+        --set run.threads=1 --set "run.seed=$3" --set run.eval_every=25 ${SET:-}
 }
-export -f run_one settings
+export -f run_one settings train_run
 export out steps bin graph SET
 printf '%s\n' "${jobs[@]}" | xargs -P "${JOBS:-2}" -L 1 bash -c 'run_one $0 $1 $2'
 # shellcheck disable=SC2086
