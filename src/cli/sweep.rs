@@ -47,16 +47,23 @@ enum Backend {
 #[derive(Debug, Subcommand)]
 enum SweepCommand {
     /// Per-run progress of a sweep (and Slurm's state of its tasks, when submitted).
-    Status { dir: PathBuf },
-    /// The best settings per agent and model.
-    Best {
+    Status {
+        /// Sweep directory (the one `sweep --config` trained into)
         dir: PathBuf,
+    },
+    /// The best settings per agent and model, by the criterion it prints.
+    Best {
+        /// Sweep directory (the one `sweep --config` trained into)
+        dir: PathBuf,
+        /// Print the result as JSON
         #[arg(long)]
         json: bool,
     },
     /// Train one run of a sweep (what each local worker and Slurm task runs).
     RunOne {
+        /// Sweep directory (the one `sweep --config` trained into)
         dir: PathBuf,
+        /// The run's index in the sweep's plan
         #[arg(long)]
         index: usize,
     },
