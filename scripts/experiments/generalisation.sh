@@ -29,9 +29,9 @@ if [ ${#sources[@]} -eq 0 ]; then
     exit 1
 fi
 
-# One fine-tune or scratch run: source, target env, mode (tuned|scratch).
 # shellcheck source=scripts/experiments/lib.sh
 source scripts/experiments/lib.sh
+# One fine-tune or scratch run: source, target env, mode (tuned|scratch).
 run_one() {
     local source=$1 env=$2 mode=$3
     local init=()
