@@ -1,7 +1,8 @@
 //! The experiment scripts end to end at tiny scale: `graph_evidence.sh` trains every model and seed into its run
 //! directories and prints their table, skips finished runs when rerun, and `generalisation.sh` builds its
 //! transfer table from those runs (zero-shot, fine-tuned and from-scratch columns; the MLP only from scratch);
-//! `lib.sh`'s `train_run`, which all of them use, trains, skips, resumes and reports a failed run by its log.
+//! `lib.sh`'s `train_run`, which all of them use, trains, skips, resumes and reports a failed run by its log;
+//! the ablation studies' sweep files resolve to the evidence runs' configs with only their flag changed.
 
 mod common;
 
@@ -9,6 +10,8 @@ use std::path::Path;
 use std::process::Command;
 
 use common::{repo_path, TINY_TRAINING};
+use coordigraph::experiment::overrides::apply_overrides;
+use coordigraph::experiment::sweep::{SweepFile, SweepPlan};
 use serde_json::Value;
 
 /// Runs a script from `scripts/experiments` with the test's binary and `vars`; returns its stdout.
@@ -171,4 +174,58 @@ fn train_run_trains_skips_resumes_and_names_the_log_of_a_failed_run() {
         stderr.contains("failed") && stderr.contains(&log.display().to_string()),
         "{stderr}"
     );
+}
+
+/// The ablation studies set their rows beside Table 2's CoordiGraph runs (`table --variant`), so a study run must
+/// be the evidence run of its agent and seed with only the study's flag flipped: anything else would confound
+/// the comparison. Both sides get the same tiny overrides, so only one tiny evidence run is trained per study.
+#[test]
+fn the_study_sweeps_are_the_evidence_runs_with_only_their_flag_flipped() {
+    let tiny: Vec<String> = TINY_TRAINING
+        .chunks(2)
+        .map(|pair| pair[1].to_string())
+        .collect();
+    for (study, env, flag) in [
+        ("subequivariance", "hopper", "subequivariant"),
+        ("directionality", "centipede_six", "directionality"),
+    ] {
+        let tmp = tempfile::tempdir().unwrap();
+        let set = TINY_TRAINING.join(" ");
+        let vars = [
+            ("ENVS", env),
+            ("MODELS", "coordigraph"),
+            ("SET", set.as_str()),
+        ];
+        // The script trains seeds 0-2; seed 1 is compared (a seed the plan must carry through).
+        script("graph_evidence.sh", &[tmp.path()], &vars);
+        let evidence_run = tmp.path().join(format!("{env}-coordigraph-s1"));
+        let text = std::fs::read_to_string(evidence_run.join("config.json")).unwrap();
+        let evidence: Value = serde_json::from_str(&text).unwrap();
+
+        let file = SweepFile::load(repo_path(&format!("configs/studies/{study}.json"))).unwrap();
+        let plan = SweepPlan::from_file(&file).unwrap();
+        let name = format!("{env}-coordigraph-s1");
+        let index = plan
+            .runs
+            .iter()
+            .position(|run| run.name == name)
+            .unwrap_or_else(|| panic!("{study}: no run {name}"));
+        let config = plan.config(index).unwrap();
+        let mut ablated: Value = serde_json::from_str(&config.to_json_pretty()).unwrap();
+        apply_overrides(&mut ablated, &tiny).unwrap();
+
+        assert_eq!(
+            evidence["policy"][flag], true,
+            "{study}: evidence runs keep {flag}"
+        );
+        assert_eq!(
+            ablated["policy"][flag], false,
+            "{study}: the study turns {flag} off"
+        );
+        ablated["policy"][flag] = Value::Bool(true);
+        assert_eq!(
+            ablated, evidence,
+            "{study}: the study's {name} differs from the evidence run in more than policy.{flag}"
+        );
+    }
 }
