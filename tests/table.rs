@@ -220,6 +220,15 @@ fn variant_keys_give_an_ablation_rows_of_its_own() {
         lines[5], "| CoordiGraph (subequivariant=true) run 1 | 100.0 (s0) |",
         "{md}"
     );
+    let mut with_paper = TableOptions::new(TableFormat::Md);
+    with_paper.paper = true;
+    let refused = table_of(&dirs, &with_paper, &["policy.subequivariant".into()])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        refused.contains("--paper with --variant") && refused.contains("(subequivariant="),
+        "{refused}"
+    );
     let typo = table_of(&dirs, &options, &["policy.subequivariance".into()])
         .unwrap_err()
         .to_string();

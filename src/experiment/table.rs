@@ -157,6 +157,15 @@ pub fn render_variants(
     options: &TableOptions,
 ) -> anyhow::Result<String> {
     assert_eq!(summaries.len(), variants.len(), "one variant label per run");
+    // The paper publishes its full models only: beside a variant row its mean would pass for that variant's.
+    if options.paper {
+        if let Some(variant) = variants.iter().find(|v| !v.is_empty()) {
+            bail!(
+                "--paper with --variant: the paper's means are for its full models, not for variants such as \
+                 ({variant}); leave out --paper, or print the paper's numbers from the runs without --variant"
+            );
+        }
+    }
     let Grid { envs, models } = grid(summaries, variants, options.paper)?;
     let label = |variant: &str, name: &str| {
         if variant.is_empty() {
