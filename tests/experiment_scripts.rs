@@ -196,15 +196,15 @@ fn the_study_sweeps_are_the_evidence_runs_with_only_their_flag_flipped() {
             ("MODELS", "coordigraph"),
             ("SET", set.as_str()),
         ];
-        // The script trains seeds 0-2; seed 1 is compared (a seed the plan must carry through).
+        // The script trains seeds 0-2; seed 1 is compared (a seed the plan must carry through). Evidence run
+        // directories and sweep runs share the name `<env>-<model>-s<seed>`.
         script("graph_evidence.sh", &[tmp.path()], &vars);
-        let evidence_run = tmp.path().join(format!("{env}-coordigraph-s1"));
-        let text = std::fs::read_to_string(evidence_run.join("config.json")).unwrap();
+        let name = format!("{env}-coordigraph-s1");
+        let text = std::fs::read_to_string(tmp.path().join(&name).join("config.json")).unwrap();
         let evidence: Value = serde_json::from_str(&text).unwrap();
 
         let file = SweepFile::load(repo_path(&format!("configs/studies/{study}.json"))).unwrap();
         let plan = SweepPlan::from_file(&file).unwrap();
-        let name = format!("{env}-coordigraph-s1");
         let index = plan
             .runs
             .iter()

@@ -112,7 +112,8 @@ fn grid(summaries: &[RunSummary], variants: &[String], paper: bool) -> anyhow::R
     let mut envs: Vec<String> = summaries.iter().map(|s| s.env.clone()).collect();
     envs.sort_by(|a, b| env_rank(a).cmp(&env_rank(b)));
     envs.dedup();
-    if paper && variants.iter().all(String::is_empty) {
+    // `render_variants` refuses `paper` with variant labels, so these rows are the unlabelled models.
+    if paper {
         for (kind, _) in TABLE2_MEANS {
             by_model
                 .entry((kind.to_string(), String::new()))
