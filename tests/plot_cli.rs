@@ -8,7 +8,7 @@ use sweep_common::*;
 #[test]
 fn curves_of_a_sweep_are_drawn_as_png_and_svg() {
     let tmp = tempfile::tempdir().unwrap();
-    let file = tiny_sweep(tmp.path(), 4, json!({}));
+    let file = tiny_sweep(tmp.path(), 4, json!({"grid": {"ppo.lr": [0.0003, 0.001]}}));
     let out = tmp.path().join("sweep");
     ok(&coordigraph(&[
         "sweep",
@@ -19,14 +19,27 @@ fn curves_of_a_sweep_are_drawn_as_png_and_svg() {
     ]));
 
     let png = tmp.path().join("curves.png");
+    let merged = coordigraph(&[
+        "plot",
+        out.to_str().unwrap(),
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    let error = fails(&merged);
+    assert!(
+        error.contains("two mlp runs on hopper with seed 0") && error.contains("--variant"),
+        "two settings' runs are not averaged into one curve: {error}"
+    );
     let stdout = ok(&coordigraph(&[
         "plot",
         out.to_str().unwrap(),
         "--out",
         png.to_str().unwrap(),
+        "--variant",
+        "ppo.lr",
     ]));
     assert!(
-        stdout.contains("1 panel(s), 1 curve(s) from 2 run(s)"),
+        stdout.contains("1 panel(s), 2 curve(s) from 4 run(s)"),
         "{stdout}"
     );
     let bytes = std::fs::read(&png).unwrap();
@@ -45,12 +58,15 @@ fn curves_of_a_sweep_are_drawn_as_png_and_svg() {
         svg.to_str().unwrap(),
         "--band",
         "std",
+        "--variant",
+        "ppo.lr",
     ]));
     let text = read(&svg);
     assert!(text.starts_with("<svg"), "{}", &text[..100.min(text.len())]);
     for label in [
         "hopper (mean, ± std over seeds)",
-        "MLP (2 seeds)",
+        "MLP (lr=0.0003) (2 seeds)",
+        "MLP (lr=0.001) (2 seeds)",
         "environment steps",
         "evaluation return",
     ] {

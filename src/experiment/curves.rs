@@ -1,6 +1,6 @@
 //! Learning curves from run directories: evaluation return against environment steps (`eval_return_mean` in
 //! `metrics.csv`, ending with the final evaluation from `summary.json` when the run finished), grouped by agent
-//! and model, with the mean and a band over seeds.
+//! and model (and variant, see [`super::table::variant_labels`]), with the mean and a band over seeds.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -12,7 +12,7 @@ use super::metrics::{keys, read_metrics_csv, METRICS_CSV};
 use super::paper::{env_rank, model_rank};
 use super::run_dir::CONFIG_JSON;
 use super::stats::mean_std;
-use super::table::load_summary;
+use super::table::{load_summary, variant_name};
 use super::train::SUMMARY_JSON;
 
 /// One run's curve.
@@ -22,6 +22,8 @@ pub struct RunCurve {
     pub env: String,
     pub policy: String,
     pub seed: u64,
+    /// The run's variant label (`subequivariant=false`), empty when curves are not split by config keys.
+    pub variant: String,
     /// (environment steps, evaluation return), by step.
     pub points: Vec<(u64, f64)>,
 }
@@ -51,6 +53,7 @@ pub fn load_curve(dir: &Path) -> anyhow::Result<RunCurve> {
         env: config.env.name,
         policy: config.policy.kind().to_string(),
         seed: config.run.seed,
+        variant: String::new(),
         points,
     })
 }
@@ -68,6 +71,7 @@ pub enum BandKind {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Band {
     pub policy: String,
+    pub variant: String,
     pub seeds: Vec<u64>,
     pub steps: Vec<u64>,
     pub mean: Vec<f64>,
@@ -82,16 +86,19 @@ pub struct Panel {
     pub bands: Vec<Band>,
 }
 
-/// Panels for `curves`, agents in the paper's column order; fails when two runs share (agent, model, seed) or
-/// the seeds of a group share no evaluation step.
+/// Panels for `curves`, agents in the paper's column order; fails when two runs share (agent, model, variant,
+/// seed) or the seeds of a group share no evaluation step.
 pub fn panels(curves: &[RunCurve], kind: BandKind) -> anyhow::Result<Vec<Panel>> {
-    let mut groups: BTreeMap<(&str, &str), Vec<&RunCurve>> = BTreeMap::new();
+    let mut groups: BTreeMap<(&str, &str, &str), Vec<&RunCurve>> = BTreeMap::new();
     for curve in curves {
-        let group = groups.entry((&curve.env, &curve.policy)).or_default();
+        let group = groups
+            .entry((&curve.env, &curve.policy, &curve.variant))
+            .or_default();
         if let Some(twin) = group.iter().find(|c| c.seed == curve.seed) {
             bail!(
-                "two {} runs on {} with seed {}: {} and {} (a curve takes one run per seed)",
-                curve.policy,
+                "two {} runs on {} with seed {}: {} and {} (a curve takes one run per seed; name the config \
+                 keys they differ in with --variant)",
+                variant_name(&curve.policy, &curve.variant),
                 curve.env,
                 curve.seed,
                 twin.dir.display(),
@@ -101,16 +108,15 @@ pub fn panels(curves: &[RunCurve], kind: BandKind) -> anyhow::Result<Vec<Panel>>
         group.push(curve);
     }
     let mut panels: BTreeMap<&str, Vec<Band>> = BTreeMap::new();
-    for ((env, policy), group) in groups {
-        panels
-            .entry(env)
-            .or_default()
-            .push(band(policy, &group, kind)?);
+    for ((env, _, _), group) in groups {
+        panels.entry(env).or_default().push(band(&group, kind)?);
     }
     let mut panels: Vec<Panel> = panels
         .into_iter()
         .map(|(env, mut bands)| {
-            bands.sort_by(|a, b| model_rank(&a.policy).cmp(&model_rank(&b.policy)));
+            bands.sort_by(|a, b| {
+                (model_rank(&a.policy), &a.variant).cmp(&(model_rank(&b.policy), &b.variant))
+            });
             Panel {
                 env: env.to_string(),
                 bands,
@@ -121,7 +127,9 @@ pub fn panels(curves: &[RunCurve], kind: BandKind) -> anyhow::Result<Vec<Panel>>
     Ok(panels)
 }
 
-fn band(policy: &str, group: &[&RunCurve], kind: BandKind) -> anyhow::Result<Band> {
+/// The band of one group: runs of one agent, model and variant.
+fn band(group: &[&RunCurve], kind: BandKind) -> anyhow::Result<Band> {
+    let (policy, variant) = (&group[0].policy, &group[0].variant);
     let lookups: Vec<BTreeMap<u64, f64>> = group
         .iter()
         .map(|c| c.points.iter().copied().collect())
@@ -134,13 +142,15 @@ fn band(policy: &str, group: &[&RunCurve], kind: BandKind) -> anyhow::Result<Ban
     if steps.is_empty() {
         let dirs: Vec<String> = group.iter().map(|c| c.dir.display().to_string()).collect();
         bail!(
-            "the {policy} runs on {} share no evaluation step (different eval_every or num_envs × num_steps?): {}",
+            "the {} runs on {} share no evaluation step (different eval_every or num_envs × num_steps?): {}",
+            variant_name(policy, variant),
             group[0].env,
             dirs.join(", ")
         );
     }
     let mut out = Band {
-        policy: policy.to_string(),
+        policy: policy.clone(),
+        variant: variant.clone(),
         seeds: group.iter().map(|c| c.seed).collect(),
         steps: steps.clone(),
         mean: Vec::new(),
@@ -175,6 +185,7 @@ mod tests {
             env: env.into(),
             policy: policy.into(),
             seed,
+            variant: String::new(),
             points: points.to_vec(),
         }
     }
@@ -201,6 +212,34 @@ mod tests {
         let std = panels(&curves, BandKind::Std).unwrap();
         assert_eq!(std[1].bands[1].low, [1.0, 3.0]);
         assert_eq!(std[1].bands[1].high, [3.0, 7.0]);
+    }
+
+    #[test]
+    fn variants_of_a_model_get_bands_of_their_own() {
+        let with = |variant: &str, seed, value| RunCurve {
+            variant: variant.into(),
+            ..curve("hopper", "coordigraph", seed, &[(10, value)])
+        };
+        let curves = [
+            with("subequivariant=true", 0, 1.0),
+            with("subequivariant=false", 0, 5.0),
+            with("subequivariant=true", 1, 3.0),
+            curve("hopper", "mlp", 0, &[(10, 7.0)]),
+        ];
+        let found = panels(&curves, BandKind::MinMax).unwrap();
+        let bands: Vec<(&str, &str, &[f64])> = found[0]
+            .bands
+            .iter()
+            .map(|b| (b.policy.as_str(), b.variant.as_str(), b.mean.as_slice()))
+            .collect();
+        assert_eq!(
+            bands,
+            [
+                ("coordigraph", "subequivariant=false", &[5.0][..]),
+                ("coordigraph", "subequivariant=true", &[2.0][..]),
+                ("mlp", "", &[7.0][..]),
+            ]
+        );
     }
 
     #[test]

@@ -1,4 +1,4 @@
-//! Learning-curve figures (`coordigraph plot`): one panel per agent, one colour per model, the mean over seeds as
+//! Learning-curve figures (`coordigraph plot`): one panel per agent, one colour per model (and variant), the mean over seeds as
 //! a line and the band over seeds shaded; SVG or PNG by the file's extension. Drawn with `plotters`; labels
 //! use a TrueType font found on the system (DejaVu Sans from Debian's `fonts-dejavu-core`, or `COORDIGRAPH_FONT`).
 
@@ -11,6 +11,7 @@ use plotters::prelude::*;
 
 use super::curves::{Band, BandKind, Panel};
 use super::paper::model_name;
+use super::table::variant_name;
 
 /// Pixels per panel.
 const PANEL_SIZE: (u32, u32) = (520, 380);
@@ -132,7 +133,13 @@ fn draw_panel<DB: DrawingBackend>(
         .label_style(("sans-serif", 12))
         .draw()?;
     for (i, curve) in panel.bands.iter().enumerate() {
-        let color = model_color(&curve.policy, i);
+        // A model's first band gets its fixed colour, its other variants colours of their own.
+        let first_of_model = panel.bands[..i].iter().all(|b| b.policy != curve.policy);
+        let color = if first_of_model {
+            model_color(&curve.policy, i)
+        } else {
+            palette_color(i)
+        };
         chart.draw_series(std::iter::once(Polygon::new(
             band_outline(curve),
             color.mix(0.2).filled(),
@@ -140,7 +147,7 @@ fn draw_panel<DB: DrawingBackend>(
         let seeds = curve.seeds.len();
         let label = format!(
             "{} ({seeds} seed{})",
-            model_name(&curve.policy),
+            variant_name(model_name(&curve.policy), &curve.variant),
             if seeds == 1 { "" } else { "s" }
         );
         chart
@@ -187,11 +194,23 @@ fn model_color(policy: &str, index: usize) -> RGBColor {
         "coordigraph" => RGBColor(214, 39, 40),
         "nervenet" => RGBColor(31, 119, 180),
         "mlp" => RGBColor(90, 90, 90),
-        _ => {
-            let c = Palette99::pick(index + 3).to_rgba();
-            RGBColor(c.0, c.1, c.2)
-        }
+        _ => palette_color(index),
     }
+}
+
+/// Colours for other models and variants: the rest of matplotlib's tab10, the paper's models' red, blue and grey
+/// left out so that no curve passes for theirs.
+const OTHER_COLORS: [RGBColor; 6] = [
+    RGBColor(148, 103, 189),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(23, 190, 207),
+];
+
+fn palette_color(index: usize) -> RGBColor {
+    OTHER_COLORS[index % OTHER_COLORS.len()]
 }
 
 fn steps_label(steps: f64) -> String {

@@ -168,23 +168,16 @@ pub fn render_variants(
         }
     }
     let Grid { envs, models } = grid(summaries, variants, options.paper)?;
-    let label = |variant: &str, name: &str| {
-        if variant.is_empty() {
-            name.to_string()
-        } else {
-            format!("{name} ({variant})")
-        }
-    };
     if options.format == TableFormat::Json {
         let object: BTreeMap<String, &BTreeMap<String, Cell>> = models
             .iter()
-            .map(|((p, v), cells)| (label(v, p), cells))
+            .map(|((p, v), cells)| (variant_name(p, v), cells))
             .collect();
         return Ok(serde_json::to_string_pretty(&object).expect("a table serialises") + "\n");
     }
     let mut rows: Vec<Vec<String>> = Vec::new();
     for ((policy, variant), cells) in &models {
-        let name = label(variant, model_name(policy));
+        let name = variant_name(model_name(policy), variant);
         let row = |label: String, cell_text: &dyn Fn(&Cell) -> Option<String>| {
             std::iter::once(label)
                 .chain(
@@ -230,6 +223,15 @@ pub fn render_variants(
             line(&header) + &rule + &rows.iter().map(line).collect::<String>()
         }
     })
+}
+
+/// A model's name with its variant label: `CoordiGraph (subequivariant=false)`, or just the name without one.
+pub fn variant_name(name: &str, variant: &str) -> String {
+    if variant.is_empty() {
+        name.to_string()
+    } else {
+        format!("{name} ({variant})")
+    }
 }
 
 /// Each run's variant label: `key=value` for each of `keys` (dotted config paths, labelled by their last part) that
