@@ -112,6 +112,19 @@ fn evidence_then_generalisation_at_tiny_scale() {
                 .unwrap_or_else(|_| panic!("zero-shot cell {zero_shot:?}"));
         }
     }
+    // The mean rows are the seeds' mean ± population std of the unrounded values, as `coordigraph table` has them.
+    let scratch_six: Vec<f64> = (0..3)
+        .map(|seed| {
+            final_return(&out.join(format!(
+                "centipede_four-coordigraph-s{seed}-to-centipede_six-scratch"
+            )))
+        })
+        .collect();
+    let mean = scratch_six.iter().sum::<f64>() / 3.0;
+    let std = (scratch_six.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / 3.0).sqrt();
+    let means = row(&table, "coordigraph", "mean ± std");
+    assert_eq!(means[7], format!("{mean:.1} ± {std:.1}"), "{table}");
+    assert_eq!(row(&table, "mlp", "mean ± std")[3], "—");
     let mlp = row(&table, "mlp", "0");
     assert_eq!(&mlp[3..7], ["—"; 4]);
     let scratch = out.join("centipede_four-mlp-s0-to-centipede_ten-scratch");

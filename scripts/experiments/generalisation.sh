@@ -7,7 +7,8 @@
 #   scripts/experiments/graph_evidence.sh   (or table2.sh; both write runs/evidence)
 # Usage: scripts/experiments/generalisation.sh [EVIDENCE_DIR] [OUT_DIR]
 #   (defaults runs/evidence, runs/generalisation; FT_STEPS=100000; JOBS=2 runs at a time; COORDIGRAPH_BIN).
-# Finished fine-tune/scratch runs are skipped, so a rerun completes an interrupted study. Prints a Markdown table.
+# Finished fine-tune/scratch runs are skipped, so a rerun completes an interrupted study. Prints a Markdown table:
+# each model's seeds and their mean ± std (the unrounded values in OUT_DIR/table.tsv).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 evidence=${1:-runs/evidence}
@@ -51,29 +52,53 @@ for source in "${sources[@]}"; do
     done
 done | xargs -P "${JOBS:-2}" -L 1 bash -c 'run_one $0 $1 $2'
 
-final() { # run dir → its final average reward
-    printf '%.1f' "$(sed -n 's/.*"final_return_mean": *\([-0-9.e+]*\).*/\1/p' "$1/summary.json" | head -1)"
+final() { # run dir → its final average reward, as summary.json has it
+    sed -n 's/.*"final_return_mean": *\([-0-9.e+]*\).*/\1/p' "$1/summary.json" | head -1
 }
 zero_shot() { # source, env → mean return of 10 deterministic episodes
-    printf '%.1f' "$("$bin" eval --run "$1" --env "$2" --episodes 10 --deterministic | tail -1 |
-        sed 's/.*: return \([-0-9.]*\) .*/\1/')"
+    "$bin" eval --run "$1" --env "$2" --episodes 10 --deterministic | tail -1 | sed 's/.*: return \([-0-9.]*\) .*/\1/'
 }
-echo "| model | seed | CentipedeFour (trained) | zero-shot Six | zero-shot Ten | fine-tuned Six | fine-tuned Ten | scratch Six | scratch Ten |"
-echo "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+# One tab-separated line per source: model, seed, then the seven columns' unrounded values ("—" where none).
 for source in "${sources[@]}"; do
     name=$(basename "$source")
     kind=${name#centipede_four-}
     kind=${kind%-s*}
-    row="| $kind | ${name##*-s} | $(final "$source")"
+    row="$kind	${name##*-s}	$(final "$source")"
     if [ "$kind" = mlp ]; then
-        row="$row | — | — | — | —"
+        row="$row	—	—	—	—"
     else
-        for env in centipede_six centipede_ten; do row="$row | $(zero_shot "$source" "$env")"; done
-        for env in centipede_six centipede_ten; do row="$row | $(final "$out/$name-to-$env-tuned")"; done
+        for env in centipede_six centipede_ten; do row="$row	$(zero_shot "$source" "$env")"; done
+        for env in centipede_six centipede_ten; do row="$row	$(final "$out/$name-to-$env-tuned")"; done
     fi
-    for env in centipede_six centipede_ten; do row="$row | $(final "$out/$name-to-$env-scratch")"; done
-    echo "$row |"
-done
+    for env in centipede_six centipede_ten; do row="$row	$(final "$out/$name-to-$env-scratch")"; done
+    echo "$row"
+done > "$out/table.tsv"
+echo "| model | seed | CentipedeFour (trained) | zero-shot Six | zero-shot Ten | fine-tuned Six | fine-tuned Ten | scratch Six | scratch Ten |"
+echo "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+# Each model's seed rows, then its mean ± (population) std over seeds per column, as `coordigraph table` has it.
+awk -F'\t' '
+    function flush(   c, i, m, v, line) {
+        if (kind == "") return
+        line = "| " kind " | mean ± std"
+        for (c = 3; c <= 9; c++) {
+            if (n[c] == 0) { line = line " | —"; continue }
+            m = 0; for (i = 1; i <= n[c]; i++) m += x[c, i] / n[c]
+            v = 0; for (i = 1; i <= n[c]; i++) v += (x[c, i] - m) ^ 2 / n[c]
+            line = line sprintf(" | %.1f ± %.1f", m, sqrt(v))
+        }
+        print line " |"
+        delete x; delete n
+    }
+    $1 != kind { flush(); kind = $1 }
+    {
+        line = "| " $1 " | " $2
+        for (c = 3; c <= 9; c++) {
+            if ($c == "—") { line = line " | —"; continue }
+            line = line sprintf(" | %.1f", $c); x[c, ++n[c]] = $c
+        }
+        print line " |"
+    }
+    END { flush() }' "$out/table.tsv"
 echo
 echo "fine-tune and scratch budget: $ft_steps steps; zero-shot: 10 deterministic episodes of the final CentipedeFour policy;" \
     "— : the MLP's input size is fixed by the agent, so it has no zero-shot or fine-tuned policy"
