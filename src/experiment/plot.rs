@@ -1,6 +1,7 @@
 //! Learning-curve figures (`coordigraph plot`): one panel per agent, one colour per model (and variant), the mean
-//! over seeds as a line and the band over seeds shaded; SVG or PNG by the file's extension. Drawn with `plotters`; labels
-//! use a TrueType font found on the system (DejaVu Sans from Debian's `fonts-dejavu-core`, or `COORDIGRAPH_FONT`).
+//! over seeds as a line and the band over seeds shaded; SVG or PNG by the file's extension. Drawn with `plotters`;
+//! labels use a TrueType font found on the system (DejaVu Sans from Debian's `fonts-dejavu-core`, or
+//! `COORDIGRAPH_FONT`).
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
