@@ -1,5 +1,6 @@
 //! The `coordigraph` command line.
 
+mod archive;
 mod bench;
 mod bench_policy;
 mod envs;
@@ -43,6 +44,8 @@ enum Command {
     Eval(train::EvalArgs),
     /// Results table (the paper's Table 2 shape) from finished run directories.
     Table(table::TableArgs),
+    /// Copy finished runs' records (config, command, build, metrics, summary; no checkpoints) into a directory.
+    Archive(archive::ArchiveArgs),
     /// Train many runs from a sweep file (grid or random sample × seeds), locally or on Slurm.
     Sweep(sweep::SweepArgs),
     /// Learning curves (evaluation return against steps) over seeds, a panel per agent, as SVG or PNG.
@@ -68,6 +71,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Train(args) => train::run(args),
         Command::Eval(args) => train::eval(args),
         Command::Table(args) => table::run(args),
+        Command::Archive(args) => archive::run(args),
         Command::Sweep(args) => sweep::run(args),
         Command::Plot(args) => plot::run(args),
         Command::Regress(args) => regress::run(args),

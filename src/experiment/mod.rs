@@ -2,6 +2,7 @@
 //!
 //! This layer sits above `ppo` and may use every layer below it; only the CLI uses it.
 
+pub mod archive;
 mod atomic_file;
 pub mod checkpoint;
 pub mod config;

@@ -28,9 +28,9 @@ use crate::error_chain::ErrorChain;
 use crate::sim;
 
 pub const CONFIG_JSON: &str = "config.json";
-const COMMAND_JSON: &str = "command.json";
-const BUILD_JSON: &str = "build.json";
-const RESUMES_JSONL: &str = "resumes.jsonl";
+pub const COMMAND_JSON: &str = "command.json";
+pub const BUILD_JSON: &str = "build.json";
+pub const RESUMES_JSONL: &str = "resumes.jsonl";
 const CHECKPOINTS: &str = "checkpoints";
 const LATEST: &str = "latest.ckpt";
 

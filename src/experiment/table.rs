@@ -58,7 +58,11 @@ pub fn load_summary(dir: &std::path::Path) -> anyhow::Result<RunSummary> {
             path.display()
         )
     })?;
-    serde_json::from_str(&text).with_context(|| format!("{} is not a run summary", path.display()))
+    let mut summary: RunSummary = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a run summary", path.display()))?;
+    // Where it was read from, not where it was trained: an archived record names its own directory.
+    summary.run_dir = dir.to_path_buf();
+    Ok(summary)
 }
 
 /// One agent's results for one model.
