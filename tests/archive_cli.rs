@@ -85,9 +85,35 @@ fn an_unfinished_run_is_refused_by_name() {
         tmp.path().join("results").to_str().unwrap(),
     ]));
     assert!(
+        error.contains("1 of the runs are not finished (no summary.json)")
+            && error.contains("not-a-run")
+            && error.contains("nothing was archived"),
+        "{error}"
+    );
+    assert!(!tmp.path().join("results").exists());
+
+    let skipped = coordigraph(&[
+        "archive",
+        run.to_str().unwrap(),
+        "--into",
+        tmp.path().join("results").to_str().unwrap(),
+        "--skip-unfinished",
+    ]);
+    assert!(ok(&skipped).contains("0 record(s) written"));
+    let note = String::from_utf8_lossy(&skipped.stderr);
+    assert!(note.contains("left out 1 unfinished run(s)"), "{note}");
+
+    // A summary without the rest of the run is not a record either: the missing file is named.
+    std::fs::write(run.join("summary.json"), "{}").unwrap();
+    let error = fails(&coordigraph(&[
+        "archive",
+        run.to_str().unwrap(),
+        "--into",
+        tmp.path().join("results").to_str().unwrap(),
+    ]));
+    assert!(
         error.contains("not-a-run is not a finished run")
             && error.contains("config.json is missing"),
         "{error}"
     );
-    assert!(!tmp.path().join("results").exists());
 }
