@@ -59,10 +59,12 @@ fn evidence_then_generalisation_at_tiny_scale() {
     let evidence = tmp.path().join("evidence");
     // TINY_TRAINING's overrides, except the step budget, which the script sets from STEPS.
     let set = TINY_TRAINING[2..].join(" ");
+    let records = tmp.path().join("records");
     let vars = [
         ("ENVS", "centipede_four"),
         ("STEPS", "32"),
         ("SET", set.as_str()),
+        ("ARCHIVE", records.to_str().unwrap()),
     ];
     let table = script("graph_evidence.sh", &[&evidence], &vars);
     for model in ["mlp", "nervenet", "coordigraph"] {
@@ -74,6 +76,10 @@ fn evidence_then_generalisation_at_tiny_scale() {
             assert_eq!(config["ppo"]["num_steps"], 16, "SET did not reach the run");
             let shown = format!("{:.1} (s{seed})", final_return(&run));
             assert!(table.contains(&shown), "{shown} missing from:\n{table}");
+            // ARCHIVE: each run's record, without its checkpoints.
+            let record = records.join(format!("centipede_four-{model}-s{seed}"));
+            assert_eq!(final_return(&record), final_return(&run));
+            assert!(!record.join("checkpoints").exists());
         }
     }
     // A rerun trains nothing: every run has its summary, so no log grows.

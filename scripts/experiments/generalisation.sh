@@ -6,7 +6,8 @@
 # Sources: the finished CentipedeFour graph runs of Table 2 / the learning evidence (300k steps, benchmark size), i.e.
 #   scripts/experiments/graph_evidence.sh   (or table2.sh; both write runs/evidence)
 # Usage: scripts/experiments/generalisation.sh [EVIDENCE_DIR] [OUT_DIR]
-#   (defaults runs/evidence, runs/generalisation; FT_STEPS=100000; JOBS=2 runs at a time; COORDIGRAPH_BIN).
+#   (defaults runs/evidence, runs/generalisation; FT_STEPS=100000; JOBS=2 runs at a time; COORDIGRAPH_BIN;
+#   ARCHIVE=DIR archives each finished fine-tune/scratch run's record into DIR).
 # Finished fine-tune/scratch runs are skipped, so a rerun completes an interrupted study. Prints a Markdown table:
 # each model's seeds and their mean ± std (the unrounded values in OUT_DIR/table.tsv).
 set -euo pipefail
@@ -42,7 +43,7 @@ run_one() {
         --set "ppo.total_steps=$ft_steps" "${init[@]}" > /dev/null
 }
 export -f run_one train_run
-export out ft_steps bin
+export out ft_steps bin ARCHIVE
 modes() { # source → the runs it needs: the MLP cannot be fine-tuned across agents
     case $1 in *-mlp-s*) echo scratch ;; *) echo tuned scratch ;; esac
 }

@@ -6,7 +6,8 @@
 # Usage: scripts/experiments/graph_evidence.sh [OUT_DIR]   (default runs/evidence; STEPS=… sets the budget,
 # default 300000; an interrupted run resumes from its latest checkpoint; MODELS="mlp nervenet" and ENVS=hopper run
 # a subset, ENVS=all the seven agents (scripts/experiments/table2.sh); JOBS=1 runs one at a time; TABLE_ARGS=--paper
-# adds the paper's numbers; SET="--set KEY=VALUE ..." adds overrides to every new run, after the script's own).
+# adds the paper's numbers; SET="--set KEY=VALUE ..." adds overrides to every new run, after the script's own;
+# ARCHIVE=DIR archives each finished run's record into DIR, e.g. ARCHIVE=results/evidence).
 # Skips runs that already have a summary; prints the table at the end.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -43,7 +44,7 @@ run_one() { # env model seed
         --set run.threads=1 --set "run.seed=$3" --set run.eval_every=25 ${SET:-}
 }
 export -f run_one settings train_run
-export out steps bin graph SET
+export out steps bin graph SET ARCHIVE
 printf '%s\n' "${jobs[@]}" | xargs -P "${JOBS:-2}" -L 1 bash -c 'run_one $0 $1 $2'
 # shellcheck disable=SC2086
 "$bin" table "$out"/*/ ${TABLE_ARGS:-}
