@@ -78,39 +78,34 @@ fn an_unfinished_run_is_refused_by_name() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("not-a-run");
     std::fs::create_dir_all(&run).unwrap();
-    let error = fails(&coordigraph(&[
-        "archive",
-        run.to_str().unwrap(),
-        "--into",
-        tmp.path().join("results").to_str().unwrap(),
-    ]));
+    let records = tmp.path().join("results");
+    let archive = |extra: &[&str]| {
+        let mut args = vec![
+            "archive",
+            run.to_str().unwrap(),
+            "--into",
+            records.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        coordigraph(&args)
+    };
+    let error = fails(&archive(&[]));
     assert!(
         error.contains("1 of the runs are not finished (no summary.json)")
             && error.contains("not-a-run")
             && error.contains("nothing was archived"),
         "{error}"
     );
-    assert!(!tmp.path().join("results").exists());
+    assert!(!records.exists());
 
-    let skipped = coordigraph(&[
-        "archive",
-        run.to_str().unwrap(),
-        "--into",
-        tmp.path().join("results").to_str().unwrap(),
-        "--skip-unfinished",
-    ]);
+    let skipped = archive(&["--skip-unfinished"]);
     assert!(ok(&skipped).contains("0 record(s) written"));
     let note = String::from_utf8_lossy(&skipped.stderr);
     assert!(note.contains("left out 1 unfinished run(s)"), "{note}");
 
     // A summary without the rest of the run is not a record either: the missing file is named.
     std::fs::write(run.join("summary.json"), "{}").unwrap();
-    let error = fails(&coordigraph(&[
-        "archive",
-        run.to_str().unwrap(),
-        "--into",
-        tmp.path().join("results").to_str().unwrap(),
-    ]));
+    let error = fails(&archive(&[]));
     assert!(
         error.contains("not-a-run is not a finished run")
             && error.contains("config.json is missing"),
