@@ -1,6 +1,7 @@
 //! The experiment scripts end to end at tiny scale: `graph_evidence.sh` trains every model and seed into its run
 //! directories and prints their table, skips finished runs when rerun, and `generalisation.sh` builds its
-//! transfer table from those runs (zero-shot, fine-tuned and from-scratch columns; the MLP only from scratch);
+//! transfer table from those runs (zero-shot, fine-tuned and from-scratch columns; the MLP only from scratch),
+//! keeps its zero-shot evaluations, and `--table` reprints that table from the runs' records alone;
 //! `lib.sh`'s `train_run`, which all of them use, trains, skips, resumes and reports a failed run by its log;
 //! the ablation studies' sweep files resolve to the evidence runs' configs with only their flag changed.
 
@@ -14,15 +15,20 @@ use coordigraph::experiment::overrides::apply_overrides;
 use coordigraph::experiment::sweep::{SweepFile, SweepPlan};
 use serde_json::Value;
 
-/// Runs a script from `scripts/experiments` with the test's binary and `vars`; returns its stdout.
-fn script(name: &str, args: &[&Path], vars: &[(&str, &str)]) -> String {
-    let output = Command::new("bash")
+/// Runs a script from `scripts/experiments` with the test's binary and `vars`.
+fn run_script(name: &str, args: &[&Path], vars: &[(&str, &str)]) -> std::process::Output {
+    Command::new("bash")
         .arg(repo_path(&format!("scripts/experiments/{name}")))
         .args(args)
         .env("COORDIGRAPH_BIN", env!("CARGO_BIN_EXE_coordigraph"))
         .envs(vars.iter().copied())
         .output()
-        .expect("run bash");
+        .expect("run bash")
+}
+
+/// Runs a script as `run_script` does and returns its stdout, failing the test if the script fails.
+fn script(name: &str, args: &[&Path], vars: &[(&str, &str)]) -> String {
+    let output = run_script(name, args, vars);
     let stdout = String::from_utf8(output.stdout).unwrap();
     assert!(
         output.status.success(),
@@ -89,11 +95,12 @@ fn evidence_then_generalisation_at_tiny_scale() {
     assert_eq!(std::fs::read_to_string(&log).unwrap(), before);
 
     let out = tmp.path().join("generalisation");
-    let table = script(
-        "generalisation.sh",
-        &[&evidence, &out],
-        &[("FT_STEPS", "32")],
-    );
+    let out_records = tmp.path().join("generalisation-records");
+    let vars = [
+        ("FT_STEPS", "32"),
+        ("ARCHIVE", out_records.to_str().unwrap()),
+    ];
+    let table = script("generalisation.sh", &[&evidence, &out], &vars);
     for model in ["coordigraph", "nervenet"] {
         let cells = row(&table, model, "2");
         assert_eq!(cells.len(), 9, "{cells:?}");
@@ -138,6 +145,44 @@ fn evidence_then_generalisation_at_tiny_scale() {
     assert!(!out
         .join("centipede_four-mlp-s0-to-centipede_ten-tuned")
         .exists());
+
+    // The zero-shot evaluations are kept (one per graph source and agent), so a rerun repeats none of them.
+    let zero_shots = std::fs::read_to_string(out.join("zero_shot.tsv")).unwrap();
+    assert_eq!(zero_shots.lines().count(), 2 * 3 * 2, "{zero_shots}");
+    assert_eq!(
+        script("generalisation.sh", &[&evidence, &out], &vars),
+        table
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("zero_shot.tsv")).unwrap(),
+        zero_shots
+    );
+    // --table reprints the same table from the records alone (no checkpoints), and trains nothing.
+    assert_eq!(
+        std::fs::read_to_string(out_records.join("zero_shot.tsv")).unwrap(),
+        zero_shots
+    );
+    let table_only = Path::new("--table");
+    assert_eq!(
+        script(
+            "generalisation.sh",
+            &[table_only, &records, &out_records],
+            &[]
+        ),
+        table
+    );
+    // A missing record fails the reprint, naming it, rather than training it.
+    let missing = out_records.join("centipede_four-nervenet-s1-to-centipede_ten-scratch");
+    std::fs::remove_dir_all(&missing).unwrap();
+    let failed = run_script(
+        "generalisation.sh",
+        &[table_only, &records, &out_records],
+        &[],
+    );
+    let stderr = String::from_utf8_lossy(&failed.stderr);
+    assert!(!failed.status.success(), "{stderr}");
+    assert!(stderr.contains(&missing.display().to_string()), "{stderr}");
+    assert!(!missing.exists());
 }
 
 /// Sources `scripts/experiments/lib.sh` and calls `train_run dir args...` with the test's binary.

@@ -1,6 +1,7 @@
-//! README's results tables printed from committed run records: every `coordigraph table results/…` command in a
-//! README code block is run, and its output must be the Markdown table that follows the block, byte for byte.
-//! So a table in README cannot drift from the records it names (an edited cell, a record added or removed).
+//! README's results tables printed from committed run records: every `coordigraph table results/…` (or
+//! `scripts/experiments/generalisation.sh --table results/…`) command in a README code block is run, and the table
+//! it prints must be the Markdown table that follows the block, byte for byte. So a table in README cannot drift
+//! from the records it names (an edited cell, a record added or removed).
 
 mod sweep_common;
 
@@ -8,14 +9,20 @@ use std::process::Command;
 
 use sweep_common::{repo, BIN};
 
-/// A `coordigraph table results/…` command and the table README shows after it.
+/// The commands whose tables README shows from records: they print a table first, and read only `results/`.
+const CHECKED: [&str; 2] = [
+    "coordigraph table results/",
+    "scripts/experiments/generalisation.sh --table results/",
+];
+
+/// A checked command and the table README shows after it.
 struct Claim {
     line: usize,
     command: String,
     table: String,
 }
 
-/// Pairs each code block's `coordigraph table results/…` line with the first Markdown table after the block.
+/// Pairs each code block's checked command with the first Markdown table after the block.
 fn claims(readme: &str) -> Vec<Claim> {
     let lines: Vec<&str> = readme.lines().collect();
     let mut claims = Vec::new();
@@ -31,11 +38,11 @@ fn claims(readme: &str) -> Vec<Claim> {
         }
         let commands: Vec<(usize, &str)> = (i + 1..end)
             .map(|n| (n, lines[n]))
-            .filter(|(_, l)| l.starts_with("coordigraph table results/"))
+            .filter(|(_, l)| CHECKED.iter().any(|prefix| l.starts_with(prefix)))
             .collect();
         assert!(
             commands.len() <= 1,
-            "README.md:{}: one `coordigraph table results/…` per code block, so the table after it is its output",
+            "README.md:{}: one checked command ({CHECKED:?}) per code block, so the table after it is its output",
             i + 1
         );
         if let Some(&(n, command)) = commands.first() {
@@ -65,19 +72,28 @@ fn readme_tables_are_what_their_commands_print_from_the_records() {
     let claims = claims(&readme);
     assert!(
         !claims.is_empty(),
-        "README names no `coordigraph table results/…` command"
+        "README names no checked command ({CHECKED:?})"
     );
     for claim in claims {
         // The shell expands the command's globs and braces, as it does for a reader pasting it.
-        let script = claim.command.replacen("coordigraph", "\"$BIN\"", 1);
+        let script = match claim.command.strip_prefix("coordigraph ") {
+            Some(args) => format!("\"$COORDIGRAPH_BIN\" {args}"),
+            None => claim.command.clone(),
+        };
         let output = Command::new("bash")
             .arg("-c")
             .arg(&script)
-            .env("BIN", BIN)
+            .env("COORDIGRAPH_BIN", BIN)
             .current_dir(repo(""))
             .output()
             .expect("run bash");
         let stdout = String::from_utf8_lossy(&output.stdout);
+        // The table the command prints first (the study script adds a footnote after it).
+        let printed: String = stdout
+            .lines()
+            .take_while(|l| l.starts_with('|'))
+            .map(|l| format!("{l}\n"))
+            .collect();
         assert!(
             output.status.success(),
             "README.md:{}: `{}` failed:\n{}",
@@ -85,8 +101,14 @@ fn readme_tables_are_what_their_commands_print_from_the_records() {
             claim.command,
             String::from_utf8_lossy(&output.stderr)
         );
+        assert!(
+            !printed.is_empty(),
+            "README.md:{}: `{}` printed no table:\n{stdout}",
+            claim.line,
+            claim.command
+        );
         assert_eq!(
-            stdout, claim.table,
+            printed, claim.table,
             "README.md:{}: the table after `{}` is not what it prints",
             claim.line, claim.command
         );
@@ -103,4 +125,7 @@ fn a_claim_is_the_first_table_after_its_block() {
     assert_eq!(found[0].line, 3);
     // Commands over `runs/` (not committed) are recipes, not checked claims.
     assert!(claims("```sh\ncoordigraph table runs/x/*/\n```\n| a |\n").is_empty());
+    let study =
+        "```sh\nscripts/experiments/generalisation.sh --table results/e results/g\n```\n| a |\n";
+    assert_eq!(claims(study)[0].table, "| a |\n");
 }
