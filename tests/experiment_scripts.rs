@@ -183,6 +183,28 @@ fn evidence_then_generalisation_at_tiny_scale() {
     assert!(!failed.status.success(), "{stderr}");
     assert!(stderr.contains(&missing.display().to_string()), "{stderr}");
     assert!(!missing.exists());
+
+    // MLP sources only: no zero-shot column, so nothing is evaluated and no zero-shot file is archived.
+    let mlp_only = tmp.path().join("mlp-evidence");
+    std::fs::create_dir(&mlp_only).unwrap();
+    for seed in 0..3 {
+        let name = format!("centipede_four-mlp-s{seed}");
+        std::fs::rename(evidence.join(&name), mlp_only.join(&name)).unwrap();
+    }
+    let mlp_records = tmp.path().join("mlp-records");
+    let mlp_vars = [
+        ("FT_STEPS", "32"),
+        ("ARCHIVE", mlp_records.to_str().unwrap()),
+    ];
+    let mlp_out = tmp.path().join("mlp-generalisation");
+    let mlp_table = script("generalisation.sh", &[&mlp_only, &mlp_out], &mlp_vars);
+    assert_eq!(row(&mlp_table, "mlp", "1")[3], "—");
+    assert!(!mlp_out.join("zero_shot.tsv").exists());
+    assert!(!mlp_records.join("zero_shot.tsv").exists());
+    assert!(mlp_records
+        .join("centipede_four-mlp-s1-to-centipede_six-scratch")
+        .join("summary.json")
+        .exists());
 }
 
 /// Sources `scripts/experiments/lib.sh` and calls `train_run dir args...` with the test's binary.

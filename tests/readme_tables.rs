@@ -1,7 +1,7 @@
 //! README's results tables printed from committed run records: every `coordigraph table results/…` (or
 //! `scripts/experiments/generalisation.sh --table results/…`) command in a README code block is run, and the table
-//! it prints must be the Markdown table that follows the block, byte for byte. So a table in README cannot drift
-//! from the records it names (an edited cell, a record added or removed).
+//! it prints (all its output before a blank line) must be the Markdown table that follows the block, byte for
+//! byte. So a table in README cannot drift from the records it names (an edited cell, a record added or removed).
 
 mod sweep_common;
 
@@ -88,24 +88,17 @@ fn readme_tables_are_what_their_commands_print_from_the_records() {
             .output()
             .expect("run bash");
         let stdout = String::from_utf8_lossy(&output.stdout);
-        // The table the command prints first (the study script adds a footnote after it).
-        let printed: String = stdout
-            .lines()
-            .take_while(|l| l.starts_with('|'))
-            .map(|l| format!("{l}\n"))
-            .collect();
+        // The first paragraph it prints: all of `table`'s output; the study script's table, before its footnote.
+        let printed = match stdout.split_once("\n\n") {
+            Some((first, _)) => format!("{first}\n"),
+            None => stdout.to_string(),
+        };
         assert!(
             output.status.success(),
             "README.md:{}: `{}` failed:\n{}",
             claim.line,
             claim.command,
             String::from_utf8_lossy(&output.stderr)
-        );
-        assert!(
-            !printed.is_empty(),
-            "README.md:{}: `{}` printed no table:\n{stdout}",
-            claim.line,
-            claim.command
         );
         assert_eq!(
             printed, claim.table,

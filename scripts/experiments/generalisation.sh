@@ -148,7 +148,8 @@ echo
 budget=$(sed -n 's/.*"total_steps": *\([0-9]*\).*/\1/p' "$out/$(basename "${sources[0]}")-to-centipede_six-scratch/config.json")
 echo "fine-tune and scratch budget: $budget steps; zero-shot: 10 deterministic episodes of the final CentipedeFour policy;" \
     "— : the MLP's input size is fixed by the agent, so it has no zero-shot or fine-tuned policy"
-if [ -n "${ARCHIVE:-}" ] && ! $table_only; then
+# No file when there are no graph sources (MLP only): nothing was evaluated, nothing to archive.
+if [ -n "${ARCHIVE:-}" ] && ! $table_only && [ -f "$zero_shots" ]; then
     mkdir -p "$ARCHIVE"
     cp "$zero_shots" "$ARCHIVE/.zero_shot.tsv.tmp"
     mv "$ARCHIVE/.zero_shot.tsv.tmp" "$ARCHIVE/zero_shot.tsv"
