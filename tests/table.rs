@@ -239,3 +239,39 @@ fn variant_keys_give_an_ablation_rows_of_its_own() {
         "{typo}"
     );
 }
+
+#[test]
+fn a_directory_of_runs_stands_for_its_finished_ones() {
+    let tmp = tempfile::tempdir().unwrap();
+    let records = tmp.path().join("records");
+    let dirs = [
+        run_dir(&records, "hopper", 1, 60.0, false),
+        run_dir(&records, "hopper", 0, 40.0, false),
+    ];
+    // A run still training: config.json but no summary.json yet.
+    let training = records.join("hopper-2-false");
+    std::fs::create_dir_all(&training).unwrap();
+    std::fs::write(training.join("config.json"), "{}").unwrap();
+    std::fs::write(records.join("hopper-2-false.log"), "").unwrap();
+    let table = |args: &[&std::path::Path]| {
+        let output = Command::new(env!("CARGO_BIN_EXE_coordigraph"))
+            .arg("table")
+            .args(args)
+            .output()
+            .unwrap();
+        assert!(output.status.success(), "{output:?}");
+        (
+            String::from_utf8(output.stdout).unwrap(),
+            String::from_utf8(output.stderr).unwrap(),
+        )
+    };
+    let (listed, quiet) = table(&[&dirs[0], &dirs[1]]);
+    assert!(quiet.is_empty(), "{quiet}");
+    let (expanded, note) = table(&[&records]);
+    assert_eq!(expanded, listed);
+    assert!(listed.contains("| 50.0 ± 10.0 |"), "{listed}");
+    assert!(
+        note.contains(&format!("{}: 1 of 3 runs not finished", records.display())),
+        "{note}"
+    );
+}

@@ -11,7 +11,7 @@ use crate::experiment::train::SUMMARY_JSON;
 
 #[derive(Debug, Args)]
 pub struct ArchiveArgs {
-    /// Finished run directories, or sweep directories (their finished runs).
+    /// Finished run directories, sweep directories or directories of runs (their finished runs).
     #[arg(required = true)]
     runs: Vec<PathBuf>,
     /// Where the records go: one directory per run, named as the run's.

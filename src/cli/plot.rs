@@ -11,7 +11,7 @@ use crate::experiment::table::variant_labels;
 
 #[derive(Debug, Args)]
 pub struct PlotArgs {
-    /// Run directories, or sweep directories (their finished runs).
+    /// Run directories, sweep directories or directories of runs or records (their finished runs).
     #[arg(required = true)]
     runs: Vec<PathBuf>,
     /// The figure to write: .svg or .png.

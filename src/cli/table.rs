@@ -9,7 +9,8 @@ use crate::experiment::table::{table_of, TableFormat, TableOptions};
 
 #[derive(Debug, Args)]
 pub struct TableArgs {
-    /// Run directories (each with a summary.json), or sweep directories (their finished runs).
+    /// Run directories (each with a summary.json), sweep directories or directories of runs or records
+    /// (their finished runs).
     #[arg(required = true)]
     runs: Vec<PathBuf>,
     #[arg(long, value_enum, default_value = "md")]

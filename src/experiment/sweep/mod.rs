@@ -10,7 +10,9 @@ pub mod slurm;
 pub mod spec;
 pub mod status;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
 
 pub use best::{best_settings, render_best, AgentBest, SettingResult, CRITERION};
 pub use local::{
@@ -22,35 +24,70 @@ pub use slurm::{JobRecord, SlurmView};
 pub use spec::{SlurmSettings, SweepFile, SweepSpec};
 pub use status::{collect_status, render_status, RunState, RunStatus};
 
+use crate::experiment::run_dir::CONFIG_JSON;
 use crate::experiment::train::SUMMARY_JSON;
 
-/// Run directories from command-line arguments: a sweep directory (it has `sweep.json`) stands for its finished
-/// runs; any other directory is taken as one run. Returns the directories and a note per sweep with unfinished
-/// runs left out.
+/// Run directories from command-line arguments: a run directory (it has `summary.json`) is one run; a sweep
+/// directory (it has `sweep.json`) stands for its finished runs; a directory of runs or records (such as
+/// `runs/evidence` or an `archive --into` directory) stands for its finished subdirectories, in name order. Any
+/// other path is taken as one run, so reading it names what is missing. Returns the directories and a note per
+/// sweep or directory with unfinished runs left out.
 pub fn expand_run_dirs(args: &[PathBuf]) -> anyhow::Result<(Vec<PathBuf>, Vec<String>)> {
     let mut dirs = Vec::new();
     let mut notes = Vec::new();
     for arg in args {
-        if !arg.join(SWEEP_JSON).is_file() {
-            dirs.push(arg.clone());
-            continue;
-        }
-        let sweep = SweepDir::new(arg);
-        let plan = SweepPlan::read_manifest(arg)?;
-        let (finished, unfinished): (Vec<_>, Vec<_>) = plan
-            .runs
-            .iter()
-            .map(|run| sweep.run_dir(run))
-            .partition(|dir| dir.join(SUMMARY_JSON).is_file());
-        if !unfinished.is_empty() {
+        let (finished, unfinished) = if arg.join(SUMMARY_JSON).is_file() {
+            (vec![arg.clone()], 0)
+        } else if arg.join(SWEEP_JSON).is_file() {
+            let sweep = SweepDir::new(arg);
+            let plan = SweepPlan::read_manifest(arg)?;
+            let (finished, unfinished): (Vec<_>, Vec<_>) = plan
+                .runs
+                .iter()
+                .map(|run| sweep.run_dir(run))
+                .partition(|dir| dir.join(SUMMARY_JSON).is_file());
+            (finished, unfinished.len())
+        } else {
+            match runs_under(arg)? {
+                Some(runs) => runs,
+                None => (vec![arg.clone()], 0),
+            }
+        };
+        if unfinished > 0 {
             notes.push(format!(
-                "sweep {}: {} of {} runs not finished, left out",
+                "{}: {unfinished} of {} runs not finished, left out",
                 arg.display(),
-                unfinished.len(),
-                plan.runs.len()
+                unfinished + finished.len()
             ));
         }
         dirs.extend(finished);
     }
     Ok((dirs, notes))
+}
+
+/// The finished runs directly under `dir` (subdirectories with `summary.json`, sorted) and how many started runs
+/// (with `config.json` only) are not finished; `None` when `dir` is not a directory with a finished run in it.
+fn runs_under(dir: &Path) -> anyhow::Result<Option<(Vec<PathBuf>, usize)>> {
+    if !dir.is_dir() {
+        return Ok(None);
+    }
+    let entries = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot list the runs in {}", dir.display()))?;
+    let mut finished = Vec::new();
+    let mut unfinished = 0;
+    for entry in entries {
+        let path = entry
+            .with_context(|| format!("cannot list the runs in {}", dir.display()))?
+            .path();
+        if path.join(SUMMARY_JSON).is_file() {
+            finished.push(path);
+        } else if path.join(CONFIG_JSON).is_file() {
+            unfinished += 1;
+        }
+    }
+    if finished.is_empty() {
+        return Ok(None);
+    }
+    finished.sort();
+    Ok(Some((finished, unfinished)))
 }
