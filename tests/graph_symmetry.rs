@@ -21,7 +21,7 @@ use coordigraph::envs::make_env;
 use coordigraph::graph::{FeatureLayout, GraphObserver, Morphology, NUM_VECTOR_CHANNELS};
 use coordigraph::nn::init::{gaussian, rng};
 use coordigraph::nn::ParamBuf;
-use coordigraph::policy::config::{CoordigraphConfig, OutputNetworks, TorqueHead};
+use coordigraph::policy::config::{CoordigraphConfig, CriticNetwork, OutputNetworks, TorqueHead};
 use coordigraph::policy::{ActivationName, CoordigraphPolicy, Policy};
 use faer::{Mat, MatRef, Par};
 use rand::Rng;
@@ -100,11 +100,13 @@ fn small(
         output,
         root_skip,
         propagation_steps: 3,
-        matrix_embedding: 5,
+        // The least k that keeps all 7 input vector channels beside g and d.
+        matrix_embedding: 9,
         subequivariant: true,
         directionality,
         torque,
         activation: ActivationName::Tanh,
+        critic: CriticNetwork::Shared,
     }
 }
 

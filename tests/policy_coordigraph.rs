@@ -13,7 +13,7 @@ use coordigraph::graph::{Morphology, JOINT_AXIS_CHANNEL, NUM_VECTOR_CHANNELS};
 use coordigraph::nn::gradcheck::{check_params, weighted_sum, GradCheck};
 use coordigraph::nn::init::{gaussian, rng};
 use coordigraph::nn::{Adam, AdamConfig, ParamBuf};
-use coordigraph::policy::config::{CoordigraphConfig, OutputNetworks, TorqueHead};
+use coordigraph::policy::config::{CoordigraphConfig, CriticNetwork, OutputNetworks, TorqueHead};
 use coordigraph::policy::{
     load_policy, save_policy, ActivationName, CoordigraphPolicy, OutputGrads, Policy, PolicyError,
 };
@@ -23,7 +23,7 @@ use synthetic_graphs::{
     assert_checkpoint_round_trip, assert_workspaces_reusable, centipede, features,
 };
 
-/// A small CoordiGraph: H 5, node_hidden 4, network [3], k 4.
+/// A small CoordiGraph: H 5, node_hidden 4, network [3], k 9.
 fn small(
     subequivariant: bool,
     torque: TorqueHead,
@@ -40,11 +40,21 @@ fn small(
         output,
         root_skip,
         propagation_steps,
-        matrix_embedding: 4,
+        // The least k that keeps every vector channel: 7 input channels plus g and d.
+        matrix_embedding: 9,
         subequivariant,
         directionality,
         torque,
         activation,
+        critic: CriticNetwork::Shared,
+    }
+}
+
+/// `config` with a separate critic network.
+fn with_separate_critic(config: CoordigraphConfig) -> CoordigraphConfig {
+    CoordigraphConfig {
+        critic: CriticNetwork::Separate,
+        ..config
     }
 }
 
@@ -105,6 +115,9 @@ fn backward_matches_finite_differences_for_every_option() {
         small(true, Axis, Separate, false, true, 3, Elu),
         small(false, Invariant, Separate, true, true, 2, Tanh),
         small(false, Invariant, Shared, false, false, 1, Elu),
+        with_separate_critic(small(true, Invariant, Separate, true, true, 2, Tanh)),
+        with_separate_critic(small(true, Axis, Shared, false, false, 2, Elu)),
+        with_separate_critic(small(false, Invariant, Shared, true, true, 1, Tanh)),
     ];
     for config in cases {
         let p = policy(&config, &m);
@@ -139,14 +152,16 @@ fn backward_matches_finite_differences_for_every_option() {
                 + weighted_sum(c_value.as_ref(), out.value)
         });
         let what = format!(
-            "CoordiGraph (subequivariant {}, {:?}, {:?}, root_skip {}, directionality {}, {} steps, {:?})",
+            "CoordiGraph (subequivariant {}, {:?}, {:?}, root_skip {}, directionality {}, {} steps, {:?}, \
+             critic {:?})",
             config.subequivariant,
             config.torque,
             config.output,
             config.root_skip,
             config.directionality,
             config.propagation_steps,
-            config.activation
+            config.activation,
+            config.critic
         );
         eprintln!("{what}: {report}");
         report.assert_ok(&what);
@@ -527,6 +542,34 @@ fn invalid_configs_and_morphologies_are_rejected() {
         &m,
     );
     assert!(err.to_string().contains("matrix_embedding"), "{err}");
+    // k = 8 with g and d leaves 6 mixed channels for 7 input channels: rejected, naming both numbers.
+    let err = err_of(
+        CoordigraphConfig {
+            matrix_embedding: 8,
+            ..default_small()
+        },
+        &m,
+    )
+    .to_string();
+    assert!(
+        err.contains("leaves 6 mixed channels") && err.contains("7 input vector channels"),
+        "{err}"
+    );
+    // Without d one global is appended, so k = 8 keeps all 7; and the ablation has no mixing at all.
+    for ok in [
+        CoordigraphConfig {
+            matrix_embedding: 8,
+            directionality: false,
+            ..default_small()
+        },
+        CoordigraphConfig {
+            matrix_embedding: 4,
+            subequivariant: false,
+            ..default_small()
+        },
+    ] {
+        CoordigraphPolicy::new(&ok, Arc::new(m.clone()), 0.0).unwrap();
+    }
     let err = err_of(
         CoordigraphConfig {
             subequivariant: false,
@@ -583,6 +626,7 @@ fn bench_centipede_six_batch_512() {
         directionality: true,
         torque: TorqueHead::Invariant,
         activation: ActivationName::Tanh,
+        critic: CriticNetwork::Shared,
     };
     for config in [
         base.clone(),

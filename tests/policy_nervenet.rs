@@ -12,7 +12,7 @@ use coordigraph::graph::Morphology;
 use coordigraph::nn::gradcheck::{check_params, weighted_sum, GradCheck};
 use coordigraph::nn::init::{gaussian, rng};
 use coordigraph::nn::{Adam, AdamConfig, ParamBuf};
-use coordigraph::policy::config::{NervenetConfig, OutputNetworks};
+use coordigraph::policy::config::{CriticNetwork, NervenetConfig, OutputNetworks};
 use coordigraph::policy::{
     load_policy, save_policy, ActivationName, NervenetPolicy, OutputGrads, Policy, PolicyError,
 };
@@ -36,6 +36,7 @@ fn small_config(
         root_skip,
         propagation_steps: 2,
         activation,
+        critic: CriticNetwork::Shared,
     }
 }
 
@@ -473,6 +474,7 @@ fn bench_centipede_six_batch_512(par: Par, threads: &str) {
             root_skip,
             propagation_steps: 4,
             activation: ActivationName::Tanh,
+            critic: CriticNetwork::Shared,
         };
         let p = policy(&config, &m);
         let batch = 512;

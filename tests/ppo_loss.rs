@@ -1,12 +1,22 @@
 //! The PPO minibatch loss: hand-computed values and diagnostics, finite-difference checks of its gradients with
-//! respect to the policy outputs (both clipping regimes, every term on), and of the whole loss through
-//! `MlpPolicy` with respect to every parameter.
+//! respect to the policy outputs (both clipping regimes, every term on), and of the whole loss (clip + β·KL +
+//! value) through `MlpPolicy`, NerveNet and CoordiGraph (shared and separate critics) with respect to every
+//! parameter, with their f32 and f64 forward passes compared.
+
+mod synthetic_graphs;
+
+use std::sync::Arc;
 
 use coordigraph::nn::gradcheck::{check_input, check_params, GradCheck};
 use coordigraph::nn::init::{gaussian, rng};
+use coordigraph::graph::Morphology;
 use coordigraph::nn::ParamBuf;
+use coordigraph::policy::config::{
+    CoordigraphConfig, CriticNetwork, NervenetConfig, OutputNetworks, TorqueHead,
+};
 use coordigraph::policy::{
-    ActivationName, DiagGaussian, MlpPolicy, MlpPolicyConfig, Policy, PolicyOutput,
+    ActivationName, CoordigraphPolicy, DiagGaussian, MlpPolicy, MlpPolicyConfig, NervenetPolicy,
+    Policy, PolicyOutput,
 };
 use coordigraph::ppo::config::PpoConfig;
 use coordigraph::ppo::{
@@ -456,4 +466,149 @@ fn whole_loss_check_catches_a_wrong_parameter_gradient() {
         report.worst.unwrap().label.starts_with("actor.log_std"),
         "the report names the wrong entry"
     );
+}
+
+/// Initial parameters plus noise, so the 0.01 action heads do not hide a wrong actor gradient.
+fn perturbed<P: Policy>(policy: &P, seed: u64) -> ParamBuf<f64> {
+    let mut params = policy.new_params::<f64>(&mut rng(seed));
+    let noise = gaussian::<f64>(params.len(), 1, 0.3, &mut rng(seed + 1));
+    for (v, n) in params.as_mut_slice().iter_mut().zip(noise.col(0).iter()) {
+        *v += n;
+    }
+    params
+}
+
+/// The whole loss through `policy` on Hopper's graph (3 actions, as [`record`] expects), every parameter
+/// checked and reached; then the same forward pass in f32 against f64.
+fn check_graph_policy<P: Policy>(policy: &P, what: &str) {
+    let m = Morphology::for_env("hopper", &serde_json::Value::Null).unwrap();
+    assert_eq!(policy.action_dim(), A);
+    let obs = synthetic_graphs::features(&m.feature_layout(), B, 9);
+    let mut params = perturbed(policy, 21);
+    for clip_vloss in [true, false] {
+        let report = check_whole_loss(policy, &mut params, obs.as_ref(), &config(clip_vloss));
+        report.assert_ok(&format!("PPO loss through {what} (clip_vloss {clip_vloss})"));
+        assert_eq!(report.checked, policy.num_params());
+    }
+
+    // f32 and f64 forward passes of the same parameters agree to f32 precision.
+    let mut p32 = ParamBuf::<f32>::zeros(policy.layout());
+    for (d, s) in p32.as_mut_slice().iter_mut().zip(params.as_slice()) {
+        *d = *s as f32;
+    }
+    let obs32 = Mat::<f32>::from_fn(obs.nrows(), obs.ncols(), |i, j| obs[(i, j)] as f32);
+    let mut ws64 = policy.workspace::<f64>(B);
+    let mut ws32 = policy.workspace::<f32>(B);
+    let o64 = policy.forward(&params, &mut ws64, obs.as_ref(), Par::Seq);
+    let o32 = policy.forward(&p32, &mut ws32, obs32.as_ref(), Par::Seq);
+    for (name, a, b) in [
+        ("mean", o64.mean, o32.mean),
+        ("value", o64.value, o32.value),
+        ("log_std", o64.log_std, o32.log_std),
+    ] {
+        for i in 0..a.nrows() {
+            for j in 0..a.ncols() {
+                let (x, y) = (a[(i, j)], b[(i, j)] as f64);
+                assert!(
+                    (x - y).abs() <= 1e-4 * x.abs().max(1.0),
+                    "{what}: f32 {name}[({i}, {j})] = {y} against f64 {x}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn whole_loss_through_graph_policies_matches_finite_differences() {
+    let hopper = Arc::new(Morphology::for_env("hopper", &serde_json::Value::Null).unwrap());
+    for critic in [CriticNetwork::Shared, CriticNetwork::Separate] {
+        let nervenet = NervenetConfig {
+            hidden: 6,
+            type_embedding: 2,
+            node_hidden: 5,
+            network: vec![4],
+            output: OutputNetworks::Separate,
+            root_skip: true,
+            propagation_steps: 2,
+            activation: ActivationName::Tanh,
+            critic,
+        };
+        let policy = NervenetPolicy::new(&nervenet, hopper.clone(), -0.3).unwrap();
+        check_graph_policy(&policy, &format!("NerveNet (critic {critic:?})"));
+        for (subequivariant, torque) in [
+            (true, TorqueHead::Invariant),
+            (true, TorqueHead::Axis),
+            (false, TorqueHead::Invariant),
+        ] {
+            let coordigraph = CoordigraphConfig {
+                hidden: 5,
+                node_hidden: 4,
+                network: vec![3],
+                output: OutputNetworks::Separate,
+                root_skip: true,
+                propagation_steps: 2,
+                matrix_embedding: 9,
+                subequivariant,
+                directionality: true,
+                torque,
+                activation: ActivationName::Tanh,
+                critic,
+            };
+            let policy = CoordigraphPolicy::new(&coordigraph, hopper.clone(), -0.3).unwrap();
+            check_graph_policy(
+                &policy,
+                &format!(
+                    "CoordiGraph (subequivariant {subequivariant}, {torque:?}, critic {critic:?})"
+                ),
+            );
+        }
+    }
+}
+
+#[test]
+fn a_separate_critic_has_its_own_parameters_and_reports_their_range() {
+    let hopper = Arc::new(Morphology::for_env("hopper", &serde_json::Value::Null).unwrap());
+    let base = CoordigraphConfig {
+        matrix_embedding: 9,
+        ..CoordigraphConfig::default()
+    };
+    let shared = CoordigraphPolicy::new(&base, hopper.clone(), 0.0).unwrap();
+    let separate = CoordigraphPolicy::new(
+        &CoordigraphConfig {
+            critic: CriticNetwork::Separate,
+            ..base
+        },
+        hopper,
+        0.0,
+    )
+    .unwrap();
+    assert!(shared.critic_params().is_none());
+    let range = separate.critic_params().expect("a separate critic reports its range");
+    assert_eq!(range.end, separate.num_params());
+    let layout = separate.layout();
+    for e in layout.entries() {
+        let inside = range.contains(&e.offset) || (e.rows * e.cols == 0 && e.offset == range.end);
+        assert_eq!(
+            e.name.starts_with("critic."),
+            inside,
+            "`{}` at {} against the critic's range {range:?}",
+            e.name,
+            e.offset
+        );
+    }
+    let names: Vec<&str> = layout.entries().iter().map(|e| e.name.as_str()).collect();
+    assert!(names.contains(&"critic.value.l0.weight"), "{names:?}");
+    assert!(names.contains(&"critic.layer0.gru.ih.weight"), "{names:?}");
+    assert!(!names.iter().any(|n| n.starts_with("value.")), "the actor keeps no value head: {names:?}");
+    assert!(!names.iter().any(|n| n.starts_with("critic.output") || n.starts_with("critic.log_std")));
+    // The actor alone is the shared policy without its value head.
+    let actor: Vec<&str> = names.iter().copied().filter(|n| !n.starts_with("critic.")).collect();
+    let shared_names: Vec<&str> = shared
+        .layout()
+        .entries()
+        .iter()
+        .map(|e| e.name.as_str())
+        .filter(|n| !n.starts_with("value."))
+        .collect();
+    assert_eq!(actor, shared_names);
 }

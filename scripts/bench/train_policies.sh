@@ -12,7 +12,7 @@ graph="--set policy.hidden=64 --set policy.network=[64,64] --set policy.propagat
 small() { # model → the benchmark-size overrides of graph_evidence.sh
     case $1 in
         nervenet) echo "$graph --set policy.type_embedding=32 --set policy.node_hidden=64" ;;
-        coordigraph) echo "$graph --set policy.matrix_embedding=8 --set policy.node_hidden=32" ;;
+        coordigraph) echo "$graph --set policy.matrix_embedding=16 --set policy.node_hidden=32" ;;
     esac
 }
 for env in hopper centipede_six; do

@@ -253,6 +253,9 @@ fn metric_row(m: &IterationMetrics, eval: Option<&EvalResult>) -> MetricRow {
     for (name, value) in &m.values {
         row.set(name, value.is_finite().then_some(*value));
     }
+    for (name, value) in &m.diagnostics {
+        row.set(name, value.is_finite().then_some(*value));
+    }
     row.set(keys::EVAL_RETURN_MEAN, eval.map(EvalResult::mean));
     row.set(keys::EVAL_RETURN_STD, eval.map(EvalResult::std));
     row.set(keys::EVAL_EPISODES, eval.map(|e| e.returns.len() as f64));

@@ -23,3 +23,42 @@ pub fn clip_grad_norm<T: Scalar>(grads: &mut ParamBuf<T>, max_norm: f64) -> f64 
     }
     norm
 }
+
+/// [`clip_grad_norm`] on two parts apart: the flat range `second` (a separate critic's parameters) and
+/// everything else, each scaled to a norm of at most `max_norm`; returns both norms before clipping (rest,
+/// second).
+pub fn clip_grad_norm_split<T: Scalar>(
+    grads: &mut ParamBuf<T>,
+    second: core::ops::Range<usize>,
+    max_norm: f64,
+) -> (f64, f64) {
+    let data = grads.as_mut_slice();
+    let (head, rest) = data.split_at_mut(second.start);
+    let (mid, tail) = rest.split_at_mut(second.end - second.start);
+    let first = clip_parts(&mut [head, tail], max_norm);
+    let second = clip_parts(&mut [mid], max_norm);
+    (first, second)
+}
+
+/// Clips the slices together to a joint norm of at most `max_norm`; the norm before clipping.
+fn clip_parts<T: Scalar>(parts: &mut [&mut [T]], max_norm: f64) -> f64 {
+    let norm = parts
+        .iter()
+        .flat_map(|p| p.iter())
+        .map(|v| {
+            let v = v.to_f64();
+            v * v
+        })
+        .sum::<f64>()
+        .sqrt();
+    if norm.is_finite() {
+        let coef = max_norm / (norm + 1e-6);
+        if coef < 1.0 {
+            let c = T::from_f64(coef);
+            for p in parts.iter_mut() {
+                p.iter_mut().for_each(|v| *v *= c);
+            }
+        }
+    }
+    norm
+}

@@ -82,6 +82,8 @@ pub struct ParamLayout {
     entries: Vec<ParamEntry>,
     by_name: HashMap<String, usize>,
     len: usize,
+    /// Prepended to every name added while set ([`ParamLayout::scoped`]), e.g. `critic.`.
+    prefix: String,
 }
 
 impl PartialEq for ParamLayout {
@@ -103,7 +105,7 @@ impl ParamLayout {
     /// If `name` is already used: checkpoints match parameters by name, so names must be unique.
     #[track_caller]
     pub fn add(&mut self, name: impl Into<String>, rows: usize, cols: usize) -> Param {
-        let name = name.into();
+        let name = format!("{}{}", self.prefix, name.into());
         assert!(
             !self.by_name.contains_key(&name),
             "parameter name `{name}` is already in the layout"
@@ -124,6 +126,17 @@ impl ParamLayout {
             rows,
             cols,
         }
+    }
+
+    /// Runs `build` with every name it adds prefixed by `scope.` (nested scopes join: `a.b.`), so a second
+    /// network of the same kind (a separate critic) can be built by the same code under its own names.
+    pub fn scoped<R>(&mut self, scope: &str, build: impl FnOnce(&mut Self) -> R) -> R {
+        let saved = self.prefix.len();
+        self.prefix.push_str(scope);
+        self.prefix.push('.');
+        let out = build(self);
+        self.prefix.truncate(saved);
+        out
     }
 
     /// Total number of scalars.

@@ -2,6 +2,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::graph::NUM_VECTOR_CHANNELS;
+
 /// Hidden-layer nonlinearity.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -67,6 +69,16 @@ pub enum OutputNetworks {
     Separate,
 }
 
+/// Where a graph policy's value estimate comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CriticNetwork {
+    /// The value head reads the actor's last node states: one network, one gradient clip for both losses.
+    Shared,
+    /// A value network of the same kind with its own parameters (`critic.*`) and its own gradient-norm clip.
+    Separate,
+}
+
 /// How CoordiGraph turns a node's state into its joint's torque (action mean).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -96,6 +108,7 @@ pub struct NervenetConfig {
     pub root_skip: bool,
     pub propagation_steps: usize,
     pub activation: ActivationName,
+    pub critic: CriticNetwork,
 }
 
 impl Default for NervenetConfig {
@@ -109,6 +122,7 @@ impl Default for NervenetConfig {
             root_skip: false,
             propagation_steps: 4,
             activation: ActivationName::Tanh,
+            critic: CriticNetwork::Shared,
         }
     }
 }
@@ -154,6 +168,7 @@ pub struct CoordigraphConfig {
     pub directionality: bool,
     pub torque: TorqueHead,
     pub activation: ActivationName,
+    pub critic: CriticNetwork,
 }
 
 impl Default for CoordigraphConfig {
@@ -170,6 +185,7 @@ impl Default for CoordigraphConfig {
             directionality: true,
             torque: TorqueHead::Invariant,
             activation: ActivationName::Tanh,
+            critic: CriticNetwork::Shared,
         }
     }
 }
@@ -186,6 +202,21 @@ impl CoordigraphConfig {
             return Err(format!(
                 "policy.matrix_embedding: must be at least 3 (g, d and one mixed channel), got {}",
                 self.matrix_embedding
+            ));
+        }
+        // Z' = [Z W_z, G]: W_z mixes the node's input vector channels into k − |G| channels, which must leave
+        // room for all of them, or the first layer already discards a direction the observation carries.
+        let globals = if self.directionality { 2 } else { 1 };
+        if self.subequivariant && self.matrix_embedding < NUM_VECTOR_CHANNELS + globals {
+            return Err(format!(
+                "policy.matrix_embedding: k = {k} leaves {mixed} mixed channels (k minus {globals} global \
+                 vector{s}: g{d}) for the node's {NUM_VECTOR_CHANNELS} input vector channels, so one would be \
+                 lost in every layer; use at least {need}",
+                k = self.matrix_embedding,
+                mixed = self.matrix_embedding.saturating_sub(globals),
+                s = if globals == 2 { "s" } else { "" },
+                d = if globals == 2 { ", d" } else { "" },
+                need = NUM_VECTOR_CHANNELS + globals,
             ));
         }
         if !self.subequivariant && self.torque == TorqueHead::Axis {

@@ -99,6 +99,18 @@ pub trait Policy: Send + Sync {
         par: Par,
     );
 
+    /// The flat range of a separate critic's parameters (`critic.*`), whose gradients PPO clips apart from the
+    /// actor's; `None` when one network serves both losses.
+    fn critic_params(&self) -> Option<core::ops::Range<usize>> {
+        None
+    }
+
+    /// Diagnostics of the last forward pass on `ws`, as `(name, value)` pairs appended to `out` (e.g.
+    /// CoordiGraph's mean Gram norm per layer). None by default.
+    fn diagnostics<T: Scalar>(&self, ws: &Self::Workspace<T>, out: &mut Vec<(String, f64)>) {
+        let _ = (ws, out);
+    }
+
     /// Number of scalar parameters.
     fn num_params(&self) -> usize {
         self.layout().len()

@@ -16,6 +16,17 @@ pub enum LrSchedule {
     Adaptive,
 }
 
+/// How the KL penalty weight β (`kl_coef`) changes over training.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum KlSchedule {
+    /// β = `kl_coef` throughout.
+    Constant,
+    /// The PPO paper's adaptive penalty (Schulman et al. 2017, §4): after each update with mean KL d, β is
+    /// doubled when d > 1.5 × `kl_target` and halved when d < `kl_target` / 1.5; it starts at `kl_coef`.
+    Adaptive,
+}
+
 /// Everything the PPO loop needs to know; every field is a config key under `ppo`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -44,6 +55,9 @@ pub struct PpoConfig {
     pub ent_coef: f64,
     /// KL penalty weight β on KL(π_θ ‖ π_old) (the paper's objective); 0 disables it.
     pub kl_coef: f64,
+    pub kl_schedule: KlSchedule,
+    /// The KL the adaptive schedule steers towards (its d_targ).
+    pub kl_target: f64,
     /// Normalise advantages per minibatch.
     pub norm_adv: bool,
     /// Stop the epochs early when the approximate KL exceeds this (and the adaptive schedule's target).
@@ -87,6 +101,8 @@ impl Default for PpoConfig {
             vf_coef: 0.5,
             ent_coef: 0.0,
             kl_coef: 0.0,
+            kl_schedule: KlSchedule::Constant,
+            kl_target: 0.01,
             norm_adv: true,
             target_kl: None,
             max_grad_norm: 0.5,
@@ -173,6 +189,7 @@ impl PpoConfig {
             ("adaptive_low", self.adaptive_low),
             ("adaptive_factor_down", self.adaptive_factor_down),
             ("adaptive_factor_up", self.adaptive_factor_up),
+            ("kl_target", self.kl_target),
         ] {
             if !positive(value) {
                 return fail(key, "a finite number > 0", value.to_string());
@@ -200,6 +217,13 @@ impl PpoConfig {
                 "target_kl",
                 "set when lr_schedule is \"adaptive\" (its KL target)",
                 "null".into(),
+            );
+        }
+        if self.kl_schedule == KlSchedule::Adaptive && self.kl_coef == 0.0 {
+            return fail(
+                "kl_coef",
+                "> 0 when kl_schedule is \"adaptive\" (its starting β; doubling or halving 0 leaves it 0)",
+                "0".into(),
             );
         }
         if self.lr_min > self.lr_max {

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::config::{LrSchedule, PpoConfig};
+use super::config::{KlSchedule, LrSchedule, PpoConfig};
 
 /// The current learning rate and how it moves.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -38,9 +38,53 @@ impl LrState {
     }
 }
 
+/// The KL penalty weight β for the next update: `kl_coef` until the adaptive schedule has moved it.
+pub fn kl_coef(config: &PpoConfig, state: Option<f64>) -> f64 {
+    match config.kl_schedule {
+        KlSchedule::Constant => config.kl_coef,
+        KlSchedule::Adaptive => state.unwrap_or(config.kl_coef),
+    }
+}
+
+/// β after an update whose mean KL(π_θ ‖ π_old) was `kl` (the PPO paper's rule; constant: unchanged).
+pub fn adapt_kl_coef(config: &PpoConfig, beta: f64, kl: f64) -> f64 {
+    if config.kl_schedule != KlSchedule::Adaptive {
+        return beta;
+    }
+    if kl > 1.5 * config.kl_target {
+        beta * 2.0
+    } else if kl < config.kl_target / 1.5 {
+        beta / 2.0
+    } else {
+        beta
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn adaptive_kl_doubles_above_and_halves_below_the_band() {
+        let config = PpoConfig {
+            kl_coef: 1.0,
+            kl_schedule: KlSchedule::Adaptive,
+            kl_target: 0.01,
+            ..Default::default()
+        };
+        assert_eq!(kl_coef(&config, None), 1.0, "starts at kl_coef");
+        assert_eq!(adapt_kl_coef(&config, 1.0, 0.016), 2.0, "above 1.5 × target");
+        assert_eq!(adapt_kl_coef(&config, 1.0, 0.006), 0.5, "below target / 1.5");
+        assert_eq!(adapt_kl_coef(&config, 1.0, 0.0149), 1.0, "inside the band");
+        assert_eq!(adapt_kl_coef(&config, 1.0, 0.0067), 1.0, "inside the band");
+        assert_eq!(kl_coef(&config, Some(0.25)), 0.25, "then follows the state");
+        let constant = PpoConfig {
+            kl_coef: 0.3,
+            ..Default::default()
+        };
+        assert_eq!(adapt_kl_coef(&constant, 0.3, 1.0), 0.3);
+        assert_eq!(kl_coef(&constant, Some(7.0)), 0.3, "constant ignores any state");
+    }
 
     #[test]
     fn linear_anneals_to_zero() {

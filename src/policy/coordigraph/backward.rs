@@ -58,7 +58,9 @@ impl CoordigraphPolicy {
             dinvariants,
             ..
         } = ws;
-        self.log_std.backward(grads, dout.log_std);
+        if let Some(log_std) = &self.log_std {
+            log_std.backward(grads, dout.log_std);
+        }
 
         let [dstate_a, dstate_b] = dstate;
         let (mut dh_next, mut dh_cur) = (dstate_a, dstate_b);
@@ -77,14 +79,18 @@ impl CoordigraphPolicy {
         dinvariant_input.resize(rows, q + h + SHAPE_DIM);
 
         // Value and torque heads: dL/dh^τ into dh_next (and dL/dQ, dL/dZ' of the last layer).
-        self.value.backward(
-            params,
-            grads,
-            value,
-            dout.value,
-            InputGrad::Write(dh_next.view_mut()),
-            par,
-        );
+        match (&self.value, value.as_mut()) {
+            (Some(head), Some(vws)) => head.backward(
+                params,
+                grads,
+                vws,
+                dout.value,
+                InputGrad::Write(dh_next.view_mut()),
+                par,
+            ),
+            // The actor of a separate critic: only the torque heads reach its trunk.
+            _ => dh_next.view_mut().fill(T::ZERO),
+        }
         let last = states[tau].view();
         let mut head_dq_pending = false;
         match (&self.torque, torque) {
@@ -150,6 +156,7 @@ impl CoordigraphPolicy {
                     par,
                 );
             }
+            (Torque::Absent, TorqueCache::Absent) => {}
             _ => unreachable!("the workspace was built for this policy's torque head"),
         }
 

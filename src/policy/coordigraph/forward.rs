@@ -27,7 +27,10 @@ impl Policy for CoordigraphPolicy {
     }
     /// `1 × joint node types` (one log σ per type, shared by its actions), not `1 × action_dim`.
     fn log_std(&self) -> Param {
-        self.log_std.param()
+        self.log_std
+            .as_ref()
+            .expect("the actor trunk has log σ")
+            .param()
     }
 
     fn spec(&self) -> PolicySpec {
@@ -68,14 +71,25 @@ impl Policy for CoordigraphPolicy {
             torque,
             value,
             log_std,
+            critic,
             ..
         } = ws;
-        let last = states[self.config.propagation_steps].view();
-        let value = self.value.forward(params, value, last, *batch, par);
+        let value = match (&self.critic, critic) {
+            (Some((net, _)), Some(cws)) => {
+                net.forward_pass(params, cws, input, par);
+                net.value_forward(params, cws, par)
+            }
+            _ => {
+                let head = self.value.as_ref().expect("a trunk without a critic has a value head");
+                let last = states[self.config.propagation_steps].view();
+                head.forward(params, value.as_mut().expect("value workspace"), last, *batch, par)
+            }
+        };
         let torque: &'a TorqueCache<T> = torque;
         let mean = match torque {
             TorqueCache::Invariant(heads) => heads.output(),
             TorqueCache::Axis { mean, .. } => mean.view(),
+            TorqueCache::Absent => unreachable!("the actor trunk has a torque head"),
         };
         PolicyOutput {
             mean,
@@ -99,7 +113,17 @@ impl Policy for CoordigraphPolicy {
             ws.batch,
             "CoordigraphPolicy: input rows differ from the forward batch"
         );
+        // The critic's workspace is moved out for the actor's pass and back (a pointer move, no allocation).
+        let critic_ws = ws.critic.take();
         self.backward_pass(params, grads, ws, dout, par);
+        ws.critic = critic_ws;
+        if let (Some((net, _)), Some(cws)) = (&self.critic, ws.critic.as_mut()) {
+            net.backward_pass(params, grads, cws, dout, par);
+        }
+    }
+
+    fn critic_params(&self) -> Option<core::ops::Range<usize>> {
+        self.critic.as_ref().map(|(_, range)| range.clone())
     }
 }
 
@@ -271,9 +295,25 @@ impl CoordigraphPolicy {
                         .copy_from(torques.view().col(0).subrows((s - 1) * b, b));
                 }
             }
+            (Torque::Absent, TorqueCache::Absent) => {}
             _ => unreachable!("the workspace was built for this policy's torque head"),
         }
-        log_std.resize(1, self.morphology.action_dim);
-        self.log_std.expand(params, log_std.view_mut());
+        if let Some(net) = &self.log_std {
+            log_std.resize(1, self.morphology.action_dim);
+            net.expand(params, log_std.view_mut());
+        }
+    }
+
+    /// The value head on the last node states of this trunk's last forward pass.
+    fn value_forward<'a, T: Scalar>(
+        &self,
+        params: &'a ParamBuf<T>,
+        ws: &'a mut CoordigraphWorkspace<T>,
+        par: Par,
+    ) -> MatRef<'a, T> {
+        let head = self.value.as_ref().expect("the critic trunk has a value head");
+        let last = ws.states[self.config.propagation_steps].view();
+        let value = ws.value.as_mut().expect("value workspace");
+        head.forward(params, value, last, ws.batch, par)
     }
 }

@@ -43,6 +43,7 @@ mod inputs;
 mod messages;
 mod workspace;
 
+use std::ops::Range;
 use std::sync::Arc;
 
 use rand::Rng;
@@ -50,7 +51,7 @@ use rand::Rng;
 use self::inputs::NodeInputs;
 use self::messages::Messages;
 use super::checkpoint::PolicySpec;
-use super::config::{CoordigraphConfig, OutputNetworks, TorqueHead};
+use super::config::{CoordigraphConfig, CriticNetwork, OutputNetworks, TorqueHead};
 use super::error::{PolicyError, PolicyResult};
 use super::graph_common::{check_spec_fits, output_heads, value_head, GraphIndex};
 use super::type_log_std::TypeLogStd;
@@ -89,6 +90,17 @@ struct Layer {
     update: Option<EquivariantUpdate>,
 }
 
+/// What one trunk of the policy carries on top of its propagation layers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Role {
+    /// Torque heads, log σ and the value head (`critic: shared`).
+    Full,
+    /// Torque heads and log σ; the value comes from a separate critic trunk.
+    Actor,
+    /// The value head only (the separate critic, parameters `critic.*`).
+    Critic,
+}
+
 /// How node states become action means.
 #[derive(Clone, Debug, PartialEq)]
 enum Torque {
@@ -96,6 +108,8 @@ enum Torque {
     Invariant(NodeHeads),
     /// Per actuated node `w = MLP_out(h)` (k wide), torque `⟨Z' w, axis⟩`.
     Axis { nets: GroupedMlp, head: AxisTorque },
+    /// No torque head (the separate critic's trunk).
+    Absent,
 }
 
 /// The CoordiGraph policy on one morphology.
@@ -114,8 +128,12 @@ pub struct CoordigraphPolicy {
     layers: Vec<Layer>,
     gram: NormalizedGram,
     torque: Torque,
-    value: PooledHead,
-    log_std: TypeLogStd,
+    /// The value head on this trunk (none on the actor of a separate critic).
+    value: Option<PooledHead>,
+    /// None on the critic trunk.
+    log_std: Option<TypeLogStd>,
+    /// `critic: separate`: the value network, a trunk of its own with parameters `critic.*`, and their range.
+    critic: Option<(Box<CoordigraphPolicy>, Range<usize>)>,
     layout: Arc<ParamLayout>,
 }
 
@@ -133,6 +151,40 @@ impl CoordigraphPolicy {
                 "init_log_std must be finite, got {init_log_std}"
             )));
         }
+        let mut layout = ParamLayout::new();
+        let mut policy = match config.critic {
+            CriticNetwork::Shared => {
+                Self::build(config, &morphology, init_log_std, Role::Full, &mut layout)?
+            }
+            CriticNetwork::Separate => {
+                let mut actor =
+                    Self::build(config, &morphology, init_log_std, Role::Actor, &mut layout)?;
+                let start = layout.len();
+                let critic = layout.scoped("critic", |l| {
+                    Self::build(config, &morphology, init_log_std, Role::Critic, l)
+                })?;
+                actor.critic = Some((Box::new(critic), start..layout.len()));
+                actor
+            }
+        };
+        let layout = Arc::new(layout);
+        if let Some((critic, _)) = policy.critic.as_mut() {
+            critic.layout = layout.clone();
+        }
+        policy.layout = layout;
+        Ok(policy)
+    }
+
+    /// One trunk (input networks and propagation layers) with the heads of `role`, its parameters added to
+    /// `layout`; the caller sets the final layout.
+    fn build(
+        config: &CoordigraphConfig,
+        morphology: &Arc<Morphology>,
+        init_log_std: f64,
+        role: Role,
+        layout: &mut ParamLayout,
+    ) -> PolicyResult<Self> {
+        let morphology = morphology.clone();
         let m = &*morphology;
         let index = GraphIndex::new(m)?;
         check_links_both_ways(m)?;
@@ -145,7 +197,6 @@ impl CoordigraphPolicy {
         let globals = if config.directionality { 2 } else { 1 };
         let act = config.activation.activation();
         let num_nodes = index.num_nodes();
-        let mut layout = ParamLayout::new();
 
         let inputs = NodeInputs::new(m, &index, globals, !subequivariant);
         let input_nets = m
@@ -161,7 +212,7 @@ impl CoordigraphPolicy {
                 let width = ty.scalar_dim + raw;
                 debug_assert!(index.groups.slots(t).is_empty() || inputs.width(t) == width);
                 let config = MlpConfig::new(width + SHAPE_DIM, &[], h).with_output_activation(act);
-                Mlp::new(&mut layout, &format!("input.{}", ty.name), &config)
+                Mlp::new(layout, &format!("input.{}", ty.name), &config)
             })
             .collect();
 
@@ -173,7 +224,7 @@ impl CoordigraphPolicy {
                 let p = format!("layer{l}");
                 let mix = subequivariant.then(|| {
                     ChannelMix::new(
-                        &mut layout,
+                        layout,
                         &format!("{p}.mix"),
                         NUM_VECTOR_CHANNELS,
                         k,
@@ -181,13 +232,13 @@ impl CoordigraphPolicy {
                     )
                 });
                 let invariant = Linear::new(
-                    &mut layout,
+                    layout,
                     &format!("{p}.invariant"),
                     q_width + h + SHAPE_DIM,
                     config.node_hidden,
                 );
                 let messages = Messages::new(
-                    &mut layout,
+                    layout,
                     &format!("{p}.message"),
                     config.node_hidden,
                     h,
@@ -195,10 +246,10 @@ impl CoordigraphPolicy {
                     &edges,
                     num_nodes,
                 );
-                let gru = Gru::new(&mut layout, &format!("{p}.gru"), h, h);
+                let gru = Gru::new(layout, &format!("{p}.gru"), h, h);
                 let update = (subequivariant && l + 1 < tau).then(|| {
                     EquivariantUpdate::new(
-                        &mut layout,
+                        layout,
                         &format!("{p}.update"),
                         h,
                         k,
@@ -215,9 +266,10 @@ impl CoordigraphPolicy {
             })
             .collect();
 
-        let torque = match config.torque {
-            TorqueHead::Invariant => Torque::Invariant(output_heads(
-                &mut layout,
+        let torque = match (role, config.torque) {
+            (Role::Critic, _) => Torque::Absent,
+            (_, TorqueHead::Invariant) => Torque::Invariant(output_heads(
+                layout,
                 "output",
                 m,
                 &index,
@@ -226,13 +278,14 @@ impl CoordigraphPolicy {
                 &config.network,
                 config.activation,
             )),
-            TorqueHead::Axis => Torque::Axis {
-                nets: axis_weight_nets(&mut layout, m, &index, config, act),
+            (_, TorqueHead::Axis) => Torque::Axis {
+                nets: axis_weight_nets(layout, m, &index, config, act),
                 head: AxisTorque::new(k),
             },
         };
-        let value = value_head(&mut layout, "value", h, &config.network, config.activation);
-        let log_std = TypeLogStd::new(&mut layout, "log_std", m);
+        let value = (role != Role::Actor)
+            .then(|| value_head(layout, "value", h, &config.network, config.activation));
+        let log_std = (role != Role::Critic).then(|| TypeLogStd::new(layout, "log_std", m));
         Ok(Self {
             config: config.clone(),
             morphology,
@@ -247,7 +300,8 @@ impl CoordigraphPolicy {
             torque,
             value,
             log_std,
-            layout: Arc::new(layout),
+            critic: None,
+            layout: Arc::new(ParamLayout::new()),
         })
     }
 
@@ -303,11 +357,19 @@ impl CoordigraphPolicy {
             Torque::Axis { nets, .. } => {
                 nets.init_orthogonal(params, HIDDEN_GAIN, ACTOR_HEAD_GAIN, rng)
             }
+            Torque::Absent => {}
         }
-        self.value
-            .mlp()
-            .init_orthogonal(params, HIDDEN_GAIN, CRITIC_HEAD_GAIN, rng);
-        self.log_std.init(params, self.init_log_std);
+        if let Some(value) = &self.value {
+            value
+                .mlp()
+                .init_orthogonal(params, HIDDEN_GAIN, CRITIC_HEAD_GAIN, rng);
+        }
+        if let Some(log_std) = &self.log_std {
+            log_std.init(params, self.init_log_std);
+        }
+        if let Some((critic, _)) = &self.critic {
+            critic.init(params, rng);
+        }
     }
 }
 

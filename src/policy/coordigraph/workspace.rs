@@ -38,6 +38,8 @@ pub(super) enum TorqueCache<T> {
         /// Action means, `batch × action_dim`.
         mean: Scratch<T>,
     },
+    /// The critic trunk has no torque head.
+    Absent,
 }
 
 /// Everything one forward pass keeps for its backward pass, sized for a maximum batch (a larger batch grows
@@ -64,7 +66,10 @@ pub struct CoordigraphWorkspace<T> {
     pub(super) gram: GramWorkspace<T>,
     pub(super) message: MessageScratch<T>,
     pub(super) torque: TorqueCache<T>,
-    pub(super) value: PooledHeadWorkspace<T>,
+    /// None on the actor of a separate critic.
+    pub(super) value: Option<PooledHeadWorkspace<T>>,
+    /// The separate critic's own workspace.
+    pub(super) critic: Option<Box<CoordigraphWorkspace<T>>>,
     /// log σ per action (`1 × action_dim`).
     pub(super) log_std: Scratch<T>,
     /// Backward: dL/dh of the layer's output and input, dL/dZ likewise, dL/dZ', dL/dm and dL/da.
@@ -115,6 +120,7 @@ impl<T: Scalar> CoordigraphWorkspace<T> {
                 dtorques: Scratch::new(rows - max_batch, 1),
                 mean: Scratch::new(max_batch, actions),
             },
+            Torque::Absent => TorqueCache::Absent,
         };
         let x_width = p.q_width() + h + SHAPE_DIM;
         Self {
@@ -147,7 +153,14 @@ impl<T: Scalar> CoordigraphWorkspace<T> {
             gram: GramWorkspace::new(rows),
             message: MessageScratch::new(rows, edge_rows, h),
             torque,
-            value: PooledHeadWorkspace::new(&p.value, max_batch),
+            value: p
+                .value
+                .as_ref()
+                .map(|v| PooledHeadWorkspace::new(v, max_batch)),
+            critic: p
+                .critic
+                .as_ref()
+                .map(|(net, _)| Box::new(Self::new(net, max_batch))),
             log_std: Scratch::new(1, actions),
             dstate: [Scratch::new(rows, h), Scratch::new(rows, h)],
             dvectors: [Scratch::new(k_rows, m), Scratch::new(k_rows, m)],

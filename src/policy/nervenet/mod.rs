@@ -35,6 +35,7 @@ mod pass;
 mod propagate;
 mod workspace;
 
+use std::ops::Range;
 use std::sync::Arc;
 
 use rand::Rng;
@@ -42,7 +43,7 @@ use rand_distr::StandardNormal;
 
 use self::folded::FoldedMessage;
 use super::checkpoint::PolicySpec;
-use super::config::NervenetConfig;
+use super::config::{CriticNetwork, NervenetConfig};
 use super::error::{PolicyError, PolicyResult};
 use super::graph_common::{check_spec_fits, output_heads, value_head, GraphIndex};
 use super::type_log_std::TypeLogStd;
@@ -91,10 +92,26 @@ pub struct NervenetPolicy {
     /// folding is on.
     folded: Option<FoldedMessage>,
     gru: GroupedGru,
-    heads: NodeHeads,
-    value: PooledHead,
-    log_std: TypeLogStd,
+    /// The action heads (none on the separate critic's trunk).
+    heads: Option<NodeHeads>,
+    /// The value head on this trunk (none on the actor of a separate critic).
+    value: Option<PooledHead>,
+    /// None on the critic trunk.
+    log_std: Option<TypeLogStd>,
+    /// `critic: separate`: the value network, a trunk of its own with parameters `critic.*`, and their range.
+    critic: Option<(Box<NervenetPolicy>, Range<usize>)>,
     layout: Arc<ParamLayout>,
+}
+
+/// What one trunk of the policy carries on top of its propagation steps.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Role {
+    /// Action heads, log σ and the value head (`critic: shared`).
+    Full,
+    /// Action heads and log σ; the value comes from a separate critic trunk.
+    Actor,
+    /// The value head only (the separate critic, parameters `critic.*`).
+    Critic,
 }
 
 impl NervenetPolicy {
@@ -111,12 +128,45 @@ impl NervenetPolicy {
                 "init_log_std must be finite, got {init_log_std}"
             )));
         }
+        let mut layout = ParamLayout::new();
+        let mut policy = match config.critic {
+            CriticNetwork::Shared => {
+                Self::build(config, &morphology, init_log_std, Role::Full, &mut layout)?
+            }
+            CriticNetwork::Separate => {
+                let mut actor =
+                    Self::build(config, &morphology, init_log_std, Role::Actor, &mut layout)?;
+                let start = layout.len();
+                let critic = layout.scoped("critic", |l| {
+                    Self::build(config, &morphology, init_log_std, Role::Critic, l)
+                })?;
+                actor.critic = Some((Box::new(critic), start..layout.len()));
+                actor
+            }
+        };
+        let layout = Arc::new(layout);
+        if let Some((critic, _)) = policy.critic.as_mut() {
+            critic.layout = layout.clone();
+        }
+        policy.layout = layout;
+        Ok(policy)
+    }
+
+    /// One trunk (input networks, messages and GRUs) with the heads of `role`, its parameters added to
+    /// `layout`; the caller sets the final layout.
+    fn build(
+        config: &NervenetConfig,
+        morphology: &Arc<Morphology>,
+        init_log_std: f64,
+        role: Role,
+        layout: &mut ParamLayout,
+    ) -> PolicyResult<Self> {
+        let morphology = morphology.clone();
         let m = &*morphology;
         let index = GraphIndex::new(m)?;
         let (h, e) = (config.hidden, config.type_embedding);
         let act = config.activation.activation();
         let num_nodes = index.num_nodes();
-        let mut layout = ParamLayout::new();
 
         let node_columns: Vec<Vec<usize>> = (0..num_nodes)
             .map(|n| {
@@ -135,7 +185,7 @@ impl NervenetPolicy {
             debug_assert!(index.groups.slots(t).is_empty() || inputs.width(t) == width);
             let config = MlpConfig::new(width, &[], h - e).with_output_activation(act);
             input_nets.push(Mlp::new(
-                &mut layout,
+                layout,
                 &format!("input.{}", ty.name),
                 &config,
             ));
@@ -156,7 +206,7 @@ impl NervenetPolicy {
                     EdgeKind::RootSkip => "root_skip",
                 };
                 let mlp = Mlp::new(
-                    &mut layout,
+                    layout,
                     &format!("message.{name}"),
                     &MlpConfig::new(h, &[config.node_hidden], h).with_activation(act),
                 );
@@ -177,23 +227,26 @@ impl NervenetPolicy {
             .iter()
             .enumerate()
             .map(|(t, ty)| {
-                let gru = Gru::new(&mut layout, &format!("gru.{}", ty.name), h, h);
+                let gru = Gru::new(layout, &format!("gru.{}", ty.name), h, h);
                 (gru, index.groups.slots(t))
             })
             .collect();
         let gru = GroupedGru::new(num_nodes, cells);
-        let heads = output_heads(
-            &mut layout,
-            "output",
-            m,
-            &index,
-            config.output,
-            h,
-            &config.network,
-            config.activation,
-        );
-        let value = value_head(&mut layout, "value", h, &config.network, config.activation);
-        let log_std = TypeLogStd::new(&mut layout, "log_std", m);
+        let heads = (role != Role::Critic).then(|| {
+            output_heads(
+                layout,
+                "output",
+                m,
+                &index,
+                config.output,
+                h,
+                &config.network,
+                config.activation,
+            )
+        });
+        let value = (role != Role::Actor)
+            .then(|| value_head(layout, "value", h, &config.network, config.activation));
+        let log_std = (role != Role::Critic).then(|| TypeLogStd::new(layout, "log_std", m));
         Ok(Self {
             config: config.clone(),
             morphology,
@@ -208,7 +261,8 @@ impl NervenetPolicy {
             heads,
             value,
             log_std,
-            layout: Arc::new(layout),
+            critic: None,
+            layout: Arc::new(ParamLayout::new()),
         })
     }
 
@@ -268,12 +322,20 @@ impl NervenetPolicy {
                 .init_orthogonal(params, HIDDEN_GAIN, UNIT_GAIN, rng);
         }
         self.gru.init_orthogonal(params, UNIT_GAIN, rng);
-        self.heads
-            .init_orthogonal(params, HIDDEN_GAIN, ACTOR_HEAD_GAIN, rng);
-        self.value
-            .mlp()
-            .init_orthogonal(params, HIDDEN_GAIN, CRITIC_HEAD_GAIN, rng);
-        self.log_std.init(params, self.init_log_std);
+        if let Some(heads) = &self.heads {
+            heads.init_orthogonal(params, HIDDEN_GAIN, ACTOR_HEAD_GAIN, rng);
+        }
+        if let Some(value) = &self.value {
+            value
+                .mlp()
+                .init_orthogonal(params, HIDDEN_GAIN, CRITIC_HEAD_GAIN, rng);
+        }
+        if let Some(log_std) = &self.log_std {
+            log_std.init(params, self.init_log_std);
+        }
+        if let Some((critic, _)) = &self.critic {
+            critic.init(params, rng);
+        }
     }
 }
 

@@ -27,7 +27,14 @@ impl Policy for NervenetPolicy {
         &self.layout
     }
     fn log_std(&self) -> Param {
-        self.log_std.param()
+        self.log_std
+            .as_ref()
+            .expect("the actor trunk has log σ")
+            .param()
+    }
+
+    fn critic_params(&self) -> Option<core::ops::Range<usize>> {
+        self.critic.as_ref().map(|(_, range)| range.clone())
     }
 
     fn spec(&self) -> PolicySpec {
@@ -61,6 +68,73 @@ impl Policy for NervenetPolicy {
             self.input_dim(),
             "NervenetPolicy: input width"
         );
+        self.forward_pass(params, ws, input, par);
+        let NervenetWorkspace {
+            batch,
+            states,
+            heads,
+            value,
+            log_std,
+            critic,
+            ..
+        } = ws;
+        let value = match (&self.critic, critic) {
+            (Some((net, _)), Some(cws)) => {
+                net.forward_pass(params, cws, input, par);
+                let head = net.value.as_ref().expect("the critic trunk has a value head");
+                let last = cws.states[net.config.propagation_steps].view();
+                let vws = cws.value.as_mut().expect("value workspace");
+                head.forward(params, vws, last, cws.batch, par)
+            }
+            _ => {
+                let head = self.value.as_ref().expect("a trunk without a critic has a value head");
+                let last = states[self.config.propagation_steps].view();
+                head.forward(params, value.as_mut().expect("value workspace"), last, *batch, par)
+            }
+        };
+        let heads: &'a Option<_> = heads;
+        PolicyOutput {
+            mean: heads.as_ref().expect("the actor trunk has action heads").output(),
+            log_std: log_std.view(),
+            value,
+        }
+    }
+
+    #[track_caller]
+    fn backward<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        grads: &mut ParamBuf<T>,
+        ws: &mut NervenetWorkspace<T>,
+        input: MatRef<'_, T>,
+        dout: OutputGrads<'_, T>,
+        par: Par,
+    ) {
+        assert_eq!(
+            input.nrows(),
+            ws.batch,
+            "NervenetPolicy: input rows differ from the forward batch"
+        );
+        // The critic's workspace is moved out for the actor's pass and back (a pointer move, no allocation).
+        let critic_ws = ws.critic.take();
+        self.backward_pass(params, grads, ws, dout, par);
+        ws.critic = critic_ws;
+        if let (Some((net, _)), Some(cws)) = (&self.critic, ws.critic.as_mut()) {
+            net.backward_pass(params, grads, cws, dout, par);
+        }
+    }
+}
+
+impl NervenetPolicy {
+    /// Everything up to the action means and log σ (the trunk alone on the critic); the value head runs in
+    /// [`Policy::forward`].
+    fn forward_pass<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        ws: &mut NervenetWorkspace<T>,
+        input: MatRef<'_, T>,
+        par: Par,
+    ) {
         let b = input.nrows();
         let (h, e) = (self.config.hidden, self.config.type_embedding);
         let rows = self.index.num_nodes() * b;
@@ -99,38 +173,29 @@ impl Policy for NervenetPolicy {
         let NervenetWorkspace {
             states,
             heads,
-            value,
             log_std,
             ..
         } = ws;
-        log_std.resize(1, self.morphology.action_dim);
-        self.log_std.expand(params, log_std.view_mut());
+        if let Some(net) = &self.log_std {
+            log_std.resize(1, self.morphology.action_dim);
+            net.expand(params, log_std.view_mut());
+        }
         let last = states[self.config.propagation_steps].view();
-        let mean = self.heads.forward(params, heads, last, b, par);
-        let value = self.value.forward(params, value, last, b, par);
-        PolicyOutput {
-            mean,
-            log_std: log_std.view(),
-            value,
+        if let (Some(net), Some(hws)) = (&self.heads, heads.as_mut()) {
+            net.forward(params, hws, last, b, par);
         }
     }
 
-    #[track_caller]
-    fn backward<T: Scalar>(
+    /// The backward pass of [`Self::forward_pass`] and of this trunk's value head, if it has one.
+    fn backward_pass<T: Scalar>(
         &self,
         params: &ParamBuf<T>,
         grads: &mut ParamBuf<T>,
         ws: &mut NervenetWorkspace<T>,
-        input: MatRef<'_, T>,
         dout: OutputGrads<'_, T>,
         par: Par,
     ) {
         let b = ws.batch;
-        assert_eq!(
-            input.nrows(),
-            b,
-            "NervenetPolicy: input rows differ from the forward batch"
-        );
         let (h, e) = (self.config.hidden, self.config.type_embedding);
         let steps = self.config.propagation_steps;
         let rows = self.index.num_nodes() * b;
@@ -141,24 +206,28 @@ impl Policy for NervenetPolicy {
         // dL/dh^T from the action heads (actuated rows) and the pooled value (every row).
         let last = ws.states[steps].view();
         ws.d_state.view_mut().fill(T::ZERO);
-        self.heads.backward(
-            params,
-            grads,
-            &mut ws.heads,
-            last,
-            dout.mean,
-            b,
-            InputGrad::Add(ws.d_state.view_mut()),
-            par,
-        );
-        self.value.backward(
-            params,
-            grads,
-            &mut ws.value,
-            dout.value,
-            InputGrad::Add(ws.d_state.view_mut()),
-            par,
-        );
+        if let (Some(net), Some(hws)) = (&self.heads, ws.heads.as_mut()) {
+            net.backward(
+                params,
+                grads,
+                hws,
+                last,
+                dout.mean,
+                b,
+                InputGrad::Add(ws.d_state.view_mut()),
+                par,
+            );
+        }
+        if let (Some(net), Some(vws)) = (&self.value, ws.value.as_mut()) {
+            net.backward(
+                params,
+                grads,
+                vws,
+                dout.value,
+                InputGrad::Add(ws.d_state.view_mut()),
+                par,
+            );
+        }
 
         match &self.folded {
             Some(message) => self.backpropagate_folded(params, grads, message, ws, b, par),
@@ -193,6 +262,8 @@ impl Policy for NervenetPolicy {
                 par,
             );
         }
-        self.log_std.backward(grads, dout.log_std);
+        if let Some(net) = &self.log_std {
+            net.backward(grads, dout.log_std);
+        }
     }
 }

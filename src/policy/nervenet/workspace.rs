@@ -27,8 +27,12 @@ pub struct NervenetWorkspace<T> {
     pub(super) folded: Vec<FoldedGates<T>>,
     /// Per step: the GRU cells' caches.
     pub(super) gru: Vec<GroupedGruWorkspace<T>>,
-    pub(super) heads: NodeHeadsWorkspace<T>,
-    pub(super) value: PooledHeadWorkspace<T>,
+    /// None on the separate critic's trunk.
+    pub(super) heads: Option<NodeHeadsWorkspace<T>>,
+    /// None on the actor of a separate critic.
+    pub(super) value: Option<PooledHeadWorkspace<T>>,
+    /// The separate critic's own workspace.
+    pub(super) critic: Option<Box<NervenetWorkspace<T>>>,
     /// log σ per action, expanded from the per-type parameter.
     pub(super) log_std: Scratch<T>,
     /// dL/dh of the step being back-propagated.
@@ -88,8 +92,18 @@ impl<T: Scalar> NervenetWorkspace<T> {
             gru: (0..steps)
                 .map(|_| GroupedGruWorkspace::new(&p.gru, max_batch))
                 .collect(),
-            heads: NodeHeadsWorkspace::new(&p.heads, max_batch),
-            value: PooledHeadWorkspace::new(&p.value, max_batch),
+            heads: p
+                .heads
+                .as_ref()
+                .map(|h| NodeHeadsWorkspace::new(h, max_batch)),
+            value: p
+                .value
+                .as_ref()
+                .map(|v| PooledHeadWorkspace::new(v, max_batch)),
+            critic: p
+                .critic
+                .as_ref()
+                .map(|(net, _)| Box::new(Self::new(net, max_batch))),
             log_std: Scratch::new(1, p.morphology.action_dim),
             d_state: node_major(),
             d_prev: node_major(),

@@ -18,13 +18,13 @@ use serde::{Deserialize, Serialize};
 use crate::envs::{env_rng, thread_pool, EnvMaker, EnvRng, VecEnv};
 use crate::nn::{check, clip, Adam, AdamConfig, ParamBuf};
 use crate::policy::Policy;
-use crate::ppo::config::PpoConfig;
+use crate::ppo::config::{KlSchedule, PpoConfig};
 use crate::ppo::error::{PpoError, PpoResult};
 use crate::ppo::gae::{compute_gae, explained_variance, GaeInputs};
 use crate::ppo::loss::{normalize_advantages, PpoLossConfig, PpoLossStats};
 use crate::ppo::normalize::{ObsNormalizer, RewardScaler};
 use crate::ppo::rollout::Rollout;
-use crate::ppo::schedule::LrState;
+use crate::ppo::schedule::{self, LrState};
 
 mod evaluate;
 mod grad_worker;
@@ -49,6 +49,9 @@ pub struct TrainerState {
     pub obs_norm: ObsNormalizer,
     pub reward_scaler: RewardScaler,
     pub rng: EnvRng,
+    /// β of the adaptive KL penalty once it has moved (absent in older checkpoints: `kl_coef`).
+    #[serde(default)]
+    pub kl_coef: Option<f64>,
 }
 
 /// What one iteration measured. `values` are deterministic for a seed; `timing` depends on the machine.
@@ -58,6 +61,9 @@ pub struct IterationMetrics {
     pub global_step: u64,
     pub values: Vec<(&'static str, f64)>,
     pub timing: Vec<(&'static str, f64)>,
+    /// Values whose names depend on the run (the separate critic's gradient norm, the policy's own
+    /// diagnostics such as CoordiGraph's Gram norm per layer); deterministic like `values`.
+    pub diagnostics: Vec<(String, f64)>,
     /// Episodes that finished during the rollout: (return, length).
     pub episodes: Vec<(f64, usize)>,
 }
@@ -69,6 +75,12 @@ impl IterationMetrics {
             .chain(&self.timing)
             .find(|(n, _)| *n == name)
             .map(|(_, v)| *v)
+            .or_else(|| {
+                self.diagnostics
+                    .iter()
+                    .find(|(n, _)| n == name)
+                    .map(|(_, v)| *v)
+            })
     }
 }
 
@@ -160,6 +172,7 @@ impl<P: Policy> Trainer<P> {
                 config.norm_reward,
             ),
             rng,
+            kl_coef: None,
         };
         Ok(Trainer {
             rollout: Rollout::new(config.num_steps, n, d, a),
@@ -341,7 +354,8 @@ impl<P: Policy> Trainer<P> {
         let chunk = indices.len().div_ceil(GRAD_CHUNKS);
         let total = indices.len() as f32;
         let (policy, params, rollout) = (&self.policy, &self.params, &self.rollout);
-        let loss = PpoLossConfig::from(&self.config);
+        let mut loss = PpoLossConfig::from(&self.config);
+        loss.kl_coef = schedule::kl_coef(&self.config, self.state.kl_coef);
         let old_log_std = &self.rollout_log_std;
         let work = |(c, worker): (usize, &mut GradWorker<P>)| {
             let start = (c * chunk).min(indices.len());
@@ -373,11 +387,11 @@ impl<P: Policy> Trainer<P> {
     }
 
     /// Several epochs of minibatch updates on the collected rollout.
-    fn update(&mut self, lr: f64) -> PpoResult<(PpoLossStats, f64, usize)> {
+    fn update(&mut self, lr: f64) -> PpoResult<(PpoLossStats, GradNorms, usize)> {
         self.adam.set_lr(lr);
         let (mb_size, batch) = (self.config.minibatch_size(), self.config.batch_size());
         let mut sum = PpoLossStats::default();
-        let (mut count, mut grad_norm_sum) = (0usize, 0.0);
+        let (mut count, mut grad_norm_sum, mut critic_norm_sum) = (0usize, 0.0, 0.0);
         let mut epoch_kl;
         for _ in 0..self.config.update_epochs {
             // From the identity each epoch, so the order depends on the RNG alone (and survives a resume).
@@ -402,7 +416,21 @@ impl<P: Policy> Trainer<P> {
                     iteration: self.state.iteration,
                     what: e.to_string(),
                 })?;
-                grad_norm_sum += clip::clip_grad_norm(&mut self.grads, self.config.max_grad_norm);
+                match self.policy.critic_params() {
+                    None => {
+                        grad_norm_sum +=
+                            clip::clip_grad_norm(&mut self.grads, self.config.max_grad_norm);
+                    }
+                    Some(critic) => {
+                        let (actor, critic) = clip::clip_grad_norm_split(
+                            &mut self.grads,
+                            critic,
+                            self.config.max_grad_norm,
+                        );
+                        grad_norm_sum += actor;
+                        critic_norm_sum += critic;
+                    }
+                }
                 self.adam.step(&mut self.params, &self.grads);
                 check::check_finite(&self.params, "parameter").map_err(|e| {
                     PpoError::NonFinite {
@@ -426,7 +454,15 @@ impl<P: Policy> Trainer<P> {
             }
         }
         let mean = sum.scaled(1.0 / count.max(1) as f64);
-        Ok((mean, grad_norm_sum / count.max(1) as f64, count))
+        let per_update = 1.0 / count.max(1) as f64;
+        let norms = GradNorms {
+            actor: grad_norm_sum * per_update,
+            critic: self
+                .policy
+                .critic_params()
+                .map(|_| critic_norm_sum * per_update),
+        };
+        Ok((mean, norms, count))
     }
 
     /// One PPO iteration: a rollout and the update on it. Runs inside the thread pool (if any), so the parallel
@@ -463,8 +499,16 @@ impl<P: Policy> Trainer<P> {
             &mut self.rollout.returns,
         );
         let explained = explained_variance(&self.rollout.values, &self.rollout.returns);
+        let kl_coef = schedule::kl_coef(&self.config, self.state.kl_coef);
         let (stats, grad_norm, updates) = self.update(lr)?;
         self.state.lr.after_update(&self.config, stats.approx_kl);
+        if self.config.kl_schedule == KlSchedule::Adaptive {
+            self.state.kl_coef = Some(schedule::adapt_kl_coef(
+                &self.config,
+                kl_coef,
+                stats.kl_penalty,
+            ));
+        }
         self.state.iteration += 1;
         let seconds = start.elapsed().as_secs_f64();
         let (mean_return, mean_length) = if episodes.is_empty() {
@@ -476,6 +520,11 @@ impl<P: Policy> Trainer<P> {
                 episodes.iter().map(|e| e.1 as f64).sum::<f64>() / n,
             )
         };
+        let mut diagnostics = Vec::new();
+        if let Some(critic) = grad_norm.critic {
+            diagnostics.push(("critic_grad_norm".to_string(), critic));
+        }
+        self.policy.diagnostics(&self.act_ws, &mut diagnostics);
         let log_std = self.params.slice(self.policy.log_std());
         let mean_log_std = log_std.iter().map(|&v| v as f64).sum::<f64>() / log_std.len() as f64;
         Ok(IterationMetrics {
@@ -490,7 +539,8 @@ impl<P: Policy> Trainer<P> {
                 ("clip_fraction", stats.clip_fraction),
                 ("kl_penalty", stats.kl_penalty),
                 ("explained_variance", explained),
-                ("grad_norm", grad_norm),
+                ("grad_norm", grad_norm.actor),
+                ("kl_coef", kl_coef),
                 ("learning_rate", lr),
                 ("mean_log_std", mean_log_std),
                 ("updates", updates as f64),
@@ -506,9 +556,18 @@ impl<P: Policy> Trainer<P> {
                 ("collect_seconds", collect_seconds),
                 ("update_seconds", seconds - collect_seconds),
             ],
+            diagnostics,
             episodes,
         })
     }
+}
+
+/// Mean gradient norms before clipping over an iteration's minibatch updates: of everything, or of the actor
+/// and the separate critic apart.
+#[derive(Clone, Copy, Debug)]
+struct GradNorms {
+    actor: f64,
+    critic: Option<f64>,
 }
 
 /// Normalises raw observation rows (`input`'s width each) into `flat` and the first rows of the policy's `input`.
