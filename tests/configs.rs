@@ -136,3 +136,29 @@ fn the_default_config_is_the_hopper_mlp() {
     let hopper = TrainConfig::from_file(dir.join("mlp/hopper.json"), &[]).unwrap();
     assert_eq!(default, hopper);
 }
+
+/// Every recorded run's config.json (results/) reads back and re-serialises to itself: a key added since takes a
+/// default that leaves it out, so the config hash of older runs, which `train --resume` checks, is unchanged.
+#[test]
+fn recorded_configs_re_serialise_unchanged() {
+    let mut files = Vec::new();
+    json_files(&configs_dir().join("../results"), &mut files);
+    let configs: Vec<_> = files
+        .into_iter()
+        .filter(|p| p.file_name().is_some_and(|n| n == "config.json"))
+        .collect();
+    assert!(configs.len() > 50, "found only {} recorded configs", configs.len());
+    for path in configs {
+        let text = std::fs::read_to_string(&path).unwrap();
+        let value: serde_json::Value = serde_json::from_str(&text).unwrap();
+        // Read as recorded, not validated: older records may hold settings a newer build refuses.
+        let config: TrainConfig = serde_json::from_value(value.clone())
+            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert_eq!(
+            serde_json::to_value(&config).unwrap(),
+            value,
+            "{} re-serialises differently",
+            path.display()
+        );
+    }
+}

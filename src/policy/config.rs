@@ -79,6 +79,14 @@ pub enum CriticNetwork {
     Separate,
 }
 
+impl CriticNetwork {
+    /// Keys added after runs were recorded are left out of the serialised config at the default that keeps
+    /// the old behaviour, so the config hash (and with it `train --resume`) of older runs is unchanged.
+    pub fn is_shared(&self) -> bool {
+        *self == CriticNetwork::Shared
+    }
+}
+
 /// How CoordiGraph turns a node's state into its joint's torque (action mean).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -108,6 +116,7 @@ pub struct NervenetConfig {
     pub root_skip: bool,
     pub propagation_steps: usize,
     pub activation: ActivationName,
+    #[serde(skip_serializing_if = "CriticNetwork::is_shared")]
     pub critic: CriticNetwork,
 }
 
@@ -168,6 +177,7 @@ pub struct CoordigraphConfig {
     pub directionality: bool,
     pub torque: TorqueHead,
     pub activation: ActivationName,
+    #[serde(skip_serializing_if = "CriticNetwork::is_shared")]
     pub critic: CriticNetwork,
 }
 

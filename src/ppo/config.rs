@@ -27,6 +27,18 @@ pub enum KlSchedule {
     Adaptive,
 }
 
+impl KlSchedule {
+    pub fn is_constant(&self) -> bool {
+        *self == KlSchedule::Constant
+    }
+}
+
+const DEFAULT_KL_TARGET: f64 = 0.01;
+
+fn is_default_kl_target(value: &f64) -> bool {
+    *value == DEFAULT_KL_TARGET
+}
+
 /// Everything the PPO loop needs to know; every field is a config key under `ppo`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -55,8 +67,12 @@ pub struct PpoConfig {
     pub ent_coef: f64,
     /// KL penalty weight β on KL(π_θ ‖ π_old) (the paper's objective); 0 disables it.
     pub kl_coef: f64,
+    // Keys added after runs were recorded stay out of the serialised config at their default, so older
+    // runs keep their config hash and can still be resumed.
+    #[serde(skip_serializing_if = "KlSchedule::is_constant")]
     pub kl_schedule: KlSchedule,
     /// The KL the adaptive schedule steers towards (its d_targ).
+    #[serde(skip_serializing_if = "is_default_kl_target")]
     pub kl_target: f64,
     /// Normalise advantages per minibatch.
     pub norm_adv: bool,
@@ -102,7 +118,7 @@ impl Default for PpoConfig {
             ent_coef: 0.0,
             kl_coef: 0.0,
             kl_schedule: KlSchedule::Constant,
-            kl_target: 0.01,
+            kl_target: DEFAULT_KL_TARGET,
             norm_adv: true,
             target_kl: None,
             max_grad_norm: 0.5,
