@@ -520,7 +520,11 @@ impl<P: Policy> Trainer<P> {
                 episodes.iter().map(|e| e.1 as f64).sum::<f64>() / n,
             )
         };
+        // Columns only a run with these options has, so older runs resume with the columns they started with.
         let mut diagnostics = Vec::new();
+        if self.config.kl_schedule == KlSchedule::Adaptive {
+            diagnostics.push(("kl_coef".to_string(), kl_coef));
+        }
         if let Some(critic) = grad_norm.critic {
             diagnostics.push(("critic_grad_norm".to_string(), critic));
         }
@@ -540,7 +544,6 @@ impl<P: Policy> Trainer<P> {
                 ("kl_penalty", stats.kl_penalty),
                 ("explained_variance", explained),
                 ("grad_norm", grad_norm.actor),
-                ("kl_coef", kl_coef),
                 ("learning_rate", lr),
                 ("mean_log_std", mean_log_std),
                 ("updates", updates as f64),
