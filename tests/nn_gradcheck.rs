@@ -9,8 +9,8 @@ use coordigraph::nn::gradcheck::{
     check_input, check_params, weighted_sum, GradCheck, GradCheckReport,
 };
 use coordigraph::nn::{
-    init, Activation, Gru, GruWorkspace, InputGrad, Linear, Mlp, MlpConfig, MlpWorkspace, ParamBuf,
-    ParamLayout,
+    init, Activation, Gru, GruWorkspace, InputGrad, LayerNorm, LayerNormWorkspace, Linear, Mlp,
+    MlpConfig, MlpWorkspace, ParamBuf, ParamLayout,
 };
 use faer::{Mat, MatRef, Par};
 use nn_common::{gaussian_away_from_zero, max_abs_diff, randomize};
@@ -603,5 +603,133 @@ fn rayon_matches_sequential() {
     assert!(max_abs_diff(y_seq.as_ref(), y_par.as_ref()) < 1e-10);
     for (a, b) in g_seq.as_slice().iter().zip(g_par.as_slice()) {
         assert!((a - b).abs() < 1e-9 * (1.0 + a.abs()));
+    }
+}
+
+fn check_layer_norm(batch: usize, width: usize, seed: u64) {
+    let mut layout = ParamLayout::new();
+    let norm = LayerNorm::new(&mut layout, "norm", width);
+    let layout = Arc::new(layout);
+    let mut rng = init::rng(seed);
+    let mut params = ParamBuf::<f64>::zeros(&layout);
+    norm.init(&mut params);
+    // γ near 1 and β near 0, perturbed so that neither gradient is trivially symmetric.
+    let noise = init::gaussian::<f64>(params.len(), 1, 0.5, &mut rng);
+    for (v, n) in params.as_mut_slice().iter_mut().zip(noise.col(0).iter()) {
+        *v += n;
+    }
+    let x = init::gaussian::<f64>(batch, width, 1.5, &mut rng);
+    let c = init::gaussian::<f64>(batch, width, 1.0, &mut rng);
+    let loss = |p: &ParamBuf<f64>, x: MatRef<'_, f64>| {
+        let mut ws = LayerNormWorkspace::new(&norm, 1);
+        let mut y = Mat::<f64>::zeros(batch, width);
+        norm.forward(p, &mut ws, x, y.as_mut());
+        weighted_sum(c.as_ref(), y.as_ref())
+    };
+
+    let mut ws = LayerNormWorkspace::new(&norm, batch);
+    let mut y = Mat::<f64>::zeros(batch, width);
+    norm.forward(&params, &mut ws, x.as_ref(), y.as_mut());
+    let mut grads = params.zeros_like();
+    let mut dx = Mat::<f64>::zeros(batch, width);
+    norm.backward(
+        &params,
+        &mut grads,
+        &mut ws,
+        c.as_ref(),
+        InputGrad::Write(dx.as_mut()),
+    );
+    check_params(&mut params, &grads, opts(), |p| loss(p, x.as_ref())).pipe_ok("LayerNorm params");
+    check_input(&mut x.clone(), dx.as_ref(), "x", opts(), |x| {
+        loss(&params, x)
+    })
+    .pipe_ok("LayerNorm input");
+
+    // In place: the same output and the same gradients; Add accumulates.
+    let mut inplace = x.clone();
+    norm.forward_in_place(&params, &mut ws, inplace.as_mut());
+    assert_eq!(max_abs_diff(inplace.as_ref(), y.as_ref()), 0.0);
+    let mut grads2 = params.zeros_like();
+    let mut d = c.clone();
+    norm.backward_in_place(&params, &mut grads2, &mut ws, d.as_mut());
+    assert_eq!(max_abs_diff(d.as_ref(), dx.as_ref()), 0.0);
+    assert_eq!(grads2.as_slice(), grads.as_slice());
+    let mut acc = dx.clone();
+    norm.backward(
+        &params,
+        &mut grads2,
+        &mut ws,
+        c.as_ref(),
+        InputGrad::Add(acc.as_mut()),
+    );
+    for (a, b) in acc.col_iter().zip(dx.col_iter()) {
+        for (a, b) in a.iter().zip(b.iter()) {
+            assert!((a - 2.0 * b).abs() <= 1e-12 * b.abs().max(1.0));
+        }
+    }
+}
+
+#[test]
+fn layer_norm_gradients() {
+    check_layer_norm(4, 5, 60);
+    check_layer_norm(1, 7, 61);
+    check_layer_norm(9, 2, 62);
+}
+
+/// With γ = 1 and β = 0 every row comes out with mean 0 and variance `σ²/(σ² + ε)` (PyTorch's biased variance),
+/// whatever its offset and scale; γ and β act per feature.
+#[test]
+fn layer_norm_values() {
+    let (batch, width) = (3, 6);
+    let mut layout = ParamLayout::new();
+    let norm = LayerNorm::new(&mut layout, "norm", width);
+    let layout = Arc::new(layout);
+    let mut params = ParamBuf::<f64>::zeros(&layout);
+    norm.init(&mut params);
+    assert!(params.slice(norm.gain()).iter().all(|&g| g == 1.0));
+    assert!(params.slice(norm.bias()).iter().all(|&b| b == 0.0));
+    let mut rng = init::rng(63);
+    let mut x = init::gaussian::<f64>(batch, width, 1.0, &mut rng);
+    for r in 0..batch {
+        for j in 0..width {
+            x[(r, j)] = 10.0 * r as f64 + (1.0 + r as f64) * x[(r, j)];
+        }
+    }
+    let mut ws = LayerNormWorkspace::new(&norm, batch);
+    let mut y = Mat::<f64>::zeros(batch, width);
+    norm.forward(&params, &mut ws, x.as_ref(), y.as_mut());
+    for r in 0..batch {
+        let row: Vec<f64> = (0..width).map(|j| x[(r, j)]).collect();
+        let mu = row.iter().sum::<f64>() / width as f64;
+        let var = row.iter().map(|v| (v - mu) * (v - mu)).sum::<f64>() / width as f64;
+        for j in 0..width {
+            let want = (x[(r, j)] - mu) / (var + 1e-5).sqrt();
+            assert!((y[(r, j)] - want).abs() < 1e-12, "row {r}, col {j}");
+        }
+    }
+    params
+        .slice_mut(norm.gain())
+        .copy_from_slice(&[1.0, 2.0, -1.0, 0.5, 0.0, 3.0]);
+    params
+        .slice_mut(norm.bias())
+        .copy_from_slice(&[0.0, 1.0, 2.0, 3.0, 4.0, 5.0]);
+    let mut z = Mat::<f64>::zeros(batch, width);
+    norm.forward(&params, &mut ws, x.as_ref(), z.as_mut());
+    let (g, b) = (params.slice(norm.gain()), params.slice(norm.bias()));
+    for r in 0..batch {
+        for j in 0..width {
+            assert!((z[(r, j)] - (g[j] * y[(r, j)] + b[j])).abs() < 1e-12);
+        }
+    }
+    // f32 agrees with f64.
+    let p32 = params.cast::<f32>();
+    let x32 = x.as_ref().map(|&v| v as f32);
+    let mut ws32 = LayerNormWorkspace::<f32>::new(&norm, batch);
+    let mut z32 = Mat::<f32>::zeros(batch, width);
+    norm.forward(&p32, &mut ws32, x32.as_ref(), z32.as_mut());
+    for r in 0..batch {
+        for j in 0..width {
+            assert!((f64::from(z32[(r, j)]) - z[(r, j)]).abs() < 1e-4);
+        }
     }
 }
