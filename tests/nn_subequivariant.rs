@@ -435,3 +435,176 @@ fn axis_torque_is_the_dot_product_with_the_axis_and_checks_gradients() {
     })
     .assert_ok("AxisTorque w");
 }
+
+/// `forward_raw` is `P = Z'ᵀZ'` itself, with the scales `1/(‖P‖_F + 1)` kept; `backward_raw` is checked on a loss
+/// that reads both, `L = Σ c ⊙ vech(P) + Σ_r e_r s_r`, as `gram_norm: output` does.
+#[test]
+fn raw_gram_matches_definition_and_checks_gradients_through_its_scale() {
+    let (rows, k) = (5, 4);
+    let gram = NormalizedGram::new(k);
+    let packed = gram.output();
+    let mut g = init::rng(16);
+    let zp = init::gaussian::<f64>(3 * rows, k, 1.0, &mut g);
+    let mut ws = GramWorkspace::new(rows);
+    let mut p = Mat::<f64>::zeros(rows, packed);
+    gram.forward_raw(zp.as_ref(), p.as_mut(), &mut ws);
+    let mut norm_sum = 0.0;
+    for r in 0..rows {
+        let q = naive_gram(zp.as_ref(), r);
+        // naive_gram is P/(‖P‖ + 1); recover ‖P‖ from it and check P entry by entry.
+        let qn = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let norm = qn / (1.0 - qn);
+        norm_sum += norm;
+        assert!((ws.norms()[r] - norm).abs() < 1e-11 * norm.max(1.0));
+        assert!((ws.scales()[r] - 1.0 / (norm + 1.0)).abs() < 1e-13);
+        for j in 0..k {
+            for i in 0..=j {
+                let want = q[i + j * k] * (norm + 1.0);
+                assert!((p[(r, packed_index(i, j))] - want).abs() < 1e-11 * want.abs().max(1.0));
+            }
+        }
+    }
+    assert!((ws.mean_norm() - norm_sum / rows as f64).abs() < 1e-11);
+    let mut moved = Mat::<f64>::zeros(rows, packed);
+    gram.forward_raw(
+        transform(&orthogonal_map(17), zp.as_ref()).as_ref(),
+        moved.as_mut(),
+        &mut ws,
+    );
+    assert!(max_abs_diff(moved.as_ref(), p.as_ref()) < 1e-12);
+
+    let c = init::gaussian::<f64>(rows, packed, 1.0, &mut g);
+    let e: Vec<f64> = (0..rows).map(|r| 3.0 * (r as f64 - 1.5)).collect();
+    let loss = |z: MatRef<'_, f64>, with_scale: bool| {
+        let mut ws = GramWorkspace::new(rows);
+        let mut out = Mat::<f64>::zeros(rows, packed);
+        gram.forward_raw(z, out.as_mut(), &mut ws);
+        let scale_term: f64 = if with_scale {
+            ws.scales().iter().zip(&e).map(|(s, e)| s * e).sum()
+        } else {
+            0.0
+        };
+        weighted_sum(c.as_ref(), out.as_ref()) + scale_term
+    };
+    for with_scale in [false, true] {
+        gram.forward_raw(zp.as_ref(), p.as_mut(), &mut ws);
+        let mut dz = Mat::<f64>::zeros(3 * rows, k);
+        gram.backward_raw(
+            zp.as_ref(),
+            p.as_ref(),
+            c.as_ref(),
+            with_scale.then_some(e.as_slice()),
+            &mut ws,
+            InputGrad::Write(dz.as_mut()),
+        );
+        check_input(
+            &mut zp.clone(),
+            dz.as_ref(),
+            "z_prime",
+            GradCheck::default(),
+            |z| loss(z, with_scale),
+        )
+        .assert_ok(&format!("raw Gram input (scale term {with_scale})"));
+    }
+}
+
+/// `forward_scaled` multiplies row r's coefficients by `s_r`; `backward_scaled` returns dL/ds besides the rest.
+#[test]
+fn scaled_equivariant_update_checks_gradients() {
+    let (update, mut params) = update_setup(18);
+    let (rows, hidden, k, m) = (6, 5, 4, 3);
+    let mut g = init::rng(19);
+    let h = init::gaussian::<f64>(rows, hidden, 1.0, &mut g);
+    let zp = init::gaussian::<f64>(3 * rows, k, 1.0, &mut g);
+    let z = init::gaussian::<f64>(3 * rows, m, 1.0, &mut g);
+    let s = Mat::<f64>::from_fn(rows, 1, |r, _| 0.2 + 0.13 * r as f64);
+    let c = init::gaussian::<f64>(3 * rows, m, 1.0, &mut g);
+    let loss = |p: &ParamBuf<f64>,
+                h: MatRef<'_, f64>,
+                zp: MatRef<'_, f64>,
+                z: MatRef<'_, f64>,
+                s: MatRef<'_, f64>| {
+        let scale: Vec<f64> = (0..rows).map(|r| s[(r, 0)]).collect();
+        let mut ws = EquivariantUpdateWorkspace::new(&update, rows);
+        let mut out = Mat::<f64>::zeros(3 * rows, m);
+        update.forward_scaled(p, &mut ws, h, zp, z, Some(&scale), out.as_mut(), SEQ);
+        weighted_sum(c.as_ref(), out.as_ref())
+    };
+    // Against the unscaled update: Z + Z'(sC) = Z + s(Z'C), row by row.
+    let scale: Vec<f64> = (0..rows).map(|r| s[(r, 0)]).collect();
+    let mut ws = EquivariantUpdateWorkspace::new(&update, rows);
+    let (mut plain, mut scaled) = (
+        Mat::<f64>::zeros(3 * rows, m),
+        Mat::<f64>::zeros(3 * rows, m),
+    );
+    update.forward(
+        &params,
+        &mut ws,
+        h.as_ref(),
+        zp.as_ref(),
+        z.as_ref(),
+        plain.as_mut(),
+        SEQ,
+    );
+    update.forward_scaled(
+        &params,
+        &mut ws,
+        h.as_ref(),
+        zp.as_ref(),
+        z.as_ref(),
+        Some(&scale),
+        scaled.as_mut(),
+        SEQ,
+    );
+    for a in 0..3 {
+        for r in 0..rows {
+            let i = a * rows + r;
+            for ch in 0..m {
+                let want = z[(i, ch)] + scale[r] * (plain[(i, ch)] - z[(i, ch)]);
+                assert!((scaled[(i, ch)] - want).abs() < 1e-12);
+            }
+        }
+    }
+
+    let mut grads = params.zeros_like();
+    let mut dh = Mat::<f64>::zeros(rows, hidden);
+    let mut dzp = Mat::<f64>::zeros(3 * rows, k);
+    let mut dz = Mat::<f64>::zeros(3 * rows, m);
+    let mut ds = vec![0.5; rows];
+    update.backward_scaled(
+        &params,
+        &mut grads,
+        &mut ws,
+        h.as_ref(),
+        zp.as_ref(),
+        c.as_ref(),
+        Some((&scale, &mut ds)),
+        InputGrad::Write(dh.as_mut()),
+        InputGrad::Write(dzp.as_mut()),
+        InputGrad::Write(dz.as_mut()),
+        SEQ,
+    );
+    // dscale accumulates onto what was there.
+    let ds = Mat::<f64>::from_fn(rows, 1, |r, _| ds[r] - 0.5);
+    let opts = GradCheck::default();
+    check_params(&mut params, &grads, opts, |p| {
+        loss(p, h.as_ref(), zp.as_ref(), z.as_ref(), s.as_ref())
+    })
+    .assert_ok("scaled EquivariantUpdate params");
+    check_input(&mut h.clone(), dh.as_ref(), "h", opts, |h| {
+        loss(&params, h, zp.as_ref(), z.as_ref(), s.as_ref())
+    })
+    .assert_ok("scaled EquivariantUpdate h");
+    check_input(&mut zp.clone(), dzp.as_ref(), "z_prime", opts, |zp| {
+        loss(&params, h.as_ref(), zp, z.as_ref(), s.as_ref())
+    })
+    .assert_ok("scaled EquivariantUpdate z_prime");
+    check_input(&mut z.clone(), dz.as_ref(), "z", opts, |z| {
+        loss(&params, h.as_ref(), zp.as_ref(), z, s.as_ref())
+    })
+    .assert_ok("scaled EquivariantUpdate z");
+    check_input(&mut s.clone(), ds.as_ref(), "scale", opts, |s| {
+        loss(&params, h.as_ref(), zp.as_ref(), z.as_ref(), s)
+    })
+    .assert_ok("scaled EquivariantUpdate scale");
+}

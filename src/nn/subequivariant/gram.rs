@@ -1,5 +1,6 @@
-//! The normalised Gram invariant `Q = Z'ᵀZ' / (‖Z'ᵀZ'‖_F + 1)` of every row of a vector stack, as its upper
-//! triangle.
+//! The Gram invariant of every row of a vector stack, as its upper triangle: normalised,
+//! `Q = Z'ᵀZ' / (‖Z'ᵀZ'‖_F + 1)` ([`NormalizedGram::forward`]), or raw, `P = Z'ᵀZ'`
+//! ([`NormalizedGram::forward_raw`], whose consumers divide their outputs by `‖P‖_F + 1` instead).
 
 use faer::{MatMut, MatRef};
 
@@ -54,6 +55,20 @@ impl<T: Scalar> GramWorkspace<T> {
     pub fn norms(&self) -> &[T] {
         self.norms.as_slice()
     }
+
+    /// `1/(‖P_r‖_F + 1)` of every row of the last forward pass.
+    pub fn scales(&self) -> &[T] {
+        self.scales.as_slice()
+    }
+
+    /// The mean of `‖P_r‖_F` over the rows of the last forward pass (0 for no rows).
+    pub fn mean_norm(&self) -> f64 {
+        let norms = self.norms.as_slice();
+        if norms.is_empty() {
+            return 0.0;
+        }
+        norms.iter().map(|n| n.to_f64()).sum::<f64>() / norms.len() as f64
+    }
 }
 
 impl NormalizedGram {
@@ -78,6 +93,39 @@ impl NormalizedGram {
         mut q: MatMut<'_, T>,
         ws: &mut GramWorkspace<T>,
     ) {
+        let rows = self.products(z_prime, q.as_mut(), ws);
+        let scales = ws.scales.as_slice();
+        fastmath::vectorize(|| {
+            for c in 0..self.output() {
+                let out = &mut col_mut(q.as_mut(), c)[..rows];
+                for (v, &s) in out.iter_mut().zip(scales) {
+                    *v *= s;
+                }
+            }
+        });
+    }
+
+    /// The raw Gram matrix: `p = P_r`'s upper triangle per row (`rows × k(k+1)/2`, not normalised), for
+    /// `gram_norm: output`. The workspace keeps `‖P_r‖_F` and `1/(‖P_r‖_F + 1)` ([`GramWorkspace::scales`]) as
+    /// for [`NormalizedGram::forward`].
+    #[track_caller]
+    pub fn forward_raw<T: Scalar>(
+        &self,
+        z_prime: MatRef<'_, T>,
+        p: MatMut<'_, T>,
+        ws: &mut GramWorkspace<T>,
+    ) {
+        self.products(z_prime, p, ws);
+    }
+
+    /// `out = vech(P_r)`, the norms and the scales; returns the rows.
+    #[track_caller]
+    fn products<T: Scalar>(
+        &self,
+        z_prime: MatRef<'_, T>,
+        mut q: MatMut<'_, T>,
+        ws: &mut GramWorkspace<T>,
+    ) -> usize {
         let k = self.channels;
         let rows = stack_rows(z_prime.nrows(), "NormalizedGram z_prime");
         assert_eq!(z_prime.ncols(), k, "NormalizedGram: z_prime width");
@@ -108,15 +156,7 @@ impl NormalizedGram {
             *n = n.sqrt();
             *s = T::ONE / (*n + T::ONE);
         }
-        let scales = ws.scales.as_slice();
-        fastmath::vectorize(|| {
-            for c in 0..self.output() {
-                let out = &mut col_mut(q.as_mut(), c)[..rows];
-                for (v, &s) in out.iter_mut().zip(scales) {
-                    *v *= s;
-                }
-            }
-        });
+        rows
     }
 
     /// Backward pass for the last forward on `ws`: `dz_prime (=|+=) dL/dZ'` from `dq = dL/dq`. `z_prime` and `q`
@@ -193,6 +233,87 @@ impl NormalizedGram {
                     let (a, b) = if i == j { (two, T::ONE) } else { (T::ONE, two) };
                     for r in 0..rows {
                         let s = a * scales[r] * (dqij[r] - b * coef[r] * qij[r]);
+                        ox[r] += s * xj[r];
+                        oy[r] += s * yj[r];
+                        oz[r] += s * zj[r];
+                    }
+                }
+            }
+        });
+    }
+
+    /// Backward pass for the last [`NormalizedGram::forward_raw`] on `ws`: `dz_prime (=|+=) dL/dZ'` from
+    /// `dp = dL/dvech(P)` and, optionally, `dscale = dL/ds` per row for the scale `s_r = 1/(‖P_r‖_F + 1)` that
+    /// the caller divided by. `z_prime` and `p` must be that forward's input and output.
+    ///
+    /// With `n = ‖P‖_F`, `dL/dn = −s² dscale` and `c = (dL/dn)/n` (0 when `n = 0`): `dZ'_i = Σ_j s_ij Z'_j` with
+    /// `s_ij = dp_ij + 2c·p_ij` off the diagonal (`s` symmetric) and `s_ii = 2 (dp_ii + c·p_ii)`.
+    #[track_caller]
+    pub fn backward_raw<T: Scalar>(
+        &self,
+        z_prime: MatRef<'_, T>,
+        p: MatRef<'_, T>,
+        dp: MatRef<'_, T>,
+        dscale: Option<&[T]>,
+        ws: &mut GramWorkspace<T>,
+        dz_prime: InputGrad<'_, T>,
+    ) {
+        let Some((mut dz, accum)) = dz_prime.into_parts() else {
+            return;
+        };
+        let k = self.channels;
+        let rows = stack_rows(z_prime.nrows(), "NormalizedGram z_prime");
+        assert_eq!(z_prime.ncols(), k, "NormalizedGram: z_prime width");
+        assert_eq!(p.shape(), (rows, self.output()), "NormalizedGram: p shape");
+        assert_eq!(
+            dp.shape(),
+            (rows, self.output()),
+            "NormalizedGram: dp shape"
+        );
+        assert_eq!(
+            dz.shape(),
+            z_prime.shape(),
+            "NormalizedGram: dz_prime shape"
+        );
+        assert_eq!(
+            ws.norms.nrows(),
+            rows,
+            "NormalizedGram: backward rows differ from the forward pass"
+        );
+        if accum == faer::Accum::Replace {
+            dz.fill(T::ZERO);
+        }
+        ws.dots.resize(rows, 1);
+        let coef = ws.dots.as_mut_slice();
+        match dscale {
+            Some(ds) => {
+                assert_eq!(ds.len(), rows, "NormalizedGram: dscale length");
+                let (norms, scales) = (ws.norms.as_slice(), ws.scales.as_slice());
+                for r in 0..rows {
+                    coef[r] = if norms[r] > T::ZERO {
+                        -(scales[r] * scales[r] * ds[r]) / norms[r]
+                    } else {
+                        T::ZERO
+                    };
+                }
+            }
+            None => coef.fill(T::ZERO),
+        }
+        let coef = ws.dots.as_slice();
+        let two = T::from_f64(2.0);
+        fastmath::vectorize(|| {
+            for i in 0..k {
+                let out = col_mut(dz.as_mut(), i);
+                let (ox, rest) = out[..3 * rows].split_at_mut(rows);
+                let (oy, oz) = rest.split_at_mut(rows);
+                for j in 0..k {
+                    let (xj, yj, zj) = xyz(col(z_prime, j), rows);
+                    let c = packed_index(i.min(j), i.max(j));
+                    let (pij, dpij) = (&col(p, c)[..rows], &col(dp, c)[..rows]);
+                    // s_ij = a·(dp + b·c·p): (a, b) = (2, 1) on the diagonal, (1, 2) off it.
+                    let (a, b) = if i == j { (two, T::ONE) } else { (T::ONE, two) };
+                    for r in 0..rows {
+                        let s = a * (dpij[r] + b * coef[r] * pij[r]);
                         ox[r] += s * xj[r];
                         oy[r] += s * yj[r];
                         oz[r] += s * zj[r];

@@ -102,6 +102,24 @@ impl EquivariantUpdate {
         h: MatRef<'_, T>,
         z_prime: MatRef<'_, T>,
         z: MatRef<'_, T>,
+        z_out: MatMut<'_, T>,
+        par: Par,
+    ) {
+        self.forward_scaled(params, ws, h, z_prime, z, None, z_out, par);
+    }
+
+    /// [`EquivariantUpdate::forward`] with each row's coefficients multiplied by `scale[r]` (an invariant, e.g.
+    /// `1/(‖P_r‖_F + 1)` for `gram_norm: output`): `C_r = s_r · reshape(h_r W + b)`. `None` is `s = 1`.
+    #[allow(clippy::too_many_arguments)]
+    #[track_caller]
+    pub fn forward_scaled<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        ws: &mut EquivariantUpdateWorkspace<T>,
+        h: MatRef<'_, T>,
+        z_prime: MatRef<'_, T>,
+        z: MatRef<'_, T>,
+        scale: Option<&[T]>,
         mut z_out: MatMut<'_, T>,
         par: Par,
     ) {
@@ -118,6 +136,10 @@ impl EquivariantUpdate {
         ws.coefficients.resize(rows, k * m);
         self.coefficients
             .forward(params, h, ws.coefficients.view_mut(), par);
+        if let Some(scale) = scale {
+            assert_eq!(scale.len(), rows, "EquivariantUpdate: scale length");
+            scale_rows(ws.coefficients.as_mut_slice(), rows, scale);
+        }
         z_out.copy_from(z);
         let coefficients = ws.coefficients.view();
         fastmath::vectorize(|| {
@@ -151,6 +173,29 @@ impl EquivariantUpdate {
         h: MatRef<'_, T>,
         z_prime: MatRef<'_, T>,
         dz_out: MatRef<'_, T>,
+        dh: InputGrad<'_, T>,
+        dz_prime: InputGrad<'_, T>,
+        dz: InputGrad<'_, T>,
+        par: Par,
+    ) {
+        self.backward_scaled(
+            params, grads, ws, h, z_prime, dz_out, None, dh, dz_prime, dz, par,
+        );
+    }
+
+    /// Backward pass for the last [`EquivariantUpdate::forward_scaled`] on `ws` with the same `scale`. Besides
+    /// [`EquivariantUpdate::backward`]'s gradients, `scale = Some((s, ds))` adds `dL/ds_r` to `ds[r]`.
+    #[allow(clippy::too_many_arguments)]
+    #[track_caller]
+    pub fn backward_scaled<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        grads: &mut ParamBuf<T>,
+        ws: &mut EquivariantUpdateWorkspace<T>,
+        h: MatRef<'_, T>,
+        z_prime: MatRef<'_, T>,
+        dz_out: MatRef<'_, T>,
+        scale: Option<(&[T], &mut [T])>,
         dh: InputGrad<'_, T>,
         dz_prime: InputGrad<'_, T>,
         dz: InputGrad<'_, T>,
@@ -217,7 +262,37 @@ impl EquivariantUpdate {
                 faer::Accum::Add => faer::zip!(dz, dz_out).for_each(|faer::unzip!(d, g)| *d += *g),
             }
         }
+        if let Some((scale, dscale)) = scale {
+            assert_eq!(scale.len(), rows, "EquivariantUpdate: scale length");
+            assert_eq!(dscale.len(), rows, "EquivariantUpdate: dscale length");
+            // C = s·C_raw: dL/ds = Σ dC ⊙ C / s, and dL/dC_raw = s·dC.
+            let (c, dc) = (ws.coefficients.as_slice(), ws.dcoefficients.as_mut_slice());
+            fastmath::vectorize(|| {
+                for (cc, dcc) in c.chunks_exact(rows).zip(dc.chunks_exact(rows)) {
+                    for ((d, (&cv, &dv)), &sv) in
+                        dscale.iter_mut().zip(cc.iter().zip(dcc)).zip(scale)
+                    {
+                        *d += dv * cv / sv;
+                    }
+                }
+            });
+            scale_rows(dc, rows, scale);
+        }
         self.coefficients
             .backward(params, grads, h, ws.dcoefficients.view(), dh, par);
     }
+}
+
+/// Multiplies row `r` of a column-major `rows × _` matrix (its elements `data`) by `scale[r]`.
+fn scale_rows<T: Scalar>(data: &mut [T], rows: usize, scale: &[T]) {
+    if rows == 0 {
+        return;
+    }
+    fastmath::vectorize(|| {
+        for column in data.chunks_exact_mut(rows) {
+            for (v, &s) in column.iter_mut().zip(scale) {
+                *v *= s;
+            }
+        }
+    });
 }
