@@ -8,6 +8,7 @@
 //!   gravity is the only thing that breaks the full O(3) symmetry);
 //! - `directionality: false` ignores d; `true` does not;
 //! - permuting node order permutes the per-node outputs;
+//! - all of the above for `gram_norm` `input` and `output` (`invariant_configs`);
 //! - end to end on a simulated Centipede: turning its whole state about the vertical and shifting it
 //!   horizontally (and turning d with it) leaves the policy's outputs on the observed features unchanged.
 //!
@@ -21,7 +22,7 @@ use coordigraph::envs::make_env;
 use coordigraph::graph::{FeatureLayout, GraphObserver, Morphology, NUM_VECTOR_CHANNELS};
 use coordigraph::nn::init::{gaussian, rng};
 use coordigraph::nn::ParamBuf;
-use coordigraph::policy::config::{CoordigraphConfig, OutputNetworks, TorqueHead};
+use coordigraph::policy::config::{CoordigraphConfig, GramNorm, OutputNetworks, TorqueHead};
 use coordigraph::policy::{ActivationName, CoordigraphPolicy, Policy};
 use faer::{Mat, MatRef, Par};
 use rand::Rng;
@@ -104,21 +105,29 @@ fn small(
         subequivariant: true,
         directionality,
         torque,
+        gram_norm: GramNorm::Input,
         activation: ActivationName::Tanh,
     }
 }
 
 /// The configurations whose invariance is claimed: both torque heads, both output kinds, with and without
-/// root-skip edges and d, and the defaults (H 64, k 32, 4 steps).
+/// root-skip edges and d, and the defaults (H 64, k 32, 4 steps); each of `gram_norm` `input` and `output`.
 fn invariant_configs() -> Vec<CoordigraphConfig> {
     use OutputNetworks::{Separate, Shared};
     use TorqueHead::{Axis, Invariant};
+    let output = |c: CoordigraphConfig| CoordigraphConfig {
+        gram_norm: GramNorm::Output,
+        ..c
+    };
     vec![
         small(Invariant, Separate, true, true),
         small(Invariant, Shared, false, false),
         small(Axis, Shared, true, true),
         small(Axis, Separate, false, false),
         CoordigraphConfig::default(),
+        output(small(Invariant, Separate, true, true)),
+        output(small(Axis, Separate, false, false)),
+        output(CoordigraphConfig::default()),
     ]
 }
 
@@ -238,8 +247,8 @@ fn rotations_about_gravity_and_vertical_reflections_leave_outputs_unchanged() {
             for (name, map) in subgroup_maps(mi as u64 * 10 + ci as u64) {
                 let y = map_vectors(&x, &layout, &map, ALL);
                 let what = format!(
-                    "{} / {:?} torque, directionality {} / {name}",
-                    m.env_name, config.torque, config.directionality
+                    "{} / {:?} torque, directionality {}, gram_norm {:?} / {name}",
+                    m.env_name, config.torque, config.directionality, config.gram_norm
                 );
                 let (dm, dv) = change::<f64>(&p, &params, &x, &y);
                 assert!(
@@ -297,7 +306,10 @@ fn tilting_gravity_relative_to_the_body_changes_outputs() {
         for config in invariant_configs() {
             let p = policy(&config, &m);
             let params = random_params(&p, 12);
-            let what = format!("{} / {:?} torque", m.env_name, config.torque);
+            let what = format!(
+                "{} / {:?} torque, gram_norm {:?}",
+                m.env_name, config.torque, config.gram_norm
+            );
             for angle in [0.2, 0.7] {
                 let tilt = rotation_about_x(angle);
                 // g tilted, the body not; and the body tilted, g not.
@@ -412,8 +424,9 @@ fn permuting_nodes_permutes_outputs() {
                         let d = (mean[(i, a_old)] - pmean[(i, a_new)]).abs();
                         assert!(
                             d < tol,
-                            "{:?} torque, joint {} (renumber {renumber}): {d}",
+                            "{:?} torque, gram_norm {:?}, joint {} (renumber {renumber}): {d}",
                             config.torque,
+                            config.gram_norm,
                             m.nodes[old].name
                         );
                     }

@@ -13,7 +13,7 @@ use coordigraph::graph::{Morphology, JOINT_AXIS_CHANNEL, NUM_VECTOR_CHANNELS};
 use coordigraph::nn::gradcheck::{check_params, weighted_sum, GradCheck};
 use coordigraph::nn::init::{gaussian, rng};
 use coordigraph::nn::{Adam, AdamConfig, ParamBuf};
-use coordigraph::policy::config::{CoordigraphConfig, OutputNetworks, TorqueHead};
+use coordigraph::policy::config::{CoordigraphConfig, GramNorm, OutputNetworks, TorqueHead};
 use coordigraph::policy::{
     load_policy, save_policy, ActivationName, CoordigraphPolicy, OutputGrads, Policy, PolicyError,
 };
@@ -44,7 +44,16 @@ fn small(
         subequivariant,
         directionality,
         torque,
+        gram_norm: GramNorm::Input,
         activation,
+    }
+}
+
+/// `config` with `gram_norm: output`.
+fn output_norm(config: CoordigraphConfig) -> CoordigraphConfig {
+    CoordigraphConfig {
+        gram_norm: GramNorm::Output,
+        ..config
     }
 }
 
@@ -96,7 +105,8 @@ fn backward_matches_finite_differences_for_every_option() {
     use TorqueHead::{Axis, Invariant};
     let m = centipede(4);
     // Each line changes what is computed: torque head, output networks, root-skip edges, |G|, the vector
-    // updates (absent with one layer), the ablation's raw-vector inputs, the activation.
+    // updates (absent with one layer), the ablation's raw-vector inputs, the activation, `gram_norm: output`
+    // (raw P, scaled updates, residual + LayerNorm) with either head and with and without vector updates.
     let cases = [
         small(true, Invariant, Shared, false, true, 2, Tanh),
         small(true, Invariant, Separate, true, true, 2, Tanh),
@@ -105,6 +115,10 @@ fn backward_matches_finite_differences_for_every_option() {
         small(true, Axis, Separate, false, true, 3, Elu),
         small(false, Invariant, Separate, true, true, 2, Tanh),
         small(false, Invariant, Shared, false, false, 1, Elu),
+        output_norm(small(true, Invariant, Shared, false, true, 2, Tanh)),
+        output_norm(small(true, Invariant, Separate, true, false, 1, Tanh)),
+        output_norm(small(true, Axis, Shared, true, false, 2, Tanh)),
+        output_norm(small(true, Axis, Separate, false, true, 3, Elu)),
     ];
     for config in cases {
         let p = policy(&config, &m);
@@ -139,8 +153,10 @@ fn backward_matches_finite_differences_for_every_option() {
                 + weighted_sum(c_value.as_ref(), out.value)
         });
         let what = format!(
-            "CoordiGraph (subequivariant {}, {:?}, {:?}, root_skip {}, directionality {}, {} steps, {:?})",
+            "CoordiGraph (subequivariant {}, gram_norm {:?}, {:?}, {:?}, root_skip {}, directionality {}, {} steps, \
+             {:?})",
             config.subequivariant,
+            config.gram_norm,
             config.torque,
             config.output,
             config.root_skip,
@@ -263,6 +279,151 @@ fn parameters_are_named_by_type_and_layer() {
         (3, 4),
         "w has k entries"
     );
+
+    // `gram_norm: output` adds one LayerNorm per layer and changes no other shape; `input` has none.
+    assert!(!all.iter().any(|n| n.contains(".norm.")));
+    let out = policy(&output_norm(default_small()), &centipede(4));
+    for l in 0..2 {
+        assert_eq!(shape_of(&out, &format!("layer{l}.norm.gain")), (1, 5));
+        assert_eq!(shape_of(&out, &format!("layer{l}.norm.bias")), (1, 5));
+    }
+    let mut without_norm: Vec<_> = out
+        .layout()
+        .entries()
+        .iter()
+        .filter(|e| !e.name.contains(".norm."))
+        .map(|e| (e.name.clone(), e.rows, e.cols))
+        .collect();
+    let mut input_entries: Vec<_> = p
+        .layout()
+        .entries()
+        .iter()
+        .map(|e| (e.name.clone(), e.rows, e.cols))
+        .collect();
+    without_norm.sort();
+    input_entries.sort();
+    assert_eq!(without_norm, input_entries);
+    // LayerNorm starts as the identity affine map: gain 1, bias 0.
+    let params = out.new_params::<f64>(&mut rng(1));
+    assert!(params
+        .slice(out.layout().find("layer1.norm.gain").unwrap())
+        .iter()
+        .all(|&g| g == 1.0));
+    assert!(params
+        .slice(out.layout().find("layer1.norm.bias").unwrap())
+        .iter()
+        .all(|&b| b == 0.0));
+}
+
+/// `gram_norm_means` is the mean ‖P‖_F of `P = Z'ᵀZ'` per layer, computed here by hand: with layer 0's vector
+/// update zeroed, `Z¹ = Z⁰` (the input vectors), so each layer's `Z' = [Z⁰ W_z^l, g, d]`. The same in both
+/// modes; empty without `subequivariant`.
+#[test]
+fn gram_norm_means_are_the_mean_frobenius_norm_per_layer() {
+    let m = centipede(4);
+    let layout = m.feature_layout();
+    let batch = 3;
+    let x = features(&layout, batch, 9);
+    for gram_norm in [GramNorm::Input, GramNorm::Output] {
+        let config = CoordigraphConfig {
+            gram_norm,
+            ..default_small()
+        };
+        let p = policy(&config, &m);
+        let mut params = random_params(&p, 2);
+        for name in ["layer0.update.weight", "layer0.update.bias"] {
+            params.slice_mut(p.layout().find(name).unwrap()).fill(0.0);
+        }
+        let mut ws = p.workspace::<f64>(batch);
+        assert_eq!(
+            ws.gram_norm_means(),
+            &[0.0, 0.0],
+            "zeros before a forward pass"
+        );
+        p.forward(&params, &mut ws, x.as_ref(), Par::Seq);
+        let got = ws.gram_norm_means().to_vec();
+        assert_eq!(got.len(), config.propagation_steps);
+        let k = config.matrix_embedding;
+        for (l, &got) in got.iter().enumerate() {
+            let w = params.view(p.layout().find(&format!("layer{l}.mix.weight")).unwrap());
+            let mut sum = 0.0;
+            for r in 0..batch {
+                for n in 0..m.num_nodes() {
+                    // Z' (3 × k): mixed channels, then g and d.
+                    let mut zp = vec![[0.0f64; 3]; k];
+                    for (j, col) in zp.iter_mut().enumerate().take(k - 2) {
+                        for c in 0..NUM_VECTOR_CHANNELS {
+                            for a in 0..3 {
+                                col[a] += x[(r, layout.vector(n, c) + a)] * w[(c, j)];
+                            }
+                        }
+                    }
+                    for a in 0..3 {
+                        zp[k - 2][a] = x[(r, layout.gravity() + a)];
+                        zp[k - 1][a] = x[(r, layout.direction() + a)];
+                    }
+                    let mut norm2 = 0.0;
+                    for i in 0..k {
+                        for j in 0..k {
+                            let pij: f64 = (0..3).map(|a| zp[i][a] * zp[j][a]).sum();
+                            norm2 += pij * pij;
+                        }
+                    }
+                    sum += norm2.sqrt();
+                }
+            }
+            let want = sum / (batch * m.num_nodes()) as f64;
+            assert!(
+                (got - want).abs() <= 1e-10 * want,
+                "{gram_norm:?}, layer {l}: {got} against {want}"
+            );
+        }
+        assert!((got[0] - got[1]).abs() > 1e-6, "layers differ: {got:?}");
+    }
+    let ablation = policy(
+        &CoordigraphConfig {
+            subequivariant: false,
+            ..default_small()
+        },
+        &m,
+    );
+    let params = random_params(&ablation, 2);
+    let mut ws = ablation.workspace::<f64>(batch);
+    ablation.forward(&params, &mut ws, x.as_ref(), Par::Seq);
+    assert!(ws.gram_norm_means().is_empty());
+}
+
+/// `gram_norm: input` is the default, and `output` a different function of the same parameters (its LayerNorms
+/// aside).
+#[test]
+fn gram_norm_output_changes_the_function_and_input_is_the_default() {
+    assert_eq!(CoordigraphConfig::default().gram_norm, GramNorm::Input);
+    let m = centipede(4);
+    let x = features(&m.feature_layout(), 2, 4);
+    let config = default_small();
+    let (pi, po) = (policy(&config, &m), policy(&output_norm(config), &m));
+    let params_o = random_params(&po, 3);
+    // The input-mode parameters: every entry of the output-mode buffer but the LayerNorms.
+    let mut params_i = pi.new_params::<f64>(&mut rng(0));
+    for e in pi.layout().entries() {
+        let (src, dst) = (
+            po.layout().find(&e.name).unwrap(),
+            pi.layout().find(&e.name).unwrap(),
+        );
+        params_i.slice_mut(dst).copy_from_slice(params_o.slice(src));
+    }
+    let (mi, vi) = run(&pi, &params_i, x.as_ref());
+    let (mo, vo) = run(&po, &params_o, x.as_ref());
+    let diff = |a: &Mat<f64>, b: &Mat<f64>| {
+        let mut d = 0.0f64;
+        for j in 0..a.ncols() {
+            for i in 0..a.nrows() {
+                d = d.max((a[(i, j)] - b[(i, j)]).abs());
+            }
+        }
+        d
+    };
+    assert!(diff(&mi, &mo) > 1e-6 && diff(&vi, &vo) > 1e-6);
 }
 
 /// With the weight network's last layer zeroed and its bias β, `w = β` for every node, so each torque is
@@ -536,6 +697,19 @@ fn invalid_configs_and_morphologies_are_rejected() {
         &m,
     );
     assert!(err.to_string().contains("policy.torque"), "{err}");
+    let err = err_of(
+        CoordigraphConfig {
+            subequivariant: false,
+            gram_norm: GramNorm::Output,
+            ..default_small()
+        },
+        &m,
+    );
+    assert!(
+        err.to_string().contains("policy.gram_norm")
+            && err.to_string().contains("policy.subequivariant"),
+        "{err}"
+    );
     let err = err_of(
         CoordigraphConfig {
             propagation_steps: 0,

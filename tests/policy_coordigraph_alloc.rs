@@ -1,5 +1,5 @@
 //! CoordigraphPolicy's forward and backward passes allocate nothing once the workspace has seen the largest
-//! batch (`Par::Seq`), for both torque heads and the ablation.
+//! batch (`Par::Seq`), for both torque heads, both `gram_norm` modes and the ablation.
 //!
 //! Counted with dhat's heap-testing mode as this test binary's global allocator; a single #[test] so no other
 //! test thread allocates during the measurement.
@@ -9,7 +9,7 @@ mod synthetic_graphs;
 use std::sync::Arc;
 
 use coordigraph::nn::init::{gaussian, rng};
-use coordigraph::policy::config::{CoordigraphConfig, OutputNetworks, TorqueHead};
+use coordigraph::policy::config::{CoordigraphConfig, GramNorm, OutputNetworks, TorqueHead};
 use coordigraph::policy::{CoordigraphPolicy, OutputGrads, Policy};
 use faer::Par;
 use synthetic_graphs::{centipede, features};
@@ -34,6 +34,15 @@ fn forward_and_backward_are_allocation_free() {
         CoordigraphConfig {
             torque: TorqueHead::Axis,
             output: OutputNetworks::Separate,
+            ..small.clone()
+        },
+        CoordigraphConfig {
+            gram_norm: GramNorm::Output,
+            ..small.clone()
+        },
+        CoordigraphConfig {
+            torque: TorqueHead::Axis,
+            gram_norm: GramNorm::Output,
             ..small.clone()
         },
         CoordigraphConfig {
@@ -84,9 +93,10 @@ fn forward_and_backward_are_allocation_free() {
         assert_eq!(
             after.total_blocks - before.total_blocks,
             0,
-            "{:?} torque, subequivariant {}: the hot path allocated {} blocks ({} bytes)",
+            "{:?} torque, subequivariant {}, gram_norm {:?}: the hot path allocated {} blocks ({} bytes)",
             config.torque,
             config.subequivariant,
+            config.gram_norm,
             after.total_blocks - before.total_blocks,
             after.total_bytes - before.total_bytes
         );

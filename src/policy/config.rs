@@ -77,6 +77,18 @@ pub enum TorqueHead {
     Axis,
 }
 
+/// Where CoordiGraph normalises its Gram invariant P = Z'ᵀZ' by `‖P‖_F + 1` (docs/graph-policies.md).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum GramNorm {
+    /// At the input: `Q = P/(‖P‖_F + 1)` enters the invariant networks.
+    #[default]
+    Input,
+    /// At the output (SGRL's way): raw `P` enters the invariant networks; the vector-update coefficients and
+    /// the scalar update are divided by `‖P‖_F + 1`, and the scalar stream gets a residual and a LayerNorm.
+    Output,
+}
+
 /// The traditional graph (NerveNet, REFERENCE §4). Table 1 keys: `hidden` (hidden state), `node_hidden`,
 /// `network` (network shape), `output` (output network), `root_skip` (skip connection from/to root),
 /// `propagation_steps`.
@@ -153,6 +165,9 @@ pub struct CoordigraphConfig {
     /// Off: the task direction d is left out of the global vectors (ablation).
     pub directionality: bool,
     pub torque: TorqueHead,
+    /// Where the Gram invariant is normalised (`input`, today's; `output`, SGRL's). Needs `subequivariant`
+    /// for `output`.
+    pub gram_norm: GramNorm,
     pub activation: ActivationName,
 }
 
@@ -169,6 +184,7 @@ impl Default for CoordigraphConfig {
             subequivariant: true,
             directionality: true,
             torque: TorqueHead::Invariant,
+            gram_norm: GramNorm::Input,
             activation: ActivationName::Tanh,
         }
     }
@@ -192,6 +208,13 @@ impl CoordigraphConfig {
             return Err(
                 "policy.torque: `axis` needs policy.subequivariant = true (allowed with subequivariant = false: \
                  `invariant`)"
+                    .to_string(),
+            );
+        }
+        if !self.subequivariant && self.gram_norm == GramNorm::Output {
+            return Err(
+                "policy.gram_norm: `output` needs policy.subequivariant = true (without it there is no Gram matrix; \
+                 allowed with subequivariant = false: `input`)"
                     .to_string(),
             );
         }

@@ -6,7 +6,8 @@ use super::workspace::{CoordigraphWorkspace, TorqueCache};
 use super::{CoordigraphPolicy, Torque};
 use crate::graph::{JOINT_AXIS_CHANNEL, NUM_VECTOR_CHANNELS, SHAPE_DIM};
 use crate::nn::graph::block_rows;
-use crate::nn::{InputGrad, ParamBuf, Scalar};
+use crate::nn::{fastmath, InputGrad, ParamBuf, Scalar};
+use crate::policy::config::GramNorm;
 use crate::policy::traits::OutputGrads;
 
 /// `dst += src`.
@@ -48,6 +49,7 @@ impl CoordigraphPolicy {
             invariant_input,
             dinvariant_input,
             gram,
+            dgram_scale,
             message,
             torque,
             value,
@@ -154,17 +156,37 @@ impl CoordigraphPolicy {
         }
 
         // Layers in reverse: dh_next = dL/dh^{l+1}, dz_next = dL/dZ^{l+1} on entry.
+        let raw_gram = self.config.gram_norm == GramNorm::Output;
         for l in (0..tau).rev() {
             let (layer, cache) = (&self.layers[l], &mut layers[l]);
+            // Recompute this layer's [vech(Q), h, s] (the forward pass keeps only the last one), which also
+            // restores the layer's norms and scales in `gram`.
+            let mut x = invariant_input.view_mut();
+            if subeq {
+                let vech = x.as_mut().subcols_mut(0, q);
+                if raw_gram {
+                    self.gram.forward_raw(cache.z_prime.view(), vech, gram);
+                } else {
+                    self.gram.forward(cache.z_prime.view(), vech, gram);
+                }
+            }
+            x.as_mut().subcols_mut(q, h).copy_from(states[l].view());
+            x.subcols_mut(q + h, SHAPE_DIM).copy_from(shape.view());
+            if raw_gram {
+                dgram_scale.resize(rows, 1);
+                dgram_scale.as_mut_slice().fill(T::ZERO);
+            }
+
             let mut dz_cur_written = false;
             if let (Some(update), Some(uws)) = (&layer.update, cache.update.as_mut()) {
-                update.backward(
+                update.backward_scaled(
                     params,
                     grads,
                     uws,
                     states[l + 1].view(),
                     cache.z_prime.view(),
                     dz_next.view(),
+                    raw_gram.then(|| (gram.scales(), dgram_scale.as_mut_slice())),
                     InputGrad::Add(dh_next.view_mut()),
                     InputGrad::Add(dz_prime.view_mut()),
                     if l > 0 {
@@ -175,6 +197,34 @@ impl CoordigraphPolicy {
                     par,
                 );
                 dz_cur_written = true;
+            }
+
+            if let (Some(norm), Some(nws)) = (&layer.norm, cache.norm.as_mut()) {
+                // h^{l+1} = LayerNorm(u), u = h + s (g − h) with g = GRU(m, h): dL/du, then dL/ds += Σ dL/du ⊙
+                // (g − h), and dh_next ← dL/dg = s dL/du (the direct path (1 − s) dL/du = ‖P‖ dL/dg is added
+                // to dh_cur after the GRU).
+                norm.backward_in_place(params, grads, nws, dh_next.view_mut());
+                let (g, old) = (cache.gru.output(), states[l].as_slice());
+                let g = g
+                    .try_as_col_major()
+                    .expect("a GRU workspace's output is contiguous")
+                    .as_slice();
+                let (scales, ds) = (gram.scales(), dgram_scale.as_mut_slice());
+                fastmath::vectorize(|| {
+                    for ((du, g), old) in dh_next
+                        .as_mut_slice()
+                        .chunks_exact_mut(rows)
+                        .zip(g.chunks_exact(rows))
+                        .zip(old.chunks_exact(rows))
+                    {
+                        for ((((du, &g), &o), d), &s) in
+                            du.iter_mut().zip(g).zip(old).zip(ds.iter_mut()).zip(scales)
+                        {
+                            *d += *du * (g - o);
+                            *du *= s;
+                        }
+                    }
+                });
             }
 
             daggregated.resize(rows, h);
@@ -189,6 +239,20 @@ impl CoordigraphPolicy {
                 InputGrad::Write(dh_cur.view_mut()),
                 par,
             );
+            if layer.norm.is_some() {
+                let norms = gram.norms();
+                fastmath::vectorize(|| {
+                    for (d, dg) in dh_cur
+                        .as_mut_slice()
+                        .chunks_exact_mut(rows)
+                        .zip(dh_next.as_slice().chunks_exact(rows))
+                    {
+                        for ((d, &dg), &n) in d.iter_mut().zip(dg).zip(norms) {
+                            *d += n * dg;
+                        }
+                    }
+                });
+            }
 
             dinvariants.resize(rows, self.config.node_hidden);
             layer.messages.backward(
@@ -205,14 +269,6 @@ impl CoordigraphPolicy {
             self.act
                 .backward_in_place(cache.invariants.view(), dinvariants.view_mut());
 
-            // Recompute this layer's [vech(Q), h, s] (the forward pass keeps only the last one).
-            let mut x = invariant_input.view_mut();
-            if subeq {
-                self.gram
-                    .forward(cache.z_prime.view(), x.as_mut().subcols_mut(0, q), gram);
-            }
-            x.as_mut().subcols_mut(q, h).copy_from(states[l].view());
-            x.subcols_mut(q + h, SHAPE_DIM).copy_from(shape.view());
             let accum = if head_dq_pending && l + 1 == tau {
                 Accum::Add
             } else {
@@ -230,13 +286,24 @@ impl CoordigraphPolicy {
             add_into(dh_cur.view_mut(), dx.subcols(q, h));
 
             if let Some(mix) = &layer.mix {
-                self.gram.backward(
-                    cache.z_prime.view(),
-                    invariant_input.view().subcols(0, q),
-                    dx.subcols(0, q),
-                    gram,
-                    InputGrad::Add(dz_prime.view_mut()),
-                );
+                if raw_gram {
+                    self.gram.backward_raw(
+                        cache.z_prime.view(),
+                        invariant_input.view().subcols(0, q),
+                        dx.subcols(0, q),
+                        Some(dgram_scale.as_slice()),
+                        gram,
+                        InputGrad::Add(dz_prime.view_mut()),
+                    );
+                } else {
+                    self.gram.backward(
+                        cache.z_prime.view(),
+                        invariant_input.view().subcols(0, q),
+                        dx.subcols(0, q),
+                        gram,
+                        InputGrad::Add(dz_prime.view_mut()),
+                    );
+                }
                 let dz = match (l > 0, dz_cur_written) {
                     (false, _) => InputGrad::Skip,
                     (true, true) => InputGrad::Add(dz_cur.view_mut()),

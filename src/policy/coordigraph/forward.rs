@@ -9,8 +9,9 @@ use super::workspace::{CoordigraphWorkspace, TorqueCache};
 use super::{CoordigraphPolicy, Torque, COORDIGRAPH_KIND};
 use crate::graph::{JOINT_AXIS_CHANNEL, NUM_VECTOR_CHANNELS, SHAPE_DIM};
 use crate::nn::graph::block_rows;
-use crate::nn::{Param, ParamBuf, ParamLayout, Scalar};
+use crate::nn::{fastmath, Param, ParamBuf, ParamLayout, Scalar};
 use crate::policy::checkpoint::PolicySpec;
+use crate::policy::config::GramNorm;
 use crate::policy::traits::{OutputGrads, Policy, PolicyOutput};
 
 impl Policy for CoordigraphPolicy {
@@ -128,11 +129,13 @@ impl CoordigraphPolicy {
             layers,
             invariant_input,
             gram,
+            gram_norm_means,
             message,
             torque,
             log_std,
             ..
         } = ws;
+        let raw_gram = self.config.gram_norm == GramNorm::Output;
         *batch = b;
         for s in states.iter_mut() {
             s.resize(rows, h);
@@ -180,8 +183,13 @@ impl CoordigraphPolicy {
                     cache.z_prime.view_mut(),
                     par,
                 );
-                self.gram
-                    .forward(cache.z_prime.view(), x.as_mut().subcols_mut(0, q), gram);
+                let vech = x.as_mut().subcols_mut(0, q);
+                if raw_gram {
+                    self.gram.forward_raw(cache.z_prime.view(), vech, gram);
+                } else {
+                    self.gram.forward(cache.z_prime.view(), vech, gram);
+                }
+                gram_norm_means[l] = gram.mean_norm();
             }
             x.as_mut().subcols_mut(q, h).copy_from(state);
             x.as_mut()
@@ -212,15 +220,33 @@ impl CoordigraphPolicy {
                     .gru
                     .forward(params, &mut cache.gru, cache.aggregated.view(), state, par);
             next[0].view_mut().copy_from(new_state);
+            if let (Some(norm), Some(nws)) = (&layer.norm, cache.norm.as_mut()) {
+                // h ← LayerNorm(h + s (GRU(m, h) − h)), s = 1/(‖P‖_F + 1) per row.
+                let scales = gram.scales();
+                let old = done[l].as_slice();
+                fastmath::vectorize(|| {
+                    for (new, old) in next[0]
+                        .as_mut_slice()
+                        .chunks_exact_mut(rows)
+                        .zip(old.chunks_exact(rows))
+                    {
+                        for ((n, &o), &s) in new.iter_mut().zip(old).zip(scales) {
+                            *n = o + s * (*n - o);
+                        }
+                    }
+                });
+                norm.forward_in_place(params, nws, next[0].view_mut());
+            }
 
             if let (Some(update), Some(uws)) = (&layer.update, cache.update.as_mut()) {
                 let (zl, zn) = vectors.split_at_mut(l + 1);
-                update.forward(
+                update.forward_scaled(
                     params,
                     uws,
                     next[0].view(),
                     cache.z_prime.view(),
                     zl[l].view(),
+                    raw_gram.then(|| gram.scales()),
                     zn[0].view_mut(),
                     par,
                 );
@@ -230,7 +256,8 @@ impl CoordigraphPolicy {
         let last = states[tau].view();
         match (&self.torque, torque) {
             (Torque::Invariant(heads), TorqueCache::Invariant(hws)) => {
-                // The head reads [vech(Q), h^τ]: the last layer's Q is still in the invariant input.
+                // The head reads [vech(Q), h^τ] (vech(P) with `gram_norm: output`): the last layer's is still in the
+                // invariant input.
                 invariant_input.view_mut().subcols_mut(q, h).copy_from(last);
                 heads.forward(
                     params,

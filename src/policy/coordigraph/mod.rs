@@ -15,6 +15,10 @@
 //!    `⟨Z'_v MLP_out(h_v), axis_v⟩` with the last layer's Z';
 //! 4. value = `MLP_value(mean_n h_n)`; log σ one parameter per joint node type.
 //!
+//! `gram_norm: output` (SGRL's normalisation; `input` is the above): the raw `P_n = Z'ᵀZ'` replaces Q in the
+//! invariant input and the torque head, with `s_n = 1/(‖P_n‖_F + 1)` of the layer's P: `C_v = s_v reshape(W_c h_v +
+//! b_c)` and `h_v ← LayerNorm^l(h_v + s_v (GRU(m_v, h_v) − h_v))` (`layer{l}.norm`, gain 1 and bias 0 at init).
+//!
 //! `subequivariant: false` drops Z', Q and the vector updates; each node's input is then
 //! `[x_n, vec(Z_n), vec(G), s_n]` (raw world-frame coordinates) and `a_n = act(W_a [h_n, s_n] + b_a)`.
 //!
@@ -23,7 +27,7 @@
 //! Named by node-type name and layer, never by node index, so one config gives one [`ParamLayout`] on every
 //! agent with the same node types (all Centipedes): `input.{type}.l0`, `layer{l}.mix` (W_z),
 //! `layer{l}.invariant` (W_a, input rows `[vech(Q), h, s]`), `layer{l}.message` (`[W_s | W_r]`, and b_m),
-//! `layer{l}.gru.{ih,hh}`, `layer{l}.update` (W_c, b_c), `output.l*` or `output.{type}.l*`, `value.l*`,
+//! `layer{l}.gru.{ih,hh}`, `layer{l}.norm.{gain,bias}` (`gram_norm: output` only), `layer{l}.update` (W_c, b_c), `output.l*` or `output.{type}.l*`, `value.l*`,
 //! `log_std` (`1 × joint types`).
 //!
 //! Initialisation: orthogonal weights with gain √2 in input, invariant, message and hidden output layers, 1 for
@@ -50,14 +54,16 @@ use rand::Rng;
 use self::inputs::NodeInputs;
 use self::messages::Messages;
 use super::checkpoint::PolicySpec;
-use super::config::{CoordigraphConfig, OutputNetworks, TorqueHead};
+use super::config::{CoordigraphConfig, GramNorm, OutputNetworks, TorqueHead};
 use super::error::{PolicyError, PolicyResult};
 use super::graph_common::{check_spec_fits, output_heads, value_head, GraphIndex};
 use super::type_log_std::TypeLogStd;
 use crate::graph::{Morphology, NUM_VECTOR_CHANNELS, SHAPE_DIM};
 use crate::nn::graph::{GroupedMlp, NodeHeads, PooledHead};
 use crate::nn::subequivariant::{AxisTorque, ChannelMix, EquivariantUpdate, NormalizedGram};
-use crate::nn::{Activation, Gru, Linear, Mlp, MlpConfig, ParamBuf, ParamLayout, Scalar};
+use crate::nn::{
+    Activation, Gru, LayerNorm, Linear, Mlp, MlpConfig, ParamBuf, ParamLayout, Scalar,
+};
 
 pub use workspace::CoordigraphWorkspace;
 
@@ -85,6 +91,8 @@ struct Layer {
     invariant: Linear,
     messages: Messages,
     gru: Gru,
+    /// `gram_norm: output`: `h ← LayerNorm(h + (GRU(m, h) − h)/(‖P‖_F + 1))`.
+    norm: Option<LayerNorm>,
     /// `Z ← Z + Z' C(h)` (subequivariant, every layer but the last).
     update: Option<EquivariantUpdate>,
 }
@@ -196,6 +204,8 @@ impl CoordigraphPolicy {
                     num_nodes,
                 );
                 let gru = Gru::new(&mut layout, &format!("{p}.gru"), h, h);
+                let norm = (config.gram_norm == GramNorm::Output)
+                    .then(|| LayerNorm::new(&mut layout, &format!("{p}.norm"), h));
                 let update = (subequivariant && l + 1 < tau).then(|| {
                     EquivariantUpdate::new(
                         &mut layout,
@@ -210,6 +220,7 @@ impl CoordigraphPolicy {
                     invariant,
                     messages,
                     gru,
+                    norm,
                     update,
                 }
             })
@@ -292,6 +303,9 @@ impl CoordigraphPolicy {
             layer.invariant.init_orthogonal(params, HIDDEN_GAIN, rng);
             layer.messages.init_orthogonal(params, HIDDEN_GAIN, rng);
             layer.gru.init_orthogonal(params, UNIT_GAIN, rng);
+            if let Some(norm) = &layer.norm {
+                norm.init(params);
+            }
             if let Some(update) = &layer.update {
                 update.init_orthogonal(params, UPDATE_GAIN, rng);
             }

@@ -3,7 +3,7 @@
 use crate::graph::{NUM_VECTOR_CHANNELS, SHAPE_DIM};
 use crate::nn::graph::{GroupedMlpWorkspace, NodeHeadsWorkspace, PooledHeadWorkspace};
 use crate::nn::subequivariant::{EquivariantUpdateWorkspace, GramWorkspace};
-use crate::nn::{GruWorkspace, MlpWorkspace, Scalar, Scratch};
+use crate::nn::{GruWorkspace, LayerNormWorkspace, MlpWorkspace, Scalar, Scratch};
 
 use super::messages::MessageScratch;
 use super::{CoordigraphPolicy, Torque};
@@ -20,6 +20,8 @@ pub(super) struct LayerCache<T> {
     /// Aggregated messages `m` (`rows × H`), the GRU's input.
     pub(super) aggregated: Scratch<T>,
     pub(super) gru: GruWorkspace<T>,
+    /// `gram_norm: output`: the LayerNorm of the scalar update.
+    pub(super) norm: Option<LayerNormWorkspace<T>>,
     pub(super) update: Option<EquivariantUpdateWorkspace<T>>,
 }
 
@@ -62,6 +64,10 @@ pub struct CoordigraphWorkspace<T> {
     pub(super) invariant_input: Scratch<T>,
     pub(super) dinvariant_input: Scratch<T>,
     pub(super) gram: GramWorkspace<T>,
+    /// Mean ‖P‖_F over the rows of each layer in the last forward pass (τ; empty without `subequivariant`).
+    pub(super) gram_norm_means: Vec<f64>,
+    /// Backward, `gram_norm: output`: dL/ds of the layer's scale s = 1/(‖P‖_F + 1) per row.
+    pub(super) dgram_scale: Scratch<T>,
     pub(super) message: MessageScratch<T>,
     pub(super) torque: TorqueCache<T>,
     pub(super) value: PooledHeadWorkspace<T>,
@@ -95,6 +101,7 @@ impl<T: Scalar> CoordigraphWorkspace<T> {
                 messages: Scratch::new(edge_rows, h),
                 aggregated: Scratch::new(rows, h),
                 gru: GruWorkspace::new(&l.gru, rows),
+                norm: l.norm.as_ref().map(|n| LayerNormWorkspace::new(n, rows)),
                 update: l
                     .update
                     .as_ref()
@@ -145,6 +152,8 @@ impl<T: Scalar> CoordigraphWorkspace<T> {
             invariant_input: Scratch::new(rows, x_width),
             dinvariant_input: Scratch::new(rows, x_width),
             gram: GramWorkspace::new(rows),
+            gram_norm_means: vec![0.0; vector_stacks],
+            dgram_scale: Scratch::new(if subeq { rows } else { 0 }, 1),
             message: MessageScratch::new(rows, edge_rows, h),
             torque,
             value: PooledHeadWorkspace::new(&p.value, max_batch),
@@ -160,5 +169,12 @@ impl<T: Scalar> CoordigraphWorkspace<T> {
     /// Samples in the last forward pass.
     pub fn batch(&self) -> usize {
         self.batch
+    }
+
+    /// Per layer, the mean of ‖P_n‖_F (P = Z'ᵀZ', the raw Gram matrix, whichever `gram_norm`) over the rows
+    /// (samples × nodes) of the last forward pass: `propagation_steps` values, empty without `subequivariant`,
+    /// zeros before the first forward pass.
+    pub fn gram_norm_means(&self) -> &[f64] {
+        &self.gram_norm_means
     }
 }
