@@ -662,7 +662,7 @@ fn check_layer_norm(batch: usize, width: usize, seed: u64) {
         c.as_ref(),
         InputGrad::Add(acc.as_mut()),
     );
-    for (a, b) in acc.col_iter().zip(dx.col_iter()) {
+    for (a, b) in acc.as_ref().col_iter().zip(dx.as_ref().col_iter()) {
         for (a, b) in a.iter().zip(b.iter()) {
             assert!((a - 2.0 * b).abs() <= 1e-12 * b.abs().max(1.0));
         }

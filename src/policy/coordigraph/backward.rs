@@ -186,7 +186,11 @@ impl CoordigraphPolicy {
                     states[l + 1].view(),
                     cache.z_prime.view(),
                     dz_next.view(),
-                    raw_gram.then(|| (gram.scales(), dgram_scale.as_mut_slice())),
+                    if raw_gram {
+                        Some((gram.scales(), dgram_scale.as_mut_slice()))
+                    } else {
+                        None
+                    },
                     InputGrad::Add(dh_next.view_mut()),
                     InputGrad::Add(dz_prime.view_mut()),
                     if l > 0 {
@@ -205,26 +209,27 @@ impl CoordigraphPolicy {
                 // to dh_cur after the GRU).
                 norm.backward_in_place(params, grads, nws, dh_next.view_mut());
                 let (g, old) = (cache.gru.output(), states[l].as_slice());
-                let g = g
-                    .try_as_col_major()
-                    .expect("a GRU workspace's output is contiguous")
-                    .as_slice();
                 let (scales, ds) = (gram.scales(), dgram_scale.as_mut_slice());
-                fastmath::vectorize(|| {
-                    for ((du, g), old) in dh_next
-                        .as_mut_slice()
-                        .chunks_exact_mut(rows)
-                        .zip(g.chunks_exact(rows))
-                        .zip(old.chunks_exact(rows))
-                    {
+                for (c, (du, old)) in dh_next
+                    .as_mut_slice()
+                    .chunks_exact_mut(rows)
+                    .zip(old.chunks_exact(rows))
+                    .enumerate()
+                {
+                    let g = g
+                        .col(c)
+                        .try_as_col_major()
+                        .expect("a GRU workspace's output has contiguous columns")
+                        .as_slice();
+                    fastmath::vectorize(|| {
                         for ((((du, &g), &o), d), &s) in
                             du.iter_mut().zip(g).zip(old).zip(ds.iter_mut()).zip(scales)
                         {
                             *d += *du * (g - o);
                             *du *= s;
                         }
-                    }
-                });
+                    });
+                }
             }
 
             daggregated.resize(rows, h);
