@@ -12,7 +12,7 @@ use coordigraph::nn::init::{gaussian, rng};
 use coordigraph::graph::Morphology;
 use coordigraph::nn::ParamBuf;
 use coordigraph::policy::config::{
-    CoordigraphConfig, CriticNetwork, NervenetConfig, OutputNetworks, TorqueHead,
+    CoordigraphConfig, CriticNetwork, GramNorm, NervenetConfig, OutputNetworks, TorqueHead,
 };
 use coordigraph::policy::{
     ActivationName, CoordigraphPolicy, DiagGaussian, MlpPolicy, MlpPolicyConfig, NervenetPolicy,
@@ -535,10 +535,11 @@ fn whole_loss_through_graph_policies_matches_finite_differences() {
         };
         let policy = NervenetPolicy::new(&nervenet, hopper.clone(), -0.3).unwrap();
         check_graph_policy(&policy, &format!("NerveNet (critic {critic:?})"));
-        for (subequivariant, torque) in [
-            (true, TorqueHead::Invariant),
-            (true, TorqueHead::Axis),
-            (false, TorqueHead::Invariant),
+        for (subequivariant, torque, gram_norm) in [
+            (true, TorqueHead::Invariant, GramNorm::Input),
+            (true, TorqueHead::Axis, GramNorm::Input),
+            (true, TorqueHead::Invariant, GramNorm::Output),
+            (false, TorqueHead::Invariant, GramNorm::Input),
         ] {
             let coordigraph = CoordigraphConfig {
                 hidden: 5,
@@ -551,6 +552,7 @@ fn whole_loss_through_graph_policies_matches_finite_differences() {
                 subequivariant,
                 directionality: true,
                 torque,
+                gram_norm,
                 activation: ActivationName::Tanh,
                 critic,
             };
@@ -558,7 +560,7 @@ fn whole_loss_through_graph_policies_matches_finite_differences() {
             check_graph_policy(
                 &policy,
                 &format!(
-                    "CoordiGraph (subequivariant {subequivariant}, {torque:?}, critic {critic:?})"
+                    "CoordiGraph (subequivariant {subequivariant}, {torque:?}, {gram_norm:?}, critic {critic:?})"
                 ),
             );
         }
