@@ -2,6 +2,7 @@
 
 use std::process::Command;
 
+use coordigraph::experiment::stats::Bootstrap;
 use coordigraph::experiment::table::{render, table_of, TableFormat, TableOptions};
 use coordigraph::experiment::RunSummary;
 
@@ -104,6 +105,7 @@ fn paper_numbers_sit_beside_ours() {
     let options = TableOptions {
         format: TableFormat::Md,
         paper: true,
+        stats: None,
     };
     let md = render(&runs, &options).unwrap();
     let lines: Vec<&str> = md.lines().collect();
@@ -130,6 +132,7 @@ fn paper_numbers_sit_beside_ours() {
             &TableOptions {
                 format: TableFormat::Json,
                 paper: true,
+                stats: None,
             },
         )
         .unwrap(),
@@ -274,4 +277,274 @@ fn a_directory_of_runs_stands_for_its_finished_ones() {
         note.contains(&format!("{}: 1 of 3 runs not finished", records.display())),
         "{note}"
     );
+}
+
+/// A finished run directory of any policy, with just the summary.json that `table` reads.
+fn policy_run_dir(
+    root: &std::path::Path,
+    env: &str,
+    policy: &str,
+    seed: u64,
+    ret: f64,
+) -> std::path::PathBuf {
+    let dir = root.join(format!("{env}-{policy}-{seed}"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut s = summary(env, policy, seed, ret);
+    s.run_dir = dir.clone();
+    std::fs::write(dir.join("summary.json"), serde_json::to_string(&s).unwrap()).unwrap();
+    dir
+}
+
+/// Hopper: CoordiGraph 1000 2000 3000 4000 10000, traditional graph 500 1500 2500 3500. Walker2d: CoordiGraph
+/// 3586 and 7172 (1 and 2 × the paper's traditional-graph mean), traditional graph one run of 3586.
+fn stats_runs(root: &std::path::Path) -> std::path::PathBuf {
+    let records = root.join("records");
+    for (seed, ret) in [1000.0, 2000.0, 3000.0, 4000.0, 10000.0].iter().enumerate() {
+        policy_run_dir(&records, "hopper", "coordigraph", seed as u64, *ret);
+    }
+    for (seed, ret) in [500.0, 1500.0, 2500.0, 3500.0].iter().enumerate() {
+        policy_run_dir(&records, "hopper", "nervenet", seed as u64, *ret);
+    }
+    policy_run_dir(&records, "walker2d", "coordigraph", 0, 3586.0);
+    policy_run_dir(&records, "walker2d", "coordigraph", 1, 7172.0);
+    policy_run_dir(&records, "walker2d", "nervenet", 0, 3586.0);
+    records
+}
+
+fn table_cli(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_coordigraph"))
+        .arg("table")
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+fn stdout_of(output: &std::process::Output) -> String {
+    assert!(output.status.success(), "{output:?}");
+    String::from_utf8(output.stdout.clone()).unwrap()
+}
+
+fn stderr_of_failure(output: &std::process::Output) -> String {
+    assert!(!output.status.success(), "should fail: {output:?}");
+    String::from_utf8(output.stderr.clone()).unwrap()
+}
+
+#[test]
+fn stats_in_json_cells_aggregates_and_improvement() {
+    let tmp = tempfile::tempdir().unwrap();
+    let records = stats_runs(tmp.path());
+    let dir = records.to_str().unwrap();
+    let text = stdout_of(&table_cli(&[
+        dir,
+        "--stats",
+        "--format",
+        "json",
+        "--bootstrap",
+        "2000",
+        "--seed",
+        "3",
+    ]));
+    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    // The table itself, as without --stats.
+    assert_eq!(json["table"]["coordigraph"]["hopper"]["mean"], 4000.0);
+    assert_eq!(json["bootstrap"]["resamples"], 2000);
+    assert_eq!(json["bootstrap"]["seed"], 3);
+    let stats = json["stats"].as_array().unwrap();
+    let find = |env: &str, model: &str| {
+        stats
+            .iter()
+            .find(|s| s["env"] == env && s["model"] == model)
+            .unwrap_or_else(|| panic!("no {model} on {env} in {text}"))
+    };
+    let cell = find("hopper", "CoordiGraph");
+    assert_eq!(cell["n"], 5);
+    assert_eq!(cell["mean"], 4000.0);
+    assert_eq!(cell["median"], 3000.0);
+    // IQM of five runs: one cut from each end, (2000 + 3000 + 4000) / 3.
+    assert_eq!(cell["iqm"], 3000.0);
+    // Sample std: sqrt((9 + 4 + 1 + 0 + 36) · 10⁶ / 4).
+    assert!((cell["std"].as_f64().unwrap() - 12.5e6f64.sqrt()).abs() < 1e-9);
+    let ci = cell["iqm_ci"].as_array().unwrap();
+    let (low, high) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
+    assert!(
+        1000.0 <= low && low <= 3000.0 && 3000.0 <= high && high <= 10000.0,
+        "{cell}"
+    );
+    assert!(cell.get("note").is_none(), "{cell}");
+    assert_eq!(find("hopper", "Traditional graph")["iqm"], 2000.0);
+    let single = find("walker2d", "Traditional graph");
+    assert_eq!(single["n"], 1);
+    assert_eq!(single["mean"], 3586.0);
+    assert!(single["std"].is_null() && single["iqm_ci"].is_null(), "{single}");
+    assert!(
+        single["note"].as_str().unwrap().contains("1 run"),
+        "{single}"
+    );
+
+    // Across agents: scores over the paper's traditional-graph means (hopper 2671, walker2d 3586).
+    assert_eq!(json["normalisation"]["means"]["hopper"], 2671.0);
+    assert_eq!(json["normalisation"]["means"]["walker2d"], 3586.0);
+    assert!(json["normalisation"]["by"]
+        .as_str()
+        .unwrap()
+        .contains("traditional-graph"));
+    // CoordiGraph pools 1000..10000 / 2671 and 1, 2: seven runs, one cut from each end.
+    let all = find("all", "CoordiGraph");
+    assert_eq!(all["n"], 7);
+    assert_eq!(all["normalised"], true);
+    let expected = (9000.0 / 2671.0 + 1.0 + 2.0) / 5.0;
+    assert!(
+        (all["iqm"].as_f64().unwrap() - expected).abs() < 1e-12,
+        "{all}"
+    );
+    assert_eq!(all["iqm_ci"].as_array().unwrap().len(), 2);
+    // The traditional graph's single walker2d run is left out: hopper alone.
+    let all_nervenet = find("all", "Traditional graph");
+    assert_eq!(all_nervenet["n"], 4);
+    assert_eq!(all_nervenet["envs"], serde_json::json!(["hopper"]));
+
+    // P(CoordiGraph > traditional graph) on hopper: 1 + 2 + 3 + 4 + 4 of 20 pairs; walker2d has too few runs.
+    let improvement = json["improvement"].as_array().unwrap();
+    assert_eq!(improvement.len(), 2, "{text}");
+    for (entry, env) in improvement.iter().zip(["hopper", "all"]) {
+        assert_eq!(entry["a"], "CoordiGraph");
+        assert_eq!(entry["b"], "Traditional graph");
+        assert_eq!(entry["env"], env);
+        assert_eq!(entry["p"], 0.7);
+        let ci = entry["ci"].as_array().unwrap();
+        assert!(ci[0].as_f64().unwrap() <= 0.7 && 0.7 <= ci[1].as_f64().unwrap());
+    }
+    let notes = json["notes"].to_string();
+    assert!(
+        notes.contains("Traditional graph on walker2d: 1 run"),
+        "{notes}"
+    );
+
+    // Reproducible: the same seed prints the same intervals, another seed others.
+    let again = stdout_of(&table_cli(&[
+        dir,
+        "--stats",
+        "--format",
+        "json",
+        "--bootstrap",
+        "2000",
+        "--seed",
+        "3",
+    ]));
+    assert_eq!(again, text);
+    let other = stdout_of(&table_cli(&[
+        dir,
+        "--stats",
+        "--format",
+        "json",
+        "--bootstrap",
+        "2000",
+        "--seed",
+        "4",
+    ]));
+    assert_ne!(other, text);
+}
+
+#[test]
+fn stats_in_markdown_follow_the_table() {
+    let tmp = tempfile::tempdir().unwrap();
+    let records = stats_runs(tmp.path());
+    let md = stdout_of(&table_cli(&[
+        records.to_str().unwrap(),
+        "--stats",
+        "--bootstrap",
+        "1000",
+    ]));
+    // The table first, unchanged.
+    assert!(
+        md.starts_with("| model | walker2d | hopper |\n"),
+        "{md}"
+    );
+    assert!(
+        md.contains("| CoordiGraph mean ± std | 5379.0 ± 1793.0 | 4000.0 ± 3162.3 |"),
+        "{md}"
+    );
+    assert!(md.contains("1000 resamples, seed 0"), "{md}");
+    assert!(
+        md.contains("| hopper | CoordiGraph | 5 | 4000.0 | 3535.5 | 3000.0 | 3000.0 | ["),
+        "{md}"
+    );
+    assert!(
+        md.contains(
+            "| walker2d | Traditional graph | 1 | 3586.0 |  | 3586.0 | 3586.0 | 1 run: no std, interval or \
+             comparison (at least 2 runs needed) |"
+        ),
+        "{md}"
+    );
+    assert!(
+        md.contains(
+            "Normalised: each run's score divided by the paper's Table 2 traditional-graph (NerveNet) mean on \
+             its agent (hopper 2671, walker2d 3586)"
+        ),
+        "{md}"
+    );
+    assert!(md.contains("| CoordiGraph | 2 | 7 |"), "{md}");
+    assert!(
+        md.contains("| CoordiGraph | Traditional graph | hopper | 0.700 | ["),
+        "{md}"
+    );
+    assert!(
+        md.contains("| CoordiGraph | Traditional graph | all (1 agent) | 0.700 | ["),
+        "{md}"
+    );
+    assert!(md.contains("\nNotes:\n- "), "{md}");
+}
+
+#[test]
+fn stats_refuse_bad_settings_with_a_reason() {
+    let tmp = tempfile::tempdir().unwrap();
+    let records = stats_runs(tmp.path());
+    let dir = records.to_str().unwrap();
+    let error = stderr_of_failure(&table_cli(&[dir, "--stats", "--bootstrap", "0"]));
+    assert!(
+        error.contains("--bootstrap: 0 bootstrap resamples") && error.contains("at least 100"),
+        "{error}"
+    );
+    let error = stderr_of_failure(&table_cli(&[dir, "--bootstrap", "500"]));
+    assert!(error.contains("--stats"), "--bootstrap needs --stats: {error}");
+    let error = stderr_of_failure(&table_cli(&[dir, "--stats", "--format", "csv"]));
+    assert!(
+        error.contains("--stats with --format csv") && error.contains("--format json"),
+        "{error}"
+    );
+}
+
+#[test]
+fn stats_of_single_runs_are_notes_not_failures() {
+    let runs = [
+        summary("hopper", "coordigraph", 0, 3000.0),
+        summary("hopper", "nervenet", 0, 2000.0),
+        summary("centipede_eight", "mlp", 0, 5.0),
+    ];
+    let options = TableOptions {
+        stats: Some(Bootstrap::new(100, 0).unwrap()),
+        ..TableOptions::new(TableFormat::Json)
+    };
+    let json: serde_json::Value = serde_json::from_str(&render(&runs, &options).unwrap()).unwrap();
+    let stats = json["stats"].as_array().unwrap();
+    // Three cells, no aggregate (no model has two runs on an agent), no pair.
+    assert_eq!(stats.len(), 3, "{json}");
+    assert!(stats.iter().all(|s| s["iqm_ci"].is_null() && s["note"].is_string()));
+    assert_eq!(json["improvement"], serde_json::json!([]));
+    let notes = json["notes"].to_string();
+    assert!(notes.contains("centipede_eight not in the paper's Table 2"), "{notes}");
+    assert!(
+        notes.contains("CoordiGraph and Traditional graph: no agent where both have at least 2 runs"),
+        "{notes}"
+    );
+    let md = render(
+        &runs,
+        &TableOptions {
+            format: TableFormat::Md,
+            ..options
+        },
+    )
+    .unwrap();
+    assert!(md.contains("| hopper | CoordiGraph | 1 | 3000.0 |  |"), "{md}");
+    assert!(!md.contains("### Across agents"), "{md}");
 }

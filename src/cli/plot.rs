@@ -1,13 +1,16 @@
-//! `coordigraph plot RUNS... --out FILE.svg|png [--band min-max|std] [--variant KEY]...`.
+//! `coordigraph plot RUNS... --out FILE.svg|png [--band min-max|std] [--variant KEY]...`, or with `--profile
+//! [--bootstrap N] [--seed S]` the statistics figure: performance profiles and aggregate IQM intervals.
 
 use std::path::PathBuf;
 
 use clap::Args;
 
+use crate::experiment::comparison::{model_runs, normalised_runs, profiles, MIN_RUNS};
 use crate::experiment::curves::{load_curve, panels, BandKind, RunCurve};
-use crate::experiment::plot::{draw_figure, FigureFormat};
+use crate::experiment::plot::{draw_figure, draw_profile_figure, FigureFormat};
+use crate::experiment::stats::Bootstrap;
 use crate::experiment::sweep::expand_run_dirs;
-use crate::experiment::table::variant_labels;
+use crate::experiment::table::{load_summaries, variant_labels};
 
 #[derive(Debug, Args)]
 pub struct PlotArgs {
@@ -18,11 +21,22 @@ pub struct PlotArgs {
     #[arg(long)]
     out: PathBuf,
     /// The band around the mean over seeds.
-    #[arg(long, value_enum, default_value = "min-max")]
+    #[arg(long, value_enum, default_value = "min-max", conflicts_with = "profile")]
     band: BandKind,
     /// A config key whose value gets curves of its own, e.g. `--variant policy.subequivariant` (repeatable).
     #[arg(long = "variant", value_name = "KEY")]
     variants: Vec<String>,
+    /// Instead of learning curves, the final scores' statistics: each model's performance profile (fraction of
+    /// runs whose score, normalised by the paper's traditional-graph mean, is above τ) with a bootstrap band, and
+    /// its aggregate IQM with a 95% interval (docs/statistics.md).
+    #[arg(long)]
+    profile: bool,
+    /// Bootstrap resamples per band and interval (with --profile).
+    #[arg(long, value_name = "N", default_value_t = Bootstrap::DEFAULT_RESAMPLES, requires = "profile")]
+    bootstrap: usize,
+    /// Seed of the bootstrap resampling (with --profile).
+    #[arg(long, value_name = "S", default_value_t = Bootstrap::DEFAULT_SEED, requires = "profile")]
+    seed: u64,
 }
 
 pub fn run(args: PlotArgs) -> anyhow::Result<()> {
@@ -32,6 +46,9 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
         eprintln!("note: {note}");
     }
     let labels = variant_labels(&dirs, &args.variants)?;
+    if args.profile {
+        return profile(&args, &dirs, &labels);
+    }
     let curves = dirs
         .iter()
         .zip(labels)
@@ -50,6 +67,41 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
         args.out.display(),
         panels.len(),
         curves.len()
+    );
+    Ok(())
+}
+
+/// `plot --profile`.
+fn profile(args: &PlotArgs, dirs: &[PathBuf], labels: &[String]) -> anyhow::Result<()> {
+    let bootstrap =
+        Bootstrap::new(args.bootstrap, args.seed).map_err(|e| anyhow::anyhow!("--bootstrap: {e}"))?;
+    let summaries = load_summaries(dirs)?;
+    let (_, models) = model_runs(&summaries, labels)?;
+    let (normalised, notes) = normalised_runs(&models);
+    for note in notes {
+        eprintln!("note: {note}");
+    }
+    if normalised.is_empty() {
+        anyhow::bail!(
+            "nothing to plot: no model has at least {MIN_RUNS} runs on an agent of the paper's Table 2 (the \
+             profiles' scores are normalised by its traditional-graph mean)"
+        );
+    }
+    let (taus, profiles) = profiles(&normalised, &bootstrap);
+    draw_profile_figure(&taus, &profiles, &args.out)?;
+    let envs: std::collections::BTreeSet<&str> = normalised
+        .iter()
+        .flat_map(|m| m.by_env.iter().map(|(e, _)| e.as_str()))
+        .collect();
+    println!(
+        "{}: performance profiles and aggregate IQM of {} model(s), {} run(s) on {} agent(s) (scores normalised \
+         by the paper's traditional-graph mean; {} bootstrap resamples, seed {})",
+        args.out.display(),
+        profiles.len(),
+        profiles.iter().map(|p| p.runs).sum::<usize>(),
+        envs.len(),
+        bootstrap.resamples(),
+        bootstrap.seed()
     );
     Ok(())
 }

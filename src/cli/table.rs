@@ -1,9 +1,10 @@
-//! `coordigraph table RUNS... [--format md|csv|json] [--paper]`.
+//! `coordigraph table RUNS... [--format md|csv|json] [--paper] [--stats [--bootstrap N] [--seed S]]`.
 
 use std::path::PathBuf;
 
 use clap::Args;
 
+use crate::experiment::stats::Bootstrap;
 use crate::experiment::sweep::expand_run_dirs;
 use crate::experiment::table::{table_of, TableFormat, TableOptions};
 
@@ -21,9 +22,28 @@ pub struct TableArgs {
     /// A config key whose value gets rows of its own, e.g. `--variant policy.subequivariant` (repeatable).
     #[arg(long = "variant", value_name = "KEY")]
     variants: Vec<String>,
+    /// Add the statistics: per agent and model n, mean, std, median and the interquartile mean (IQM) with its
+    /// 95% bootstrap interval; across agents, the IQM of scores normalised by the paper's traditional-graph mean;
+    /// the probability of improvement P(A > B) for each pair of models (docs/statistics.md).
+    #[arg(long)]
+    stats: bool,
+    /// Bootstrap resamples per interval (with --stats).
+    #[arg(long, value_name = "N", default_value_t = Bootstrap::DEFAULT_RESAMPLES, requires = "stats")]
+    bootstrap: usize,
+    /// Seed of the bootstrap resampling: the same seed prints the same intervals (with --stats).
+    #[arg(long, value_name = "S", default_value_t = Bootstrap::DEFAULT_SEED, requires = "stats")]
+    seed: u64,
 }
 
 pub fn run(args: TableArgs) -> anyhow::Result<()> {
+    let stats = if args.stats {
+        Some(
+            Bootstrap::new(args.bootstrap, args.seed)
+                .map_err(|e| anyhow::anyhow!("--bootstrap: {e}"))?,
+        )
+    } else {
+        None
+    };
     let (dirs, notes) = expand_run_dirs(&args.runs)?;
     for note in notes {
         eprintln!("note: {note}");
@@ -34,6 +54,7 @@ pub fn run(args: TableArgs) -> anyhow::Result<()> {
     let options = TableOptions {
         format: args.format,
         paper: args.paper,
+        stats,
     };
     print!("{}", table_of(&dirs, &options, &args.variants)?);
     Ok(())

@@ -5,6 +5,7 @@
 pub mod archive;
 mod atomic_file;
 pub mod checkpoint;
+pub mod comparison;
 pub mod config;
 pub mod curves;
 pub mod metrics;

@@ -1,7 +1,8 @@
 //! Learning-curve figures (`coordigraph plot`): one panel per agent, one colour per model (and variant), the mean
 //! over seeds as a line and the band over seeds shaded; SVG or PNG by the file's extension. Drawn with `plotters`;
 //! labels use a TrueType font found on the system (DejaVu Sans from Debian's `fonts-dejavu-core`, or
-//! `COORDIGRAPH_FONT`).
+//! `COORDIGRAPH_FONT`). With `--profile`, the statistics figure instead: performance profiles and aggregate IQM
+//! intervals of normalised scores ([`draw_profile_figure`], docs/statistics.md).
 
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
@@ -10,6 +11,7 @@ use anyhow::{bail, Context};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use super::comparison::Profile;
 use super::curves::{Band, BandKind, Panel};
 use super::paper::model_name;
 use super::table::variant_name;
@@ -166,6 +168,185 @@ fn draw_panel<DB: DrawingBackend>(
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .label_font(("sans-serif", 13))
+        .draw()?;
+    Ok(())
+}
+
+/// Draws the statistics figure into `path` (SVG or PNG by extension): on the left each model's performance
+/// profile over `taus` (the fraction of runs with normalised score above τ) with its bootstrap band, on the right
+/// each model's aggregate IQM with its interval.
+pub fn draw_profile_figure(taus: &[f64], profiles: &[Profile], path: &Path) -> anyhow::Result<()> {
+    if profiles.is_empty() || taus.is_empty() {
+        bail!("nothing to plot");
+    }
+    let format = FigureFormat::of(path)?;
+    register_font()?;
+    let size = (PANEL_SIZE.0 * 2, PANEL_SIZE.1);
+    let drawn = match format {
+        FigureFormat::Svg => draw_profiles_on(
+            SVGBackend::new(path, size).into_drawing_area(),
+            taus,
+            profiles,
+        ),
+        FigureFormat::Png => draw_profiles_on(
+            BitMapBackend::new(path, size).into_drawing_area(),
+            taus,
+            profiles,
+        ),
+    };
+    drawn.with_context(|| format!("cannot draw {}", path.display()))
+}
+
+fn draw_profiles_on<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    taus: &[f64],
+    profiles: &[Profile],
+) -> anyhow::Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let fail = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow::anyhow!("{e}");
+    root.fill(&WHITE).map_err(fail)?;
+    let areas = root.split_evenly((1, 2));
+    let colors = profile_colors(profiles);
+    draw_profile_panel(&areas[0], taus, profiles, &colors).map_err(fail)?;
+    draw_iqm_panel(&areas[1], profiles, &colors).map_err(fail)?;
+    root.present().map_err(fail)?;
+    Ok(())
+}
+
+/// A model's first entry gets its fixed colour, its other variants colours of their own (as in the curves).
+fn profile_colors(profiles: &[Profile]) -> Vec<RGBColor> {
+    (0..profiles.len())
+        .map(|i| {
+            if profiles[..i].iter().all(|p| p.policy != profiles[i].policy) {
+                model_color(&profiles[i].policy, i)
+            } else {
+                palette_color(i)
+            }
+        })
+        .collect()
+}
+
+fn draw_profile_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    taus: &[f64],
+    profiles: &[Profile],
+    colors: &[RGBColor],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let x_max = taus.last().copied().unwrap_or(1.0).max(f64::MIN_POSITIVE);
+    let mut chart = ChartBuilder::on(area)
+        .caption(
+            "Performance profiles (95% bootstrap band)",
+            ("sans-serif", 18),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0.0..x_max, 0.0..1.02)?;
+    chart
+        .configure_mesh()
+        .x_desc("normalised score τ (÷ paper's traditional-graph mean)")
+        .y_desc("fraction of runs with score > τ")
+        .x_label_formatter(&|x| format!("{x:.1}"))
+        .y_label_formatter(&|y| format!("{y:.1}"))
+        .light_line_style(RGBColor(238, 238, 238))
+        .label_style(("sans-serif", 12))
+        .draw()?;
+    for (profile, color) in profiles.iter().zip(colors) {
+        let color = *color;
+        let high = taus.iter().zip(&profile.band).map(|(t, b)| (*t, b.high));
+        let low = taus.iter().zip(&profile.band).rev().map(|(t, b)| (*t, b.low));
+        chart.draw_series(std::iter::once(Polygon::new(
+            high.chain(low).collect::<Vec<_>>(),
+            color.mix(0.2).filled(),
+        )))?;
+        chart
+            .draw_series(LineSeries::new(
+                taus.iter().zip(&profile.fraction).map(|(t, f)| (*t, *f)),
+                color.stroke_width(2),
+            ))?
+            .label(format!(
+                "{} ({} runs, {} agent{})",
+                profile.name,
+                profile.runs,
+                profile.envs,
+                if profile.envs == 1 { "" } else { "s" }
+            ))
+            .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], color.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .label_font(("sans-serif", 13))
+        .draw()?;
+    Ok(())
+}
+
+fn draw_iqm_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    profiles: &[Profile],
+    colors: &[RGBColor],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let (low, high) = profiles
+        .iter()
+        .flat_map(|p| [p.iqm_ci.low, p.iqm_ci.high, p.iqm])
+        .fold((0.0f64, 1.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let pad = (high - low) * 0.05;
+    let rows = profiles.len() as f64;
+    let mut chart = ChartBuilder::on(area)
+        .caption(
+            "Aggregate IQM (95% stratified bootstrap CI)",
+            ("sans-serif", 18),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(20)
+        // Bars in the upper half, the legend (each model's numbers) in the lower.
+        .build_cartesian_2d((low - pad)..(high + pad), 0.0..2.0 * rows + 1.0)?;
+    chart
+        .configure_mesh()
+        .x_desc("IQM of normalised scores")
+        .x_label_formatter(&|x| format!("{x:.2}"))
+        .y_labels(0)
+        .disable_y_mesh()
+        .light_line_style(RGBColor(238, 238, 238))
+        .label_style(("sans-serif", 12))
+        .draw()?;
+    // The paper's traditional-graph mean, the unit of the normalised scores.
+    chart.draw_series(LineSeries::new(
+        [(1.0, 0.0), (1.0, 2.0 * rows + 1.0)],
+        BLACK.mix(0.3).stroke_width(1),
+    ))?;
+    for (i, (profile, color)) in profiles.iter().zip(colors).enumerate() {
+        let color = *color;
+        // The first model on top, as in the table.
+        let y = 2.0 * rows - i as f64;
+        chart
+            .draw_series(std::iter::once(Rectangle::new(
+                [(profile.iqm_ci.low, y - 0.3), (profile.iqm_ci.high, y + 0.3)],
+                color.mix(0.35).filled(),
+            )))?
+            .label(format!(
+                "{}: {:.3} [{:.3}, {:.3}]",
+                profile.name, profile.iqm, profile.iqm_ci.low, profile.iqm_ci.high
+            ))
+            .legend(move |(x, y)| {
+                Rectangle::new([(x, y - 5), (x + 20, y + 5)], color.mix(0.35).filled())
+            });
+        chart.draw_series(LineSeries::new(
+            [(profile.iqm, y - 0.3), (profile.iqm, y + 0.3)],
+            color.stroke_width(3),
+        ))?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerLeft)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK.mix(0.4))
         .label_font(("sans-serif", 13))

@@ -3,7 +3,8 @@
 //! value is a run's "average reward": the mean return of its final evaluation episodes (`final_return_mean` in
 //! `summary.json`). With `paper`, the paper's published means (and ours as a fraction of them) follow each model.
 //! With variant keys (e.g. `policy.subequivariant`), runs of one model that differ in those config keys get rows
-//! of their own, labelled `CoordiGraph (subequivariant=false)`: an ablation study reads as one table.
+//! of their own, labelled `CoordiGraph (subequivariant=false)`: an ablation study reads as one table. With
+//! `stats`, the robust statistics of [`super::comparison`] follow the table (docs/statistics.md).
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -11,11 +12,12 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use serde::Serialize;
 
+use super::comparison::{render_markdown, stats_report};
 use super::paper::{
     env_rank, model_name, model_rank, paper_mean, PAPER_RUNS_PER_MEAN, TABLE2_MEANS,
 };
 use super::run_dir::CONFIG_JSON;
-use super::stats::mean_std;
+use super::stats::{mean_std, Bootstrap};
 use super::train::{RunSummary, SUMMARY_JSON};
 
 /// Output formats of [`render`].
@@ -32,6 +34,9 @@ pub struct TableOptions {
     pub format: TableFormat,
     /// Add the paper's Table 2 means beside ours.
     pub paper: bool,
+    /// Add the statistics (IQM with bootstrap intervals, normalised aggregates, probability of improvement),
+    /// their intervals made with these settings.
+    pub stats: Option<Bootstrap>,
 }
 
 impl TableOptions {
@@ -39,6 +44,7 @@ impl TableOptions {
         TableOptions {
             format,
             paper: false,
+            stats: None,
         }
     }
 }
@@ -67,29 +73,29 @@ pub fn load_summary(dir: &std::path::Path) -> anyhow::Result<RunSummary> {
 
 /// One agent's results for one model.
 #[derive(Debug, Default, Serialize)]
-struct Cell {
+pub(super) struct Cell {
     #[serde(skip_serializing_if = "Option::is_none")]
     mean: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     std: Option<f64>,
     /// (seed, average reward), by seed.
-    seeds: Vec<(u64, f64)>,
+    pub(super) seeds: Vec<(u64, f64)>,
     /// The paper's mean, when asked for and published.
     #[serde(skip_serializing_if = "Option::is_none")]
     paper: Option<f64>,
 }
 
 /// A row group: a policy kind and its variant label (empty without variant keys).
-type Model = (String, String);
+pub(super) type Model = (String, String);
 
 /// The table's content: models in the paper's order, each with its cells by agent, and the agent columns.
-struct Grid {
-    envs: Vec<String>,
-    models: Vec<(Model, BTreeMap<String, Cell>)>,
+pub(super) struct Grid {
+    pub(super) envs: Vec<String>,
+    pub(super) models: Vec<(Model, BTreeMap<String, Cell>)>,
 }
 
 /// `summaries[i]` goes in the row group of its policy and `variants[i]`.
-fn grid(summaries: &[RunSummary], variants: &[String], paper: bool) -> anyhow::Result<Grid> {
+pub(super) fn grid(summaries: &[RunSummary], variants: &[String], paper: bool) -> anyhow::Result<Grid> {
     let mut by_model: BTreeMap<Model, BTreeMap<String, Cell>> = BTreeMap::new();
     let mut seen: BTreeMap<(&str, &str, &str, u64), &PathBuf> = BTreeMap::new();
     for (s, variant) in summaries.iter().zip(variants) {
@@ -171,13 +177,35 @@ pub fn render_variants(
             );
         }
     }
+    if options.stats.is_some() && options.format == TableFormat::Csv {
+        bail!(
+            "--stats with --format csv: the statistics are cells, aggregates and pairs of models, not one CSV \
+             table; use --format json (machine-readable) or md"
+        );
+    }
+    let report = match &options.stats {
+        Some(bootstrap) => Some(stats_report(summaries, variants, bootstrap)?),
+        None => None,
+    };
     let Grid { envs, models } = grid(summaries, variants, options.paper)?;
     if options.format == TableFormat::Json {
         let object: BTreeMap<String, &BTreeMap<String, Cell>> = models
             .iter()
             .map(|((p, v), cells)| (variant_name(p, v), cells))
             .collect();
-        return Ok(serde_json::to_string_pretty(&object).expect("a table serialises") + "\n");
+        let text = match report {
+            // The table as without --stats under "table", the statistics beside it.
+            Some(report) => serde_json::to_string_pretty(&serde_json::json!({
+                "table": object,
+                "bootstrap": report.bootstrap,
+                "normalisation": report.normalisation,
+                "stats": report.stats,
+                "improvement": report.improvement,
+                "notes": report.notes,
+            })),
+            None => serde_json::to_string_pretty(&object),
+        };
+        return Ok(text.expect("a table serialises") + "\n");
     }
     let mut rows: Vec<Vec<String>> = Vec::new();
     for ((policy, variant), cells) in &models {
@@ -224,7 +252,10 @@ pub fn render_variants(
         TableFormat::Md | TableFormat::Json => {
             let line = |r: &Vec<String>| format!("| {} |\n", r.join(" | "));
             let rule = format!("|{}\n", "---|".repeat(header.len()));
-            line(&header) + &rule + &rows.iter().map(line).collect::<String>()
+            line(&header)
+                + &rule
+                + &rows.iter().map(line).collect::<String>()
+                + &report.as_ref().map(render_markdown).unwrap_or_default()
         }
     })
 }
