@@ -97,10 +97,7 @@ fn record(root: &std::path::Path, env: &str, policy: &str, seed: u64, ret: f64) 
 fn profile_figures_show_profiles_and_aggregate_iqm() {
     let tmp = tempfile::tempdir().unwrap();
     let records = tmp.path().join("records");
-    for (seed, ret) in [1000.0, 2000.0, 3000.0, 4000.0, 10000.0]
-        .iter()
-        .enumerate()
-    {
+    for (seed, ret) in [1000.0, 2000.0, 3000.0, 4000.0, 10000.0].iter().enumerate() {
         record(&records, "hopper", "coordigraph", seed as u64, *ret);
     }
     for (seed, ret) in [500.0, 1500.0, 2500.0].iter().enumerate() {
@@ -171,7 +168,9 @@ fn profile_figures_show_profiles_and_aggregate_iqm() {
         "--seed",
         "9",
     ]));
-    assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG\r\n\x1a\n"));
+    assert!(std::fs::read(&png)
+        .unwrap()
+        .starts_with(b"\x89PNG\r\n\x1a\n"));
 
     let bad = coordigraph(&[
         "plot",

@@ -375,7 +375,10 @@ fn stats_in_json_cells_aggregates_and_improvement() {
     let single = find("walker2d", "Traditional graph");
     assert_eq!(single["n"], 1);
     assert_eq!(single["mean"], 3586.0);
-    assert!(single["std"].is_null() && single["iqm_ci"].is_null(), "{single}");
+    assert!(
+        single["std"].is_null() && single["iqm_ci"].is_null(),
+        "{single}"
+    );
     assert!(
         single["note"].as_str().unwrap().contains("1 run"),
         "{single}"
@@ -456,10 +459,7 @@ fn stats_in_markdown_follow_the_table() {
         "1000",
     ]));
     // The table first, unchanged.
-    assert!(
-        md.starts_with("| model | walker2d | hopper |\n"),
-        "{md}"
-    );
+    assert!(md.starts_with("| model | walker2d | hopper |\n"), "{md}");
     assert!(
         md.contains("| CoordiGraph mean ± std | 5379.0 ± 1793.0 | 4000.0 ± 3162.3 |"),
         "{md}"
@@ -506,7 +506,10 @@ fn stats_refuse_bad_settings_with_a_reason() {
         "{error}"
     );
     let error = stderr_of_failure(&table_cli(&[dir, "--bootstrap", "500"]));
-    assert!(error.contains("--stats"), "--bootstrap needs --stats: {error}");
+    assert!(
+        error.contains("--stats"),
+        "--bootstrap needs --stats: {error}"
+    );
     let error = stderr_of_failure(&table_cli(&[dir, "--stats", "--format", "csv"]));
     assert!(
         error.contains("--stats with --format csv") && error.contains("--format json"),
@@ -529,12 +532,19 @@ fn stats_of_single_runs_are_notes_not_failures() {
     let stats = json["stats"].as_array().unwrap();
     // Three cells, no aggregate (no model has two runs on an agent), no pair.
     assert_eq!(stats.len(), 3, "{json}");
-    assert!(stats.iter().all(|s| s["iqm_ci"].is_null() && s["note"].is_string()));
+    assert!(stats
+        .iter()
+        .all(|s| s["iqm_ci"].is_null() && s["note"].is_string()));
     assert_eq!(json["improvement"], serde_json::json!([]));
     let notes = json["notes"].to_string();
-    assert!(notes.contains("centipede_eight not in the paper's Table 2"), "{notes}");
     assert!(
-        notes.contains("CoordiGraph and Traditional graph: no agent where both have at least 2 runs"),
+        notes.contains("centipede_eight not in the paper's Table 2"),
+        "{notes}"
+    );
+    assert!(
+        notes.contains(
+            "CoordiGraph and Traditional graph: no agent where both have at least 2 runs"
+        ),
         "{notes}"
     );
     let md = render(
@@ -545,6 +555,9 @@ fn stats_of_single_runs_are_notes_not_failures() {
         },
     )
     .unwrap();
-    assert!(md.contains("| hopper | CoordiGraph | 1 | 3000.0 |  |"), "{md}");
+    assert!(
+        md.contains("| hopper | CoordiGraph | 1 | 3000.0 |  |"),
+        "{md}"
+    );
     assert!(!md.contains("### Across agents"), "{md}");
 }

@@ -21,7 +21,12 @@ pub struct PlotArgs {
     #[arg(long)]
     out: PathBuf,
     /// The band around the mean over seeds.
-    #[arg(long, value_enum, default_value = "min-max", conflicts_with = "profile")]
+    #[arg(
+        long,
+        value_enum,
+        default_value = "min-max",
+        conflicts_with = "profile"
+    )]
     band: BandKind,
     /// A config key whose value gets curves of its own, e.g. `--variant policy.subequivariant` (repeatable).
     #[arg(long = "variant", value_name = "KEY")]
@@ -73,8 +78,8 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
 
 /// `plot --profile`.
 fn profile(args: &PlotArgs, dirs: &[PathBuf], labels: &[String]) -> anyhow::Result<()> {
-    let bootstrap =
-        Bootstrap::new(args.bootstrap, args.seed).map_err(|e| anyhow::anyhow!("--bootstrap: {e}"))?;
+    let bootstrap = Bootstrap::new(args.bootstrap, args.seed)
+        .map_err(|e| anyhow::anyhow!("--bootstrap: {e}"))?;
     let summaries = load_summaries(dirs)?;
     let (_, models) = model_runs(&summaries, labels)?;
     let (normalised, notes) = normalised_runs(&models);

@@ -110,7 +110,10 @@ impl NormalisedRuns {
     }
 
     pub fn pooled(&self) -> Vec<f64> {
-        self.by_env.iter().flat_map(|(_, r)| r.iter().copied()).collect()
+        self.by_env
+            .iter()
+            .flat_map(|(_, r)| r.iter().copied())
+            .collect()
     }
 
     pub fn runs(&self) -> usize {
@@ -264,11 +267,11 @@ pub fn stats_report(
             };
             let enough = runs.len() >= MIN_RUNS;
             let iqm_ci = enough.then(|| {
-                pair(bootstrap.interval(
-                    &[runs],
-                    &format!("iqm/{env}/{}", model.name),
-                    |g| iqm(&g[0]).unwrap_or(f64::NAN),
-                ))
+                pair(
+                    bootstrap.interval(&[runs], &format!("iqm/{env}/{}", model.name), |g| {
+                        iqm(&g[0]).unwrap_or(f64::NAN)
+                    }),
+                )
             });
             let note = (!enough).then(|| {
                 format!(
@@ -450,7 +453,9 @@ pub fn render_markdown(report: &StatsReport) -> String {
                 cell.mean,
                 cell.median,
                 cell.iqm,
-                cell.iqm_ci.map(|ci| interval_text(ci, 3)).unwrap_or_default()
+                cell.iqm_ci
+                    .map(|ci| interval_text(ci, 3))
+                    .unwrap_or_default()
             );
         }
     }
@@ -521,11 +526,10 @@ pub fn profiles(models: &[NormalisedRuns], bootstrap: &Bootstrap) -> (Vec<f64>, 
         .iter()
         .map(|model| {
             let (iqm, iqm_ci) = aggregate_iqm(model, bootstrap);
-            let band = bootstrap.intervals(
-                &model.groups(),
-                &format!("profile/{}", model.name),
-                |g| performance_profile(&g.concat(), &taus),
-            );
+            let band =
+                bootstrap.intervals(&model.groups(), &format!("profile/{}", model.name), |g| {
+                    performance_profile(&g.concat(), &taus)
+                });
             Profile {
                 policy: model.policy.clone(),
                 name: model.name.clone(),
@@ -575,7 +579,10 @@ mod tests {
         let labels = vec![String::new(); runs.len()];
         let report = stats_report(&runs, &labels, &Bootstrap::new(200, 0).unwrap()).unwrap();
         let cell = &report.stats[0];
-        assert_eq!((cell.env.as_str(), cell.model.as_str()), ("hopper", "CoordiGraph"));
+        assert_eq!(
+            (cell.env.as_str(), cell.model.as_str()),
+            ("hopper", "CoordiGraph")
+        );
         assert_eq!((cell.n, cell.median, cell.iqm), (3, 2671.0, 10684.0 / 3.0));
         assert!(cell.iqm_ci.is_some() && cell.note.is_none());
         let zeta = report.stats.iter().find(|c| c.env == "zeta").unwrap();
@@ -593,6 +600,9 @@ mod tests {
         assert_eq!(report.improvement[0].p, 8.0 / 9.0);
         assert_eq!(report.improvement[1].env, "all");
         assert_eq!(report.improvement[1].envs, ["hopper"]);
-        assert!(report.notes.iter().any(|n| n.starts_with("zeta not in the paper's Table 2")));
+        assert!(report
+            .notes
+            .iter()
+            .any(|n| n.starts_with("zeta not in the paper's Table 2")));
     }
 }

@@ -259,7 +259,11 @@ fn draw_profile_panel<DB: DrawingBackend>(
     for (profile, color) in profiles.iter().zip(colors) {
         let color = *color;
         let high = taus.iter().zip(&profile.band).map(|(t, b)| (*t, b.high));
-        let low = taus.iter().zip(&profile.band).rev().map(|(t, b)| (*t, b.low));
+        let low = taus
+            .iter()
+            .zip(&profile.band)
+            .rev()
+            .map(|(t, b)| (*t, b.low));
         chart.draw_series(std::iter::once(Polygon::new(
             high.chain(low).collect::<Vec<_>>(),
             color.mix(0.2).filled(),
@@ -329,7 +333,10 @@ fn draw_iqm_panel<DB: DrawingBackend>(
         let y = 2.0 * rows - i as f64;
         chart
             .draw_series(std::iter::once(Rectangle::new(
-                [(profile.iqm_ci.low, y - 0.3), (profile.iqm_ci.high, y + 0.3)],
+                [
+                    (profile.iqm_ci.low, y - 0.3),
+                    (profile.iqm_ci.high, y + 0.3),
+                ],
                 color.mix(0.35).filled(),
             )))?
             .label(format!(

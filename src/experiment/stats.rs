@@ -396,18 +396,25 @@ mod tests {
         );
         let bootstrap = Bootstrap::new(500, 7).unwrap();
         let runs = [1.0, 5.0, 2.0, 8.0, 3.0];
-        let ci = |b: &Bootstrap, key: &str| {
-            b.interval(&[&runs[..]], key, |g| iqm(&g[0]).unwrap())
-        };
+        let ci = |b: &Bootstrap, key: &str| b.interval(&[&runs[..]], key, |g| iqm(&g[0]).unwrap());
         let first = ci(&bootstrap, "iqm/hopper/MLP");
         assert_eq!(first, ci(&bootstrap, "iqm/hopper/MLP"));
         assert_ne!(first, ci(&bootstrap, "iqm/walker2d/MLP"));
-        assert_ne!(first, ci(&Bootstrap::new(500, 8).unwrap(), "iqm/hopper/MLP"));
+        assert_ne!(
+            first,
+            ci(&Bootstrap::new(500, 8).unwrap(), "iqm/hopper/MLP")
+        );
         assert!(first.low <= iqm(&runs).unwrap() && iqm(&runs).unwrap() <= first.high);
         assert!(first.low >= 1.0 && first.high <= 8.0, "{first:?}");
         // A constant sample has a point interval.
         let flat = bootstrap.interval(&[&[4.0, 4.0, 4.0][..]], "flat", |g| mean(&g[0]).unwrap());
-        assert_eq!(flat, Interval { low: 4.0, high: 4.0 });
+        assert_eq!(
+            flat,
+            Interval {
+                low: 4.0,
+                high: 4.0
+            }
+        );
     }
 
     #[test]
@@ -417,15 +424,29 @@ mod tests {
         let bootstrap = Bootstrap::new(200, 3).unwrap();
         let zeros = [0.0, 0.0, 0.0];
         let tens = [10.0, 10.0];
-        let ci = bootstrap.interval(&[&zeros[..], &tens[..]], "strata", |g| mean(&g.concat()).unwrap());
-        assert_eq!(ci, Interval { low: 4.0, high: 4.0 });
+        let ci = bootstrap.interval(&[&zeros[..], &tens[..]], "strata", |g| {
+            mean(&g.concat()).unwrap()
+        });
+        assert_eq!(
+            ci,
+            Interval {
+                low: 4.0,
+                high: 4.0
+            }
+        );
         // P(A > B) with A entirely above B on one task and tied with it on another: always (1 + 0.5) / 2.
         let ci = bootstrap.interval(
             &[&[5.0, 6.0][..], &[1.0, 2.0, 3.0], &[1.0, 1.0], &[1.0]],
             "pairs",
             |g| mean_probability_of_improvement(g).unwrap(),
         );
-        assert_eq!(ci, Interval { low: 0.75, high: 0.75 });
+        assert_eq!(
+            ci,
+            Interval {
+                low: 0.75,
+                high: 0.75
+            }
+        );
     }
 
     /// The percentile interval of the mean of 50 standard-normal values covers the true mean (0) about 95% of the

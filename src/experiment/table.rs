@@ -95,7 +95,11 @@ pub(super) struct Grid {
 }
 
 /// `summaries[i]` goes in the row group of its policy and `variants[i]`.
-pub(super) fn grid(summaries: &[RunSummary], variants: &[String], paper: bool) -> anyhow::Result<Grid> {
+pub(super) fn grid(
+    summaries: &[RunSummary],
+    variants: &[String],
+    paper: bool,
+) -> anyhow::Result<Grid> {
     let mut by_model: BTreeMap<Model, BTreeMap<String, Cell>> = BTreeMap::new();
     let mut seen: BTreeMap<(&str, &str, &str, u64), &PathBuf> = BTreeMap::new();
     for (s, variant) in summaries.iter().zip(variants) {
