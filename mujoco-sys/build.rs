@@ -9,6 +9,22 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 const REQUIRED_VERSION: u32 = 222;
+/// The visualisation and rendering functions bound (bindgen anchors each name): offscreen rendering of a scene.
+const RENDER_FUNCTIONS: [&str; 13] = [
+    "mjv_defaultCamera",
+    "mjv_defaultOption",
+    "mjv_defaultPerturb",
+    "mjv_defaultScene",
+    "mjv_makeScene",
+    "mjv_updateScene",
+    "mjv_freeScene",
+    "mjr_defaultContext",
+    "mjr_makeContext",
+    "mjr_setBuffer",
+    "mjr_render",
+    "mjr_readPixels",
+    "mjr_freeContext",
+];
 const SONAME: &str = "libmujoco.so.2.2.2";
 const HELP: &str = "install it with `apt-get install libmujoco-dev libclang-dev`, or point MUJOCO_INCLUDE_DIR \
                     (the folder holding mujoco/mujoco.h) and MUJOCO_LIB_DIR (the folder holding libmujoco.so) at \
@@ -130,13 +146,16 @@ fn main() {
     let bindings = bindgen::Builder::default()
         .header("wrapper.h")
         .clang_arg(format!("-I{}", include.display()))
-        // Simulation API only: no rendering (mjr_), UI (mjui_) or visualisation (mjv_) functions.
+        // The simulation API, and of visualisation (mjv_) and rendering (mjr_) only the offscreen subset that
+        // `coordigraph render` uses; no UI (mjui_) functions. libmujoco loads OpenGL itself at run time (from the
+        // context the caller made current), so binding mjr_ functions adds no link-time GL dependency.
         .allowlist_function("mj_.*")
         .allowlist_function("mju_.*")
+        .allowlist_function(RENDER_FUNCTIONS.join("|"))
         .allowlist_type("mj.*")
         .allowlist_var("mj.*")
         .allowlist_var("mju_.*")
-        .blocklist_function("mjr_.*|mjui_.*|mjv_.*")
+        .blocklist_function("mjui_.*")
         .default_enum_style(bindgen::EnumVariation::Consts)
         .derive_default(false)
         .layout_tests(true)

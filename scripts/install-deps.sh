@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # Installs what building and testing CoordiGraph-rs needs on Debian 12: MuJoCo 2.2.2 (libmujoco-dev), libclang for
-# bindgen, DejaVu Sans for the labels of `coordigraph plot`, and a Rust toolchain if none is on PATH. Idempotent:
-# does nothing when everything is present.
+# bindgen, DejaVu Sans for the labels of `coordigraph plot`, Mesa's off-screen OpenGL (libosmesa6, software
+# rendering: no display, no GPU) and ffmpeg for `coordigraph render`, and a Rust toolchain if none is on PATH.
+# Idempotent: does nothing when everything is present. Only `render` uses libosmesa6 and ffmpeg (the program opens
+# OSMesa at run time), so building and training work without them.
 set -euo pipefail
 
-packages=(libmujoco-dev libclang-dev pkg-config fonts-dejavu-core)
+packages=(libmujoco-dev libclang-dev pkg-config fonts-dejavu-core libosmesa6 ffmpeg)
 missing=()
 for package in "${packages[@]}"; do
     dpkg-query -W -f='${Status}' "$package" 2>/dev/null | grep -q "install ok installed" || missing+=("$package")

@@ -9,11 +9,13 @@ mod graph;
 mod plot;
 mod python_bench;
 mod regress;
+mod render;
 mod replay;
 mod rollout;
 mod sweep;
 mod table;
 mod train;
+mod video;
 
 use clap::{Parser, Subcommand};
 
@@ -36,6 +38,8 @@ enum Command {
     Graph(graph::GraphArgs),
     /// Replay a trajectory from a state and a list of actions, printing one JSON line per step.
     Replay(replay::ReplayArgs),
+    /// Render a trained policy's deterministic episodes, or a trajectory, offscreen to MP4, GIF or PNG frames.
+    Render(render::RenderArgs),
     /// Run episodes with a simple policy and print their returns and the stepping rate.
     Rollout(rollout::RolloutArgs),
     /// Train a policy with PPO from a JSON config, or resume a run.
@@ -67,6 +71,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Envs(args) => envs::run(args),
         Command::Graph(args) => graph::run(args),
         Command::Replay(args) => replay::run(args),
+        Command::Render(args) => render::run(args),
         Command::Rollout(args) => rollout::run(args),
         Command::Train(args) => train::run(args),
         Command::Eval(args) => train::eval(args),

@@ -1,5 +1,5 @@
 use std::io::{BufRead, BufReader, Write};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use clap::Args;
@@ -23,11 +23,53 @@ pub struct ReplayArgs {
     env_config: Option<String>,
 }
 
+/// The initial state of a trajectory: `{"qpos": [...], "qvel": [...]}`.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct InitialState {
-    qpos: Vec<f64>,
-    qvel: Vec<f64>,
+pub(super) struct InitialState {
+    pub qpos: Vec<f64>,
+    pub qvel: Vec<f64>,
+}
+
+/// Reads a trajectory's initial state file.
+pub(super) fn read_initial_state(path: &Path) -> anyhow::Result<InitialState> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a {{qpos, qvel}} object", path.display()))
+}
+
+/// The actions of a trajectory file, one JSON array per line (blank lines skipped), with their line numbers.
+pub(super) fn read_actions(
+    path: &Path,
+) -> anyhow::Result<impl Iterator<Item = anyhow::Result<(usize, Vec<f64>)>> + '_> {
+    let file = std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
+    Ok(BufReader::new(file)
+        .lines()
+        .enumerate()
+        .filter_map(move |(index, line)| {
+            let number = index + 1;
+            let line = match line {
+                Ok(line) => line,
+                Err(error) => {
+                    return Some(Err(anyhow::Error::new(error)
+                        .context(format!("cannot read {}", path.display()))))
+                }
+            };
+            if line.trim().is_empty() {
+                return None;
+            }
+            Some(
+                serde_json::from_str::<Vec<f64>>(&line)
+                    .with_context(|| {
+                        format!(
+                            "{} line {number}: not a JSON array of numbers",
+                            path.display()
+                        )
+                    })
+                    .map(|action| (number, action)),
+            )
+        }))
 }
 
 pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
@@ -35,32 +77,18 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         &args.env,
         &super::parse_env_config(args.env_config.as_deref())?,
     )?;
-    let text = std::fs::read_to_string(&args.init)
-        .with_context(|| format!("cannot read {}", args.init.display()))?;
-    let init: InitialState = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not a {{qpos, qvel}} object", args.init.display()))?;
-    let actions = std::fs::File::open(&args.actions)
-        .with_context(|| format!("cannot read {}", args.actions.display()))?;
+    let init = read_initial_state(&args.init)?;
+    let actions = read_actions(&args.actions)?;
     let mut obs = vec![0.0; env.spec().obs_dim];
     env.set_state(&init.qpos, &init.qvel, &mut obs)
         .with_context(|| format!("initial state from {}", args.init.display()))?;
     let stdout = std::io::stdout();
     let mut out = stdout.lock();
-    for (number, line) in BufReader::new(actions).lines().enumerate() {
-        let line = line.with_context(|| format!("cannot read {}", args.actions.display()))?;
-        if line.trim().is_empty() {
-            continue;
-        }
-        let action: Vec<f64> = serde_json::from_str(&line).with_context(|| {
-            format!(
-                "{} line {}: not a JSON array of numbers",
-                args.actions.display(),
-                number + 1
-            )
-        })?;
+    for action in actions {
+        let (number, action) = action?;
         let t = env
             .step(&action, &mut obs)
-            .with_context(|| format!("{} line {}", args.actions.display(), number + 1))?;
+            .with_context(|| format!("{} line {number}", args.actions.display()))?;
         let record = serde_json::json!({
             "obs": obs, "reward": t.reward, "terminated": t.terminated, "truncated": t.truncated,
         });

@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 use super::error::{EnvError, EnvResult};
 use super::registry::EnvMaker;
 use super::spec::{env_rng, Env, EnvRng, EnvSnapshot, EnvSpec, Transition};
+use crate::sim::Data;
 
 /// A finished episode.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -53,6 +54,10 @@ struct Slot {
     episode_return: f64,
     episode_length: usize,
     finished: Option<EpisodeStats>,
+    /// The simulator state at the end of the last finished episode, before the reset; kept only when asked for
+    /// ([`VecEnv::keep_final_data`]).
+    final_data: Option<Data>,
+    keep_final_data: bool,
 }
 
 impl Slot {
@@ -71,6 +76,17 @@ impl Slot {
         self.finished = None;
         if self.transition.done() {
             self.final_obs.copy_from_slice(&self.obs);
+            if self.keep_final_data {
+                let data = self.env.data();
+                match &mut self.final_data {
+                    Some(kept) => kept.copy_from(data)?,
+                    None => {
+                        let mut kept = Data::new(data.model().clone())?;
+                        kept.copy_from(data)?;
+                        self.final_data = Some(kept);
+                    }
+                }
+            }
             let stats = EpisodeStats {
                 slot: self.index,
                 episode_return: self.episode_return,
@@ -146,6 +162,8 @@ impl VecEnv {
                     episode_return: 0.0,
                     episode_length: 0,
                     finished: None,
+                    final_data: None,
+                    keep_final_data: false,
                 })
             })
             .collect::<EnvResult<Vec<_>>>()?;
@@ -242,6 +260,24 @@ impl VecEnv {
     pub fn final_observation(&self, i: usize) -> Option<&[f64]> {
         let slot = &self.slots[i];
         slot.finished.map(|_| &slot.final_obs[..])
+    }
+
+    /// Keep (or stop keeping) a copy of each environment's simulator state at the end of an episode, before the
+    /// automatic reset, for [`VecEnv::final_data`]. Off by default: it costs a state copy per finished episode.
+    pub fn keep_final_data(&mut self, keep: bool) {
+        for slot in &mut self.slots {
+            slot.keep_final_data = keep;
+            if !keep {
+                slot.final_data = None;
+            }
+        }
+    }
+
+    /// The simulator state in which slot `i`'s episode ended, if it ended on the latest step and
+    /// [`VecEnv::keep_final_data`] is on: what the environment showed before it was reset.
+    pub fn final_data(&self, i: usize) -> Option<&Data> {
+        let slot = &self.slots[i];
+        slot.finished.and(slot.final_data.as_ref())
     }
 
     /// Episodes that ended on the latest step, in slot order.

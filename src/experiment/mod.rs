@@ -18,6 +18,7 @@ pub mod stats;
 pub mod sweep;
 pub mod table;
 pub mod train;
+pub mod watch;
 
 pub use checkpoint::{Checkpoint, CheckpointError, CheckpointHeader, FormatError};
 pub use config::{ConfigError, EnvSection, RunSettings, TrainConfig};
@@ -28,3 +29,4 @@ pub use run_dir::{
     BuildRecord, CommandRecord, LoadedCheckpoint, Resume, RunDir, RunDirError, RunLocation,
 };
 pub use train::{evaluate_run, train_new, train_resume, RunSummary};
+pub use watch::{watch_run, EpisodeWatcher, WatchedEpisode};

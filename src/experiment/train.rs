@@ -17,6 +17,9 @@ use crate::graph::{GraphObserver, Morphology};
 use crate::policy::{CoordigraphPolicy, MlpPolicy, NervenetPolicy, Policy, PolicyConfig};
 use crate::ppo::{EvalResult, IterationMetrics, PpoError, Trainer};
 
+/// The evaluation index of `coordigraph eval` (and of a run's final evaluation): which episodes it draws.
+pub(super) const EVAL_INDEX: u64 = u64::MAX;
+
 /// The result file of a finished run.
 pub const SUMMARY_JSON: &str = "summary.json";
 
@@ -109,45 +112,109 @@ pub fn evaluate_run(
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let resume = RunDir::open_for_resume(dir)?;
-    let Some(loaded) = resume.checkpoint else {
-        bail!("{} has no checkpoint to evaluate", dir.display());
-    };
-    let mut config = resume.config;
-    let transfer_to = env.filter(|&name| name != config.env.name);
-    if let Some(name) = transfer_to {
-        config.env = EnvSection {
-            name: name.to_string(),
-            settings: serde_json::Value::Object(Default::default()),
-        };
-    }
+    let policy = RunPolicy::open(dir, None, env, "evaluate")?;
     with_trainer(
-        &config,
+        &policy.config,
         EvaluateCheckpoint {
-            checkpoint: &loaded.checkpoint,
+            policy: &policy,
             episodes,
             deterministic,
-            transferred: transfer_to.is_some(),
         },
     )
-    .with_context(|| match transfer_to {
-        Some(name) => format!(
-            "evaluating the policy of {} on {name}",
-            loaded.path.display()
-        ),
-        None => format!("evaluating {}", loaded.path.display()),
-    })
+    .with_context(|| policy.describe("evaluating"))
+}
+
+/// A run's trained policy, ready to be put into a trainer: the run's config (with the environment replaced for a
+/// zero-shot transfer) and the checkpoint to load.
+pub(super) struct RunPolicy {
+    pub config: TrainConfig,
+    pub checkpoint: LoadedCheckpoint,
+    /// The other environment the policy is transferred to, if any.
+    pub transferred_to: Option<String>,
+}
+
+impl RunPolicy {
+    /// Opens the run in `dir` and its latest valid checkpoint, or `checkpoint` (a checkpoint file of this run's
+    /// config). `verb` says what the caller wants to do with it, for the error when there is no checkpoint.
+    pub fn open(
+        dir: &Path,
+        checkpoint: Option<&Path>,
+        env: Option<&str>,
+        verb: &str,
+    ) -> anyhow::Result<RunPolicy> {
+        let resume = RunDir::open_for_resume(dir)?;
+        let mut config = resume.config;
+        let checkpoint = match checkpoint {
+            Some(path) => {
+                let loaded = Checkpoint::load(path)?;
+                let expected = config.config_hash();
+                if loaded.header.config_hash != expected {
+                    bail!(
+                        "checkpoint {} was not written by the config of {} (its config hash is {}, the run's {})",
+                        path.display(),
+                        dir.display(),
+                        loaded.header.config_hash,
+                        expected
+                    );
+                }
+                LoadedCheckpoint {
+                    path: path.to_path_buf(),
+                    checkpoint: loaded,
+                }
+            }
+            None => resume.checkpoint.ok_or_else(|| {
+                anyhow::anyhow!(
+                    "{} has no checkpoint to {verb}: the run has not saved one yet",
+                    dir.display()
+                )
+            })?,
+        };
+        let transferred_to = env
+            .filter(|&name| name != config.env.name)
+            .map(str::to_string);
+        if let Some(name) = &transferred_to {
+            config.env = EnvSection {
+                name: name.clone(),
+                settings: serde_json::Value::Object(Default::default()),
+            };
+        }
+        Ok(RunPolicy {
+            config,
+            checkpoint,
+            transferred_to,
+        })
+    }
+
+    /// Context for errors: "<doing> <checkpoint>" or "<doing> the policy of <checkpoint> on <env>".
+    pub fn describe(&self, doing: &str) -> String {
+        match &self.transferred_to {
+            Some(name) => format!(
+                "{doing} the policy of {} on {name}",
+                self.checkpoint.path.display()
+            ),
+            None => format!("{doing} {}", self.checkpoint.path.display()),
+        }
+    }
+
+    /// Loads the policy (and, on its own environment, the trainer state) into `trainer`.
+    pub fn load_into<P: Policy>(&self, trainer: &mut Trainer<P>) -> anyhow::Result<()> {
+        if self.transferred_to.is_some() {
+            transfer(trainer, &self.checkpoint.checkpoint)
+        } else {
+            restore(trainer, &self.checkpoint.checkpoint)
+        }
+    }
 }
 
 /// Work that needs a trainer for the configured policy. A trait rather than a closure because it is generic over
 /// the policy type (training is statically dispatched per policy kind).
-trait TrainerJob {
+pub(super) trait TrainerJob {
     type Output;
     fn run<P: Policy>(self, trainer: Trainer<P>) -> anyhow::Result<Self::Output>;
 }
 
 /// Builds the configured policy, its environments and a trainer, and runs `job` with them.
-fn with_trainer<J: TrainerJob>(config: &TrainConfig, job: J) -> anyhow::Result<J::Output> {
+pub(super) fn with_trainer<J: TrainerJob>(config: &TrainConfig, job: J) -> anyhow::Result<J::Output> {
     let maker = EnvMaker::new(&config.env.name).with_overrides(config.env.settings.clone());
     let init_log_std = config.ppo.init_log_std;
     match &config.policy {
@@ -208,22 +275,16 @@ impl TrainerJob for Drive<'_> {
 
 /// Evaluation of a checkpoint as a [`TrainerJob`].
 struct EvaluateCheckpoint<'a> {
-    checkpoint: &'a Checkpoint,
+    policy: &'a RunPolicy,
     episodes: usize,
     deterministic: bool,
-    /// On another environment than the checkpoint's: only the policy and its statistics are loaded.
-    transferred: bool,
 }
 
 impl TrainerJob for EvaluateCheckpoint<'_> {
     type Output = EvalResult;
     fn run<P: Policy>(self, mut trainer: Trainer<P>) -> anyhow::Result<EvalResult> {
-        if self.transferred {
-            transfer(&mut trainer, self.checkpoint)?;
-        } else {
-            restore(&mut trainer, self.checkpoint)?;
-        }
-        Ok(trainer.evaluate(self.episodes, self.deterministic, u64::MAX)?)
+        self.policy.load_into(&mut trainer)?;
+        Ok(trainer.evaluate(self.episodes, self.deterministic, EVAL_INDEX)?)
     }
 }
 
@@ -352,7 +413,7 @@ fn drive<P: Policy>(
     let seconds = start.elapsed().as_secs_f64();
     let steps = trainer.state().global_step - first_step;
     let episodes = run.final_eval_episodes.max(1);
-    let final_eval = trainer.evaluate(episodes, run.deterministic_eval, u64::MAX)?;
+    let final_eval = trainer.evaluate(episodes, run.deterministic_eval, EVAL_INDEX)?;
     let summary = RunSummary {
         run_dir: run_dir.path().to_path_buf(),
         env: config.env.name.clone(),

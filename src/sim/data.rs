@@ -112,6 +112,24 @@ impl Data {
         unsafe { self.raw.as_mut() }
     }
 
+    /// Makes this state an exact copy of `other`, a state of the same model (`mj_copyData`): every state and
+    /// derived array, allocating nothing.
+    pub fn copy_from(&mut self, other: &Data) -> SimResult<()> {
+        if !Arc::ptr_eq(&self.model, &other.model) {
+            return Err(SimError::DifferentModels {
+                what: "copying simulation state",
+            });
+        }
+        // SAFETY: both datas were made from this model (checked above), so their buffers have the same layout;
+        // `&mut self` and `&other` are distinct objects (a `&mut` and a `&` cannot alias).
+        unsafe { sys::mj_copyData(self.raw.as_ptr(), self.model.as_ptr(), other.raw.as_ptr()) };
+        Ok(())
+    }
+
+    pub(super) fn as_mut_ptr(&mut self) -> *mut sys::mjData {
+        self.raw.as_ptr()
+    }
+
     /// Advances the simulation by one timestep (`mj_step`).
     pub fn step(&mut self) {
         // SAFETY: model and data are valid and match (the data was made from this model).

@@ -1,21 +1,26 @@
 //! The safe MuJoCo layer: the only place in the crate with `unsafe`.
 //!
 //! [`Model`] owns a compiled `mjModel` and is shared read-only (`Arc<Model>`); [`Data`] owns one `mjData` per
-//! worker and keeps its model alive. Every call checks sizes in Rust first, so MuJoCo's fatal-error path is not
-//! reachable from safe code; if it is reached anyway the process prints MuJoCo's message before aborting.
+//! worker and keeps its model alive. [`Renderer`] draws states offscreen into RGB frames, through an OpenGL
+//! context it makes itself (OSMesa, loaded at run time: nothing else in the crate needs GL). Every call checks
+//! sizes in Rust first, so MuJoCo's fatal-error path is not reachable from safe code; if it is reached anyway the
+//! process prints MuJoCo's message before aborting.
 
 mod bench;
 mod data;
 mod error;
+mod gl;
 mod handlers;
 mod model;
+mod render;
 mod snapshot;
 
 pub use bench::time_raw_steps;
 pub use data::{Data, Warnings};
-pub use error::{SimError, SimResult};
+pub use error::{RenderError, RenderResult, SimError, SimResult};
 pub use handlers::{take_last_warning, warnings_reported};
 pub use model::{GeomType, JointType, Model, ModelSizes, ObjectKind};
+pub use render::{CameraView, RenderSettings, Renderer, MAX_FRAME_SIDE};
 pub use snapshot::DataSnapshot;
 
 use std::ffi::CStr;

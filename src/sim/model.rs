@@ -88,6 +88,7 @@ pub enum ObjectKind {
     Joint,
     Geom,
     Actuator,
+    Camera,
 }
 
 impl ObjectKind {
@@ -97,6 +98,7 @@ impl ObjectKind {
             ObjectKind::Joint => sys::mjtObj__mjOBJ_JOINT,
             ObjectKind::Geom => sys::mjtObj__mjOBJ_GEOM,
             ObjectKind::Actuator => sys::mjtObj__mjOBJ_ACTUATOR,
+            ObjectKind::Camera => sys::mjtObj__mjOBJ_CAMERA,
         }) as i32
     }
 
@@ -106,6 +108,7 @@ impl ObjectKind {
             ObjectKind::Joint => "joint",
             ObjectKind::Geom => "geom",
             ObjectKind::Actuator => "actuator",
+            ObjectKind::Camera => "camera",
         }
     }
 }
@@ -293,6 +296,26 @@ impl Model {
     pub fn ngeom(&self) -> usize {
         self.raw().ngeom as usize
     }
+    /// Cameras defined in the model (`<camera>` elements).
+    pub fn ncam(&self) -> usize {
+        self.raw().ncam as usize
+    }
+
+    /// Spatial extent of the model in its reference configuration (`stat.extent`), the scale of its scene.
+    pub fn extent(&self) -> f64 {
+        self.raw().stat.extent
+    }
+
+    /// An independent copy of the model (`mj_copyModel`), changed by `edit` before anything else sees it.
+    pub(super) fn copy_with(&self, edit: impl FnOnce(&mut sys::mjModel)) -> SimResult<Model> {
+        // SAFETY: a null destination makes mj_copyModel allocate a new model, which it fills from the valid source;
+        // a null result means the allocation failed.
+        let raw = unsafe { sys::mj_copyModel(std::ptr::null_mut(), self.as_ptr()) };
+        let mut raw = NonNull::new(raw).ok_or(SimError::Alloc("a copy of the model"))?;
+        // SAFETY: the copy is owned by this function alone until it is wrapped below, so the access is exclusive.
+        edit(unsafe { raw.as_mut() });
+        Ok(Model { raw })
+    }
 
     pub fn sizes(&self) -> ModelSizes {
         ModelSizes {
@@ -403,6 +426,7 @@ impl Model {
             ObjectKind::Joint => self.njnt(),
             ObjectKind::Geom => self.ngeom(),
             ObjectKind::Actuator => self.nu(),
+            ObjectKind::Camera => self.ncam(),
         };
         if id >= count {
             return None;
