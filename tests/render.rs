@@ -42,8 +42,17 @@ fn hopper_trajectory(dir: &Path, steps: usize) -> (PathBuf, PathBuf) {
 fn render_trajectory(init: &Path, actions: &Path, extra: &[&str]) -> common::CliRun {
     let (w, h) = (WIDTH.to_string(), HEIGHT.to_string());
     let mut args = vec![
-        "render", "--env", "hopper", "--init", s(init), "--actions", s(actions), "--width", &w,
-        "--height", &h,
+        "render",
+        "--env",
+        "hopper",
+        "--init",
+        s(init),
+        "--actions",
+        s(actions),
+        "--width",
+        &w,
+        "--height",
+        &h,
     ];
     args.extend(extra);
     cli_ok(&args)
@@ -106,29 +115,51 @@ fn a_trajectory_renders_frames_that_show_the_body_and_follow_its_motion() {
         run.stdout
     );
     let frames = read_frames(&frames_dir);
-    assert_eq!(frames.len(), steps + 1, "the initial state and one frame per step");
+    assert_eq!(
+        frames.len(),
+        steps + 1,
+        "the initial state and one frame per step"
+    );
     for (i, (w, h, rgb)) in frames.iter().enumerate() {
         assert_eq!((*w, *h), (WIDTH, HEIGHT), "frame {i}");
         // Not blank: a rendered scene (sky, floor, body, shading) has many colours, a cleared buffer one.
-        assert!(colours(rgb) > 50, "frame {i} has only {} colours", colours(rgb));
+        assert!(
+            colours(rgb) > 50,
+            "frame {i} has only {} colours",
+            colours(rgb)
+        );
     }
     // The hopper moves (it is pushed by the actions and falls), so the picture changes over the trajectory...
     let (first, last) = (&frames[0].2, &frames[steps].2);
     let share = changed_share(first, last);
-    assert!(share > 0.02, "only {:.1}% of pixels changed from the first frame to the last", share * 100.0);
+    assert!(
+        share > 0.02,
+        "only {:.1}% of pixels changed from the first frame to the last",
+        share * 100.0
+    );
     // ... and from step to step, not only once.
     let moving = frames
         .windows(2)
         .filter(|pair| changed_share(&pair[0].2, &pair[1].2) > 0.0)
         .count();
-    assert!(moving > steps / 2, "only {moving} of {steps} steps changed the picture");
+    assert!(
+        moving > steps / 2,
+        "only {moving} of {steps} steps changed the picture"
+    );
 
     // A fixed camera of the model sees a different picture of the same state.
     let fixed_dir = dir.path().join("fixed");
-    render_trajectory(&init, &actions, &["--frames", s(&fixed_dir), "--camera", "track"]);
+    render_trajectory(
+        &init,
+        &actions,
+        &["--frames", s(&fixed_dir), "--camera", "track"],
+    );
     let fixed = read_frames(&fixed_dir);
     assert_eq!(fixed.len(), steps + 1);
-    assert!(changed_share(&fixed[0].2, first) > 0.02, "--camera track changed nothing");
+    assert!(
+        changed_share(&fixed[0].2, first) > 0.02,
+        "--camera track changed nothing"
+    );
 }
 
 #[test]
@@ -141,7 +172,10 @@ fn the_same_trajectory_renders_the_same_pixels_twice() {
     let (a, b) = (read_frames(&a), read_frames(&b));
     assert_eq!(a.len(), 16);
     for (i, (x, y)) in a.iter().zip(&b).enumerate() {
-        assert!(x == y, "frame {i} differs between two renders of the same input");
+        assert!(
+            x == y,
+            "frame {i} differs between two renders of the same input"
+        );
     }
 }
 
@@ -149,11 +183,20 @@ fn the_same_trajectory_renders_the_same_pixels_twice() {
 fn ffprobe_frames(path: &Path) -> usize {
     let output = Command::new("ffprobe")
         .args(["-v", "error", "-select_streams", "v:0", "-count_frames"])
-        .args(["-show_entries", "stream=nb_read_frames,width,height", "-of", "csv=p=0"])
+        .args([
+            "-show_entries",
+            "stream=nb_read_frames,width,height",
+            "-of",
+            "csv=p=0",
+        ])
         .arg(path)
         .output()
         .expect("ffprobe runs (scripts/install-deps.sh installs ffmpeg)");
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
     let text = String::from_utf8(output.stdout).unwrap();
     let fields: Vec<&str> = text.trim().split(',').collect();
     assert_eq!(fields.len(), 3, "{text}");
@@ -172,7 +215,11 @@ fn an_mp4_has_one_frame_per_state_and_a_gif_follows_real_time() {
     let (init, actions) = hopper_trajectory(dir.path(), steps);
     let mp4 = dir.path().join("hopper.mp4");
     let run = render_trajectory(&init, &actions, &["--out", s(&mp4)]);
-    assert!(run.stdout.contains(&format!("wrote {} frames", steps + 1)), "{}", run.stdout);
+    assert!(
+        run.stdout.contains(&format!("wrote {} frames", steps + 1)),
+        "{}",
+        run.stdout
+    );
     assert_eq!(ffprobe_frames(&mp4), steps + 1);
 
     // --seconds keeps the first frames only: 0.1 s of hopper's 0.008 s steps is the initial state and 12 steps.
@@ -191,7 +238,10 @@ fn an_mp4_has_one_frame_per_state_and_a_gif_follows_real_time() {
     let mut decoder = gif::DecodeOptions::new()
         .read_info(std::fs::File::open(&gif_path).unwrap())
         .unwrap();
-    assert_eq!((decoder.width() as u32, decoder.height() as u32), (WIDTH, HEIGHT));
+    assert_eq!(
+        (decoder.width() as u32, decoder.height() as u32),
+        (WIDTH, HEIGHT)
+    );
     let (mut frames, mut centiseconds) = (0, 0u32);
     while let Some(frame) = decoder.read_next_frame().unwrap() {
         frames += 1;
@@ -209,7 +259,13 @@ fn bad_input_gets_a_clear_error() {
     let frames = dir.path().join("frames");
     let trajectory = |extra: &[&str]| {
         let mut args = vec![
-            "render", "--env", "hopper", "--init", s(&init), "--actions", s(&actions),
+            "render",
+            "--env",
+            "hopper",
+            "--init",
+            s(&init),
+            "--actions",
+            s(&actions),
         ];
         args.extend(extra);
         cli_fails(&args).stderr
@@ -226,15 +282,27 @@ fn bad_input_gets_a_clear_error() {
     assert!(error.contains("between 1 and 4096"), "{error}");
     let unwritable = dir.path().join("no-such-dir").join("out.gif");
     let error = trajectory(&["--out", s(&unwritable)]);
-    assert!(error.contains(&format!("cannot write {}", unwritable.display())), "{error}");
+    assert!(
+        error.contains(&format!("cannot write {}", unwritable.display())),
+        "{error}"
+    );
     let error = trajectory(&["--out", s(&dir.path().join("out.avi"))]);
     assert!(error.contains("must end in .mp4 or .gif"), "{error}");
     let error = trajectory(&["--frames", s(&frames), "--fps", "0"]);
     assert!(error.contains("--fps must be a positive number"), "{error}");
     let error = trajectory(&["--frames", s(&frames), "--fps", "200"]);
-    assert!(error.contains("above hopper's control rate of 125"), "{error}");
+    assert!(
+        error.contains("above hopper's control rate of 125"),
+        "{error}"
+    );
     let error = cli_fails(&[
-        "render", "--init", s(&init), "--actions", s(&actions), "--frames", s(&frames),
+        "render",
+        "--init",
+        s(&init),
+        "--actions",
+        s(&actions),
+        "--frames",
+        s(&frames),
     ])
     .stderr;
     assert!(error.contains("needs --env NAME"), "{error}");
@@ -246,8 +314,13 @@ fn bad_input_gets_a_clear_error() {
     let error = cli_fails(&["render", "--run", s(&run), "--frames", s(&frames)]).stderr;
     assert!(error.contains("has no checkpoint to render"), "{error}");
     let error = cli_fails(&[
-        "render", "--run", s(&run), "--checkpoint", s(&run.join("checkpoints/nope.ckpt")),
-        "--frames", s(&frames),
+        "render",
+        "--run",
+        s(&run),
+        "--checkpoint",
+        s(&run.join("checkpoints/nope.ckpt")),
+        "--frames",
+        s(&frames),
     ])
     .stderr;
     assert!(error.contains("does not exist"), "{error}");
@@ -278,24 +351,58 @@ fn a_trained_runs_episodes_render_with_evals_returns() {
     args.extend(TINY_TRAINING);
     cli_ok(&args);
 
-    let eval = cli_ok(&["eval", "--run", s(&run), "--episodes", "2", "--deterministic"]);
+    let eval = cli_ok(&[
+        "eval",
+        "--run",
+        s(&run),
+        "--episodes",
+        "2",
+        "--deterministic",
+    ]);
     let frames = dir.path().join("frames");
     let render = cli_ok(&[
-        "render", "--run", s(&run), "--episodes", "2", "--frames", s(&frames), "--width", "64",
-        "--height", "48",
+        "render",
+        "--run",
+        s(&run),
+        "--episodes",
+        "2",
+        "--frames",
+        s(&frames),
+        "--width",
+        "64",
+        "--height",
+        "48",
     ]);
     let (want, got) = (episode_lines(&eval.stdout), episode_lines(&render.stdout));
     assert_eq!(want.len(), 2, "{}", eval.stdout);
-    assert_eq!(got, want, "render's episodes are eval's:\n{}\n{}", render.stdout, eval.stdout);
+    assert_eq!(
+        got, want,
+        "render's episodes are eval's:\n{}\n{}",
+        render.stdout, eval.stdout
+    );
     // One frame for each episode's initial state and one per step, the final state included.
-    let lengths: usize = want.iter().map(|(_, _, l)| l.parse::<usize>().unwrap() + 1).sum();
+    let lengths: usize = want
+        .iter()
+        .map(|(_, _, l)| l.parse::<usize>().unwrap() + 1)
+        .sum();
     assert_eq!(read_frames(&frames).len(), lengths);
 
     // An explicit checkpoint of the run gives the same episodes; one of another config is refused.
     let latest = run.join("checkpoints").join("latest.ckpt");
     let again = cli_ok(&[
-        "render", "--run", s(&run), "--checkpoint", s(&latest), "--episodes", "2", "--frames",
-        s(&dir.path().join("again")), "--width", "32", "--height", "24",
+        "render",
+        "--run",
+        s(&run),
+        "--checkpoint",
+        s(&latest),
+        "--episodes",
+        "2",
+        "--frames",
+        s(&dir.path().join("again")),
+        "--width",
+        "32",
+        "--height",
+        "24",
     ]);
     assert_eq!(episode_lines(&again.stdout), want);
     let other = dir.path().join("other");
@@ -309,9 +416,17 @@ fn a_trained_runs_episodes_render_with_evals_returns() {
         .find(|path| path.is_file())
         .expect("the other run saved a checkpoint");
     let error = cli_fails(&[
-        "render", "--run", s(&run), "--checkpoint", s(&other_checkpoint), "--frames",
+        "render",
+        "--run",
+        s(&run),
+        "--checkpoint",
+        s(&other_checkpoint),
+        "--frames",
         s(&dir.path().join("x")),
     ])
     .stderr;
-    assert!(error.contains("was not written by the config of"), "{error}");
+    assert!(
+        error.contains("was not written by the config of"),
+        "{error}"
+    );
 }

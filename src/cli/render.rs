@@ -225,10 +225,11 @@ impl FrameWriter<'_> {
             None => usize::MAX,
         };
         if self.sink.is_none() {
-            self.sink = Some(
-                self.output
-                    .open(self.settings.width, self.settings.height, frame_rate)?,
-            );
+            self.sink = Some(self.output.open(
+                self.settings.width,
+                self.settings.height,
+                frame_rate,
+            )?);
         }
         self.counted_this_episode = max_states.min(self.state_limit);
         let states = self.counted_this_episode as u64;
@@ -260,7 +261,8 @@ impl FrameWriter<'_> {
             bar.inc(1);
         }
         // Frame k shows the first state at or after k / frame_rate seconds.
-        let due = index as f64 * self.dt * self.frame_rate + 1e-9 >= self.frames_this_episode as f64;
+        let due =
+            index as f64 * self.dt * self.frame_rate + 1e-9 >= self.frames_this_episode as f64;
         if !due {
             return Ok(());
         }

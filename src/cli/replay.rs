@@ -43,7 +43,8 @@ pub(super) fn read_initial_state(path: &Path) -> anyhow::Result<InitialState> {
 pub(super) fn read_actions(
     path: &Path,
 ) -> anyhow::Result<impl Iterator<Item = anyhow::Result<(usize, Vec<f64>)>> + '_> {
-    let file = std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let file =
+        std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
     Ok(BufReader::new(file)
         .lines()
         .enumerate()

@@ -65,8 +65,9 @@ impl Output {
             }
             Output::Gif(path) => create_file(path).map(drop),
             Output::Frames(dir) => {
-                std::fs::create_dir_all(dir)
-                    .with_context(|| format!("cannot create the frames directory {}", dir.display()))?;
+                std::fs::create_dir_all(dir).with_context(|| {
+                    format!("cannot create the frames directory {}", dir.display())
+                })?;
                 let probe = dir.join(".coordigraph-write-test");
                 create_file(&probe)?;
                 let _ = std::fs::remove_file(&probe);
@@ -181,7 +182,10 @@ impl Mp4 {
 
 impl FrameSink for Mp4 {
     fn push(&mut self, rgb: &[u8]) -> anyhow::Result<()> {
-        let stdin = self.stdin.as_mut().expect("frames are pushed before finish");
+        let stdin = self
+            .stdin
+            .as_mut()
+            .expect("frames are pushed before finish");
         if stdin.write_all(rgb).is_err() {
             // ffmpeg stopped reading: its exit status and message say why.
             self.wait()?;
@@ -256,7 +260,9 @@ impl Gif {
     fn flush_pending(&mut self, until_frame: usize) -> anyhow::Result<()> {
         if let Some(mut frame) = self.pending.take() {
             let end_cs = (until_frame as f64 * self.period * 100.0).round() as u64;
-            let delay = end_cs.saturating_sub(self.shown_cs).max(GIF_MIN_DELAY_CS as u64);
+            let delay = end_cs
+                .saturating_sub(self.shown_cs)
+                .max(GIF_MIN_DELAY_CS as u64);
             self.shown_cs += delay;
             frame.delay = delay.min(u16::MAX as u64) as u16;
             self.encoder
@@ -269,7 +275,8 @@ impl Gif {
 }
 
 fn to_u16(side: u32) -> anyhow::Result<u16> {
-    u16::try_from(side).map_err(|_| anyhow::anyhow!("a GIF frame side is at most 65535 pixels, not {side}"))
+    u16::try_from(side)
+        .map_err(|_| anyhow::anyhow!("a GIF frame side is at most 65535 pixels, not {side}"))
 }
 
 impl FrameSink for Gif {

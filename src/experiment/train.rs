@@ -214,7 +214,10 @@ pub(super) trait TrainerJob {
 }
 
 /// Builds the configured policy, its environments and a trainer, and runs `job` with them.
-pub(super) fn with_trainer<J: TrainerJob>(config: &TrainConfig, job: J) -> anyhow::Result<J::Output> {
+pub(super) fn with_trainer<J: TrainerJob>(
+    config: &TrainConfig,
+    job: J,
+) -> anyhow::Result<J::Output> {
     let maker = EnvMaker::new(&config.env.name).with_overrides(config.env.settings.clone());
     let init_log_std = config.ppo.init_log_std;
     match &config.policy {

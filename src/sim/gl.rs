@@ -120,7 +120,8 @@ impl GlContext {
         let functions = osmesa()?;
         // SAFETY: OSMESA_RGBA with 24 depth, 8 stencil and no accumulation bits are valid arguments; a null
         // sharelist shares nothing. A null result means failure and is handled.
-        let raw = unsafe { (functions.create_context_ext)(GL_RGBA, 24, 8, 0, std::ptr::null_mut()) };
+        let raw =
+            unsafe { (functions.create_context_ext)(GL_RGBA, 24, 8, 0, std::ptr::null_mut()) };
         let context = NonNull::new(raw).ok_or_else(|| RenderError::Context {
             message: "OSMesaCreateContextExt returned no context".into(),
         })?;

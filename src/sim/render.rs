@@ -260,18 +260,19 @@ fn camera_for(model: &Model, view: &CameraView) -> RenderResult<sys::mjvCamera> 
             camera.elevation = TRACK_ELEVATION;
         }
         CameraView::Named(name) => {
-            let id = model
-                .id(ObjectKind::Camera, name)
-                .map_err(|_| RenderError::UnknownCamera {
-                    name: name.clone(),
-                    known: (0..model.ncam())
-                        .map(|c| {
-                            model
-                                .name(ObjectKind::Camera, c)
-                                .map_or_else(|| format!("#{c} (unnamed)"), str::to_string)
-                        })
-                        .collect(),
-                })?;
+            let id =
+                model
+                    .id(ObjectKind::Camera, name)
+                    .map_err(|_| RenderError::UnknownCamera {
+                        name: name.clone(),
+                        known: (0..model.ncam())
+                            .map(|c| {
+                                model
+                                    .name(ObjectKind::Camera, c)
+                                    .map_or_else(|| format!("#{c} (unnamed)"), str::to_string)
+                            })
+                            .collect(),
+                    })?;
             camera.type_ = sys::mjtCamera__mjCAMERA_FIXED as i32;
             camera.fixedcamid = id as i32;
         }
