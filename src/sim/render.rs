@@ -25,7 +25,7 @@ pub const MAX_FRAME_SIDE: u32 = 4096;
 const TRACKED_BODIES: [&str; 2] = ["torso", "torso_0"];
 /// Tracking-camera distance in units of the model's extent, and its angles (degrees): a side view from slightly
 /// above, as gym's MuJoCo agents are shown.
-const TRACK_DISTANCE: f64 = 1.6;
+const TRACK_DISTANCE: f64 = 0.6;
 const TRACK_AZIMUTH: f64 = 90.0;
 const TRACK_ELEVATION: f64 = -20.0;
 
