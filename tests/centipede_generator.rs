@@ -59,7 +59,7 @@ fn expected_sizes(legs: usize) -> ModelSizes {
 
 #[test]
 fn sizes_follow_the_leg_count() {
-    // REFERENCE §3's numbers for the paper's three, written out rather than derived.
+    // docs/sources.md §3's numbers for the paper's three, written out rather than derived.
     for (legs, nq, nv, nbody, nu) in [
         (4, 17, 16, 11, 10),
         (6, 23, 22, 16, 16),

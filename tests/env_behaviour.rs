@@ -1,5 +1,5 @@
 //! Behaviour of the seven paper environments through the `Env` trait: bad input, clipping, truncation versus
-//! termination, resets, spec facts (REFERENCE §2/§3), the gym agents' health rules and rewards computed by hand,
+//! termination, resets, spec facts (docs/sources.md §2, §3), the gym agents' health rules and rewards computed by hand,
 //! and MuJoCo warnings surfacing in `StepInfo`.
 
 use std::sync::Arc;

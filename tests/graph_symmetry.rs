@@ -1,4 +1,4 @@
-//! CoordiGraph's symmetry claims (docs/graph-policies.md, REFERENCE §5), on synthetic Centipedes and on the
+//! CoordiGraph's symmetry claims (docs/graph-policies.md, docs/sources.md §5), on synthetic Centipedes and on the
 //! morphologies of all seven agents:
 //!
 //! - rotating every vector input and d about the gravity axis (random angles), or reflecting them through a

@@ -533,7 +533,7 @@ fn joint_types_and_layout_of_hopper_and_centipede() {
 
     let centipede = Model::from_xml_path(repo_path("models/centipede_four.xml")).unwrap();
     let (nq, nv, nbody) = (centipede.nq(), centipede.nv(), centipede.nbody());
-    assert_eq!((nq, nv, nbody), (17, 16, 11), "REFERENCE §3 sizes");
+    assert_eq!((nq, nv, nbody), (17, 16, 11), "docs/sources.md §3 sizes");
     let types: Vec<_> = (0..centipede.njnt())
         .map(|j| centipede.joint_type(j))
         .collect();

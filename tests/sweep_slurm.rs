@@ -1,5 +1,5 @@
 //! `coordigraph sweep --backend slurm` end to end against a real one-node Slurm cluster started from Debian's
-//! packages by scripts/slurm/start-local.sh (REFERENCE §8): submit a tiny sweep (2 runs), wait for the job array,
+//! packages by scripts/slurm/start-local.sh (docs/sources.md §8): submit a tiny sweep (2 runs), wait for the job array,
 //! then check the run directories, `sweep status` and the table built from the runs. The daemons are stopped
 //! afterwards, also when the test fails. Needs root (it installs and starts the daemons); without it the test
 //! fails with start-local.sh's message.

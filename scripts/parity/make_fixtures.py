@@ -3,7 +3,7 @@
 
 Writes <out>/<env>.json for hopper, walker2d, half_cheetah, humanoid (gymnasium's
 v4 envs, run on the original MJCF files) and centipede_four/six/ten (the step of
-REFERENCE.md section 3, implemented here on the `mujoco` bindings).
+docs/sources.md §3, implemented here on the `mujoco` bindings).
 
 Run it through make_fixtures.sh, which builds the pinned venv and points the
 bindings at Debian's libmujoco. This script refuses to run when the libmujoco
@@ -324,7 +324,7 @@ def gym_fixture(name, lib_desc, mdir):
 
 
 class Centipede:
-    """REFERENCE.md section 3's CentipedeN-v1 step on the raw bindings."""
+    """docs/sources.md §3's CentipedeN-v1 step on the raw bindings."""
 
     def __init__(self, xml_path, n_legs):
         import mujoco
@@ -415,7 +415,7 @@ def centipede_fixture(name, lib_desc, mdir):
     m = probe.model
     doc = {
         "env": name,
-        "source": "own implementation of REFERENCE.md section 3 (NerveNet Centipede%s-v1 step), "
+        "source": "own implementation of docs/sources.md §3 (NerveNet Centipede%s-v1 step), "
         "mujoco python %s, numpy %s, libmujoco: %s"
         % (xml_name[len("Centipede"):-len(".xml")], mujoco.__version__, np.__version__, lib_desc),
         "model_original": xml_name,

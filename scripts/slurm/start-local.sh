@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Starts a one-node Slurm cluster on this machine from Debian's packages (REFERENCE §8), for the sweep's
+# Starts a one-node Slurm cluster on this machine from Debian's packages (docs/sources.md §8), for the sweep's
 # end-to-end test and for trying `coordigraph sweep --backend slurm` by hand. Everything it writes (slurm.conf,
 # state, spool, logs, pid files) goes into STATE_DIR; stop it with scripts/slurm/stop-local.sh STATE_DIR.
 #

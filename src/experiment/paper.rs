@@ -1,4 +1,4 @@
-//! The seed paper's published numbers (REFERENCE §7): Table 2's average rewards, and its column order.
+//! The seed paper's published numbers (docs/sources.md §7): Table 2's average rewards, and its column order.
 
 /// Table 2's columns, left to right.
 pub const TABLE2_ENVS: [&str; 7] = [

@@ -77,7 +77,7 @@ pub enum TorqueHead {
     Axis,
 }
 
-/// The traditional graph (NerveNet, REFERENCE §4). Table 1 keys: `hidden` (hidden state), `node_hidden`,
+/// The traditional graph (NerveNet, docs/sources.md §4). Table 1 keys: `hidden` (hidden state), `node_hidden`,
 /// `network` (network shape), `output` (output network), `root_skip` (skip connection from/to root),
 /// `propagation_steps`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -131,7 +131,7 @@ impl NervenetConfig {
     }
 }
 
-/// CoordiGraph, the subequivariant GNN (REFERENCE §5, the paper's eqs. 1-6). Table 1 keys as for
+/// CoordiGraph, the subequivariant GNN (docs/sources.md §5, the paper's eqs. 1-6). Table 1 keys as for
 /// [`NervenetConfig`], plus `matrix_embedding` (k of the k × k invariant Gram matrix).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

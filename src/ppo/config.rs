@@ -1,4 +1,4 @@
-//! PPO hyperparameters. Defaults are CleanRL's continuous-control PPO (REFERENCE §6) except where noted.
+//! PPO hyperparameters. Defaults are CleanRL's continuous-control PPO (docs/sources.md §6) except where noted.
 
 use serde::{Deserialize, Serialize};
 

@@ -1,4 +1,4 @@
-//! CentipedeN-v1 (REFERENCE §3, NerveNet's `centipede_env.py`): walk along +x without tipping over or turning
+//! CentipedeN-v1 (docs/sources.md §3, NerveNet's `centipede_env.py`): walk along +x without tipping over or turning
 //! sideways.
 
 use std::path::PathBuf;
@@ -13,7 +13,7 @@ use crate::envs::spec::{EnvRng, RewardTerms};
 use crate::envs::task::{Task, TaskEnv};
 use crate::sim::{Data, JointType, Model, ObjectKind};
 
-/// Task settings; the defaults are REFERENCE §3's values.
+/// Task settings; the defaults are docs/sources.md §3's values.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CentipedeConfig {

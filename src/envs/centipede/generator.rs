@@ -1,4 +1,4 @@
-//! The CentipedeN model generator (REFERENCE §3): N legs on N/2 torso segments chained along x.
+//! The CentipedeN model generator (docs/sources.md §3): N legs on N/2 torso segments chained along x.
 //!
 //! The output is structurally identical to the files NerveNet generated (WilsonWangTHU/NerveNet,
 //! `environments/assets/CentipedeN.xml`): the same bodies, joints, geoms and actuators, with the same names, in

@@ -1,4 +1,4 @@
-//! NerveNet's Centipede (REFERENCE §3): a generated model of N legs on N/2 torso segments, and its locomotion task.
+//! NerveNet's Centipede (docs/sources.md §3): a generated model of N legs on N/2 torso segments, and its locomotion task.
 //!
 //! [`generator`] writes the MJCF for any even leg count (the committed `models/centipede_{four,six,ten}.xml` are
 //! its output); [`env`] is the CentipedeN-v1 task on top of it.

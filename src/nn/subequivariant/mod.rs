@@ -1,4 +1,4 @@
-//! Subequivariant layers on stacks of 3-vectors (SGNN/SGRL, REFERENCE §5; CoordiGraph in docs/graph-policies.md).
+//! Subequivariant layers on stacks of 3-vectors (SGNN/SGRL, docs/sources.md §5; CoordiGraph in docs/graph-policies.md).
 //!
 //! # Vector stacks
 //!

@@ -1,5 +1,5 @@
 //! CoordiGraph, the subequivariant GNN policy (`kind: "coordigraph"`), exactly as `docs/graph-policies.md`
-//! defines it (REFERENCE §5, the paper's eqs. 1-6).
+//! defines it (docs/sources.md §5, the paper's eqs. 1-6).
 //!
 //! With H = `hidden`, k = `matrix_embedding`, τ = `propagation_steps`, m = 7 vector channels and the globals
 //! G = [g, d] (only [g] without `directionality`), per node n of type t with scalars x_n, shape s_n and vectors
