@@ -3,8 +3,6 @@
 
 mod common;
 
-use std::path::PathBuf;
-
 use common::{assert_close, parity_fixture, replay_fixture, repo_path};
 use coordigraph::envs::centipede::{CentipedeConfig, CentipedeEnv};
 use coordigraph::envs::{Env, EnvError};
@@ -18,18 +16,6 @@ fn env(legs: usize) -> CentipedeEnv {
 
 fn obs_buffer(env: &CentipedeEnv) -> Vec<f64> {
     vec![0.0; env.spec().obs_dim]
-}
-
-/// The originals live in `shared/` beside the repository (in CI as here).
-fn original_model(file: &str) -> PathBuf {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/models-original");
-    let path = dir.join(file);
-    assert!(
-        path.is_file(),
-        "original model {} not found: the tests expect shared/models-original beside the repository",
-        path.display()
-    );
-    path
 }
 
 /// Replays every case of `tests/fixtures/parity/<fixture>.json`: the initial observation, then per step the
@@ -112,10 +98,15 @@ fn ten_matches_the_reference() {
     );
 }
 
+/// A model given by path (the `model` setting) replays the reference too. The file is ours, copied under
+/// NerveNet's name; `tests/models.rs` shows that it compiles to NerveNet's own file.
 #[test]
-fn nervenets_own_file_matches_the_reference_too() {
+fn a_model_file_given_by_path_matches_the_reference_too() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("CentipedeFour.xml");
+    std::fs::copy(repo_path("models/centipede_four.xml"), &path).unwrap();
     let config = CentipedeConfig {
-        model: Some(original_model("CentipedeFour.xml")),
+        model: Some(path),
         ..CentipedeConfig::default()
     };
     let mut env = CentipedeEnv::new(4, config).unwrap();
@@ -667,7 +658,7 @@ fn a_user_model_without_centipede_parts_is_rejected() {
     }
     // CentipedeFour's file has no third segment or fifth ankle.
     let config = CentipedeConfig {
-        model: Some(original_model("CentipedeFour.xml")),
+        model: Some(repo_path("models/centipede_four.xml")),
         ..CentipedeConfig::default()
     };
     match CentipedeEnv::new(6, config) {

@@ -1,11 +1,18 @@
-//! Our seven MJCF models against the originals in `shared/models-original` (gymnasium's four agents and
-//! NerveNet's three centipedes): the same compiled structure and parameters, and the same trajectory bit for bit.
+//! Our seven MJCF models against the originals they reproduce (gymnasium's four agents and NerveNet's three
+//! Centipedes, docs/sources.md §9): the same compiled structure and parameters, and the same trajectory bit for
+//! bit.
+//!
+//! The originals are not part of the repository. `tests/fixtures/originals/<model>.json` holds what MuJoCo made
+//! of each one (the arrays below, and a CRC-32 of the state after every step of the run below), and
+//! `tests/fixtures/originals/SHA256SUMS` the digests of the files they were made from. The ignored test
+//! `write_original_facts` writes them; `scripts/originals/make_facts.sh DIR` runs it on a folder of originals.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use coordigraph::sim::{Data, Model, ObjectKind};
 use rand::{Rng, SeedableRng};
+use serde_json::{Map, Value};
 
 /// (ours under `models/`, the original's file name).
 const PAIRS: [(&str, &str); 7] = [
@@ -20,163 +27,261 @@ const PAIRS: [(&str, &str); 7] = [
 
 const STEPS: usize = 300;
 
+/// The folder of originals `write_original_facts` reads.
+const ORIGINALS_VAR: &str = "COORDIGRAPH_ORIGINALS";
+
 fn manifest_dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-/// The originals sit in `shared/` beside the repository, here and in CI (which clones the repository next to it).
-fn originals_dir() -> PathBuf {
-    let dir = manifest_dir().join("../shared/models-original");
-    assert!(
-        dir.is_dir(),
-        "the original models are missing: expected them in {} (shared/models-original beside the repository)",
-        dir.display()
-    );
-    dir
+fn facts_dir() -> PathBuf {
+    manifest_dir().join("tests/fixtures/originals")
 }
 
-fn load_pair(ours: &str, original: &str) -> (Arc<Model>, Arc<Model>) {
-    let ours =
-        Model::from_xml_path(manifest_dir().join("models").join(ours)).expect("load our model");
-    let original = Model::from_xml_path(originals_dir().join(original)).expect("load the original");
-    (Arc::new(ours), Arc::new(original))
+/// `tests/fixtures/originals/<our file's stem>.json`.
+fn facts_path(ours: &str) -> PathBuf {
+    facts_dir().join(Path::new(ours).with_extension("json"))
 }
 
-/// Asserts two arrays are equal entry by entry (the compiler must produce the same doubles), naming the entry.
-fn same<T: PartialEq + std::fmt::Debug>(model: &str, what: &str, ours: &[T], original: &[T]) {
-    assert_eq!(ours.len(), original.len(), "{model}: {what} lengths");
-    if let Some(i) = ours.iter().zip(original).position(|(a, b)| a != b) {
+fn load(path: &Path) -> Arc<Model> {
+    Arc::new(
+        Model::from_xml_path(path).unwrap_or_else(|e| panic!("load {}: {e}", path.display())),
+    )
+}
+
+fn ours(file: &str) -> Arc<Model> {
+    load(&manifest_dir().join("models").join(file))
+}
+
+fn array<T: Into<Value> + Copy>(values: &[T]) -> Value {
+    Value::Array(values.iter().map(|&v| v.into()).collect())
+}
+
+fn names(model: &Model, kind: ObjectKind, count: usize) -> Value {
+    Value::Array(
+        (0..count)
+            .map(|i| model.name(kind, i).map_or(Value::Null, |n| n.into()))
+            .collect(),
+    )
+}
+
+/// The compiled model as named arrays: everything an MJCF file decides that the tasks and graphs depend on.
+fn compiled(model: &Model) -> Vec<(&'static str, Value)> {
+    let m = model;
+    vec![
+        ("sizes", format!("{:?}", m.sizes()).into()),
+        ("timestep", m.timestep().into()),
+        ("integrator", m.integrator().into()),
+        ("gravity", array(&m.gravity()[..])),
+        ("qpos0", array(m.qpos0())),
+        ("body_parentid", array(m.body_parentid())),
+        ("body_pos", array(m.body_pos())),
+        ("body_quat", array(m.body_quat())),
+        ("body_mass", array(m.body_mass())),
+        ("body_inertia", array(m.body_inertia())),
+        ("body_jntadr", array(m.body_jntadr())),
+        ("body_geomadr", array(m.body_geomadr())),
+        ("jnt_bodyid", array(m.jnt_bodyid())),
+        ("jnt_qposadr", array(m.jnt_qposadr())),
+        ("jnt_limited", array(m.jnt_limited())),
+        ("jnt_range", array(m.jnt_range())),
+        ("jnt_axis", array(m.jnt_axis())),
+        ("jnt_pos", array(m.jnt_pos())),
+        ("geom_bodyid", array(m.geom_bodyid())),
+        ("geom_size", array(m.geom_size())),
+        ("geom_pos", array(m.geom_pos())),
+        ("geom_rbound", array(m.geom_rbound())),
+        ("actuator_trnid", array(m.actuator_trnid())),
+        ("actuator_gear", array(m.actuator_gear())),
+        ("actuator_ctrllimited", array(m.actuator_ctrllimited())),
+        ("actuator_ctrlrange", array(m.actuator_ctrlrange())),
+        ("body_names", names(m, ObjectKind::Body, m.nbody())),
+        ("joint_names", names(m, ObjectKind::Joint, m.njnt())),
+        ("geom_names", names(m, ObjectKind::Geom, m.ngeom())),
+        ("actuator_names", names(m, ObjectKind::Actuator, m.nu())),
+        (
+            "joint_types",
+            Value::Array(
+                (0..m.njnt())
+                    .map(|j| format!("{:?}", m.joint_type(j)).into())
+                    .collect(),
+            ),
+        ),
+        (
+            "geom_types",
+            Value::Array(
+                (0..m.ngeom())
+                    .map(|g| format!("{:?}", m.geom_type(g)).into())
+                    .collect(),
+            ),
+        ),
+    ]
+}
+
+/// CRC-32 of the bytes of a state.
+fn state_crc(qpos: &[f64], qvel: &[f64]) -> String {
+    let mut hasher = crc32fast::Hasher::new();
+    for x in qpos.iter().chain(qvel) {
+        hasher.update(&x.to_le_bytes());
+    }
+    format!("{:08x}", hasher.finalize())
+}
+
+/// Steps `model` from a perturbed start under random controls within ctrlrange (so that the legs swing and hit
+/// the floor), both drawn from seed `seed`. Returns the CRC of the state after every step, and the final data.
+fn trajectory(model: Arc<Model>, seed: u64) -> (Vec<String>, Data, Vec<f64>) {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut qpos = model.qpos0().to_vec();
+    qpos.iter_mut()
+        .for_each(|q| *q += rng.random_range(-0.05..0.05));
+    let qvel: Vec<f64> = (0..model.nv())
+        .map(|_| rng.random_range(-0.1..0.1))
+        .collect();
+    let range = model.actuator_ctrlrange().to_vec();
+    let mut data = Data::new(model.clone()).unwrap();
+    data.set_state(&qpos, &qvel).unwrap();
+    let mut ctrl = vec![0.0; model.nu()];
+    let mut crcs = Vec::with_capacity(STEPS);
+    for _ in 0..STEPS {
+        for (i, c) in ctrl.iter_mut().enumerate() {
+            *c = rng.random_range(range[2 * i]..range[2 * i + 1]);
+        }
+        data.set_ctrl(&ctrl).unwrap();
+        data.step();
+        crcs.push(state_crc(data.qpos(), data.qvel()));
+    }
+    (crcs, data, qpos)
+}
+
+/// The committed facts of the original behind `ours`.
+fn facts(ours: &str) -> Map<String, Value> {
+    let path = facts_path(ours);
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| {
         panic!(
-            "{model}: {what}[{i}] is {:?}, the original has {:?}",
-            ours[i], original[i]
-        );
+            "cannot read {} ({e}): regenerate it with scripts/originals/make_facts.sh",
+            path.display()
+        )
+    });
+    match serde_json::from_str(&text) {
+        Ok(Value::Object(map)) => map,
+        other => panic!("{} is not a JSON object: {other:?}", path.display()),
     }
 }
 
-fn names(model: &Model, kind: ObjectKind, count: usize) -> Vec<Option<String>> {
-    (0..count)
-        .map(|i| model.name(kind, i).map(str::to_string))
-        .collect()
+/// Asserts `ours` equals `original` (the compiler must produce the same doubles), naming the first entry that
+/// differs.
+fn same(model: &str, what: &str, ours: &Value, original: Option<&Value>) {
+    let Some(original) = original else {
+        panic!("{model}: the facts of the original have no `{what}`");
+    };
+    if let (Value::Array(a), Value::Array(b)) = (ours, original) {
+        assert_eq!(a.len(), b.len(), "{model}: {what} lengths");
+        if let Some(i) = a.iter().zip(b).position(|(x, y)| x != y) {
+            panic!(
+                "{model}: {what}[{i}] is {}, the original has {}",
+                a[i], b[i]
+            );
+        }
+    } else {
+        assert_eq!(ours, original, "{model}: {what}");
+    }
 }
 
 #[test]
 fn models_compile_to_the_originals() {
-    for (file, original_file) in PAIRS {
-        let (ours, original) = load_pair(file, original_file);
-        let (a, b) = (ours.as_ref(), original.as_ref());
-        assert_eq!(a.sizes(), b.sizes(), "{file}: sizes");
-        assert_eq!(a.timestep(), b.timestep(), "{file}: timestep");
-        assert_eq!(a.integrator(), b.integrator(), "{file}: integrator");
-        assert_eq!(a.gravity(), b.gravity(), "{file}: gravity");
-        same(file, "qpos0", a.qpos0(), b.qpos0());
-        same(file, "body_parentid", a.body_parentid(), b.body_parentid());
-        same(file, "body_pos", a.body_pos(), b.body_pos());
-        same(file, "body_quat", a.body_quat(), b.body_quat());
-        same(file, "body_mass", a.body_mass(), b.body_mass());
-        same(file, "body_inertia", a.body_inertia(), b.body_inertia());
-        same(file, "body_jntadr", a.body_jntadr(), b.body_jntadr());
-        same(file, "body_geomadr", a.body_geomadr(), b.body_geomadr());
-        same(file, "jnt_bodyid", a.jnt_bodyid(), b.jnt_bodyid());
-        same(file, "jnt_qposadr", a.jnt_qposadr(), b.jnt_qposadr());
-        same(file, "jnt_limited", a.jnt_limited(), b.jnt_limited());
-        same(file, "jnt_range", a.jnt_range(), b.jnt_range());
-        same(file, "jnt_axis", a.jnt_axis(), b.jnt_axis());
-        same(file, "jnt_pos", a.jnt_pos(), b.jnt_pos());
-        same(file, "geom_bodyid", a.geom_bodyid(), b.geom_bodyid());
-        same(file, "geom_size", a.geom_size(), b.geom_size());
-        same(file, "geom_pos", a.geom_pos(), b.geom_pos());
-        same(file, "geom_rbound", a.geom_rbound(), b.geom_rbound());
-        same(
-            file,
-            "actuator_trnid",
-            a.actuator_trnid(),
-            b.actuator_trnid(),
-        );
-        same(file, "actuator_gear", a.actuator_gear(), b.actuator_gear());
-        same(
-            file,
-            "actuator_ctrllimited",
-            a.actuator_ctrllimited(),
-            b.actuator_ctrllimited(),
-        );
-        same(
-            file,
-            "actuator_ctrlrange",
-            a.actuator_ctrlrange(),
-            b.actuator_ctrlrange(),
-        );
-        for (kind, count) in [
-            (ObjectKind::Body, a.nbody()),
-            (ObjectKind::Joint, a.njnt()),
-            (ObjectKind::Geom, a.ngeom()),
-            (ObjectKind::Actuator, a.nu()),
-        ] {
-            same(
-                file,
-                &format!("{kind:?} names"),
-                &names(a, kind, count),
-                &names(b, kind, count),
-            );
-        }
-        for j in 0..a.njnt() {
-            assert_eq!(
-                a.joint_type(j),
-                b.joint_type(j),
-                "{file}: type of joint {j}"
-            );
-        }
-        for g in 0..a.ngeom() {
-            assert_eq!(a.geom_type(g), b.geom_type(g), "{file}: type of geom {g}");
+    for (file, _) in PAIRS {
+        let facts = facts(file);
+        for (key, value) in compiled(&ours(file)) {
+            same(file, key, &value, facts.get(key));
         }
     }
 }
 
-/// Steps both models from the same perturbed start under the same random controls (within ctrlrange, so that
-/// the legs swing and hit the floor) and compares the full state after every step.
+/// Runs our models from the same perturbed start under the same random controls as the originals were, and
+/// compares the full state after every step.
 #[test]
 fn models_follow_the_originals_trajectories() {
-    for (k, (file, original_file)) in PAIRS.into_iter().enumerate() {
-        let (ours, original) = load_pair(file, original_file);
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(k as u64);
-        let mut qpos = ours.qpos0().to_vec();
-        qpos.iter_mut()
-            .for_each(|q| *q += rng.random_range(-0.05..0.05));
-        let qvel: Vec<f64> = (0..ours.nv())
-            .map(|_| rng.random_range(-0.1..0.1))
-            .collect();
-        let (mut a, mut b) = (
-            Data::new(ours.clone()).unwrap(),
-            Data::new(original.clone()).unwrap(),
-        );
-        a.set_state(&qpos, &qvel).unwrap();
-        b.set_state(&qpos, &qvel).unwrap();
-        let range = ours.actuator_ctrlrange().to_vec();
-        let mut ctrl = vec![0.0; ours.nu()];
-        for step in 0..STEPS {
-            for (i, c) in ctrl.iter_mut().enumerate() {
-                *c = rng.random_range(range[2 * i]..range[2 * i + 1]);
-            }
-            a.set_ctrl(&ctrl).unwrap();
-            b.set_ctrl(&ctrl).unwrap();
-            a.step();
-            b.step();
-            same(file, &format!("qpos after step {step}"), a.qpos(), b.qpos());
-            same(file, &format!("qvel after step {step}"), a.qvel(), b.qvel());
+    for (k, (file, _)) in PAIRS.into_iter().enumerate() {
+        let facts = facts(file);
+        let original = facts
+            .get("trajectory_crc32")
+            .and_then(Value::as_array)
+            .unwrap_or_else(|| panic!("{file}: the facts have no trajectory_crc32 list"));
+        assert_eq!(original.len(), STEPS, "{file}: steps in the facts");
+        let (crcs, data, start) = trajectory(ours(file), k as u64);
+        if let Some(step) = crcs
+            .iter()
+            .zip(original)
+            .position(|(a, b)| b.as_str() != Some(a.as_str()))
+        {
+            panic!(
+                "{file}: the state after step {step} differs from the original's (CRC {} against {})",
+                crcs[step], original[step]
+            );
         }
         assert!(
-            a.qpos().iter().chain(a.qvel()).all(|x| x.is_finite()),
+            data.qpos().iter().chain(data.qvel()).all(|x| x.is_finite()),
             "{file}: the run stayed finite"
         );
-        assert_eq!(a.warnings().total(), 0, "{file}: no simulator warnings");
-        let moved = a
+        assert_eq!(data.warnings().total(), 0, "{file}: no simulator warnings");
+        let moved = data
             .qpos()
             .iter()
-            .zip(&qpos)
+            .zip(&start)
             .map(|(x, x0)| (x - x0).abs())
             .fold(0.0, f64::max);
         assert!(
             moved > 0.1,
             "{file}: the controls moved the model (max |Δqpos| {moved})"
         );
+    }
+}
+
+/// Each original the facts were made from has its sha256 recorded.
+#[test]
+fn every_original_has_a_recorded_digest() {
+    let path = facts_dir().join("SHA256SUMS");
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    for (_, original) in PAIRS {
+        let line = text
+            .lines()
+            .find(|line| line.split_whitespace().nth(1) == Some(original))
+            .unwrap_or_else(|| panic!("{} has no line for {original}", path.display()));
+        let digest = line.split_whitespace().next().unwrap_or("");
+        assert!(
+            digest.len() == 64 && digest.chars().all(|c| c.is_ascii_hexdigit()),
+            "{original}: `{digest}` is not a sha256"
+        );
+    }
+}
+
+/// Writes `tests/fixtures/originals/<model>.json` from the originals in `$COORDIGRAPH_ORIGINALS` (run by
+/// `scripts/originals/make_facts.sh`, which also writes `SHA256SUMS`).
+#[test]
+#[ignore = "regenerates the facts from a folder of originals: scripts/originals/make_facts.sh DIR"]
+fn write_original_facts() {
+    let dir = std::env::var_os(ORIGINALS_VAR).map(PathBuf::from).unwrap_or_else(|| {
+        panic!("set {ORIGINALS_VAR} to a folder holding the seven originals (scripts/originals/make_facts.sh does)")
+    });
+    for (k, (file, original_file)) in PAIRS.into_iter().enumerate() {
+        let original = load(&dir.join(original_file));
+        let mut entries = vec![("original", Value::from(original_file))];
+        entries.extend(compiled(&original));
+        let (crcs, _, _) = trajectory(original, k as u64);
+        entries.push((
+            "trajectory_crc32",
+            Value::Array(crcs.into_iter().map(Value::from).collect()),
+        ));
+        // One key per line, each value on one line: readable diffs when a fact changes.
+        let lines: Vec<String> = entries
+            .iter()
+            .map(|(key, value)| format!("  {}: {value}", Value::from(*key)))
+            .collect();
+        let path = facts_path(file);
+        std::fs::create_dir_all(facts_dir()).unwrap();
+        std::fs::write(&path, format!("{{\n{}\n}}\n", lines.join(",\n")))
+            .unwrap_or_else(|e| panic!("cannot write {}: {e}", path.display()));
+        eprintln!("wrote {}", path.display());
     }
 }

@@ -117,11 +117,35 @@ def check_library(expected, label):
 
 def models_dir():
     d = os.environ.get("PARITY_MODELS_DIR")
-    if d:
-        return os.path.abspath(d)
-    here = os.path.dirname(os.path.abspath(__file__))
-    cand = os.path.normpath(os.path.join(here, "..", "..", "..", "shared", "models-original"))
-    return cand if os.path.isdir(cand) else "/work/shared/models-original"
+    if not d:
+        fail("set PARITY_MODELS_DIR to the folder of original models (docs/sources.md section 9)")
+    return os.path.abspath(d)
+
+
+def recorded_digests():
+    """file name -> sha256 from tests/fixtures/originals/SHA256SUMS."""
+    path = os.environ.get("PARITY_SHA256SUMS") or os.path.join(
+        os.path.dirname(os.path.abspath(__file__)), "..", "..", "tests", "fixtures", "originals", "SHA256SUMS"
+    )
+    digests = {}
+    with open(path) as f:
+        for line in f:
+            parts = line.split()
+            if len(parts) == 2:
+                digests[parts[1].lstrip("*")] = parts[0]
+    return digests
+
+
+def check_original(path):
+    """Refuses an original whose sha256 is not the one recorded in SHA256SUMS."""
+    name = os.path.basename(path)
+    want = recorded_digests().get(name)
+    got = sha256_of(path)
+    if want is None:
+        fail("tests/fixtures/originals/SHA256SUMS has no digest for %s" % name)
+    if got != want:
+        fail("%s has sha256 %s, SHA256SUMS records %s (not the original the tests were made from)" % (path, got, want))
+    return path
 
 
 def floats(a):
@@ -187,8 +211,11 @@ def make_gym_env(env_id, xml_name, mdir):
     import gymnasium as gym
     from gymnasium.envs.mujoco import mujoco_env
 
-    original = os.path.join(mdir, xml_name)
     asset = os.path.join(os.path.dirname(mujoco_env.__file__), "assets", xml_name)
+    original = os.path.join(mdir, xml_name)
+    if not os.path.isfile(original):
+        original = asset  # gymnasium's own file is the original
+    check_original(original)
     with open(original, "rb") as f1, open(asset, "rb") as f2:
         if f1.read() != f2.read():
             fail("%s differs from gymnasium's asset %s" % (original, asset))
@@ -410,12 +437,12 @@ def centipede_fixture(name, lib_desc, mdir):
     import numpy as np
 
     xml_name, n_legs = CENTIPEDES[name]
-    xml_path = os.path.join(mdir, xml_name)
+    xml_path = check_original(os.path.join(mdir, xml_name))
     probe = Centipede(xml_path, n_legs)
     m = probe.model
     doc = {
         "env": name,
-        "source": "own implementation of docs/sources.md §3 (NerveNet Centipede%s-v1 step), "
+        "source": "own implementation of docs/sources.md section 3 (NerveNet Centipede%s-v1 step), "
         "mujoco python %s, numpy %s, libmujoco: %s"
         % (xml_name[len("Centipede"):-len(".xml")], mujoco.__version__, np.__version__, lib_desc),
         "model_original": xml_name,

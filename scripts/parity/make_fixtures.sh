@@ -11,8 +11,10 @@
 #                  print how far it drifts from the Debian-library fixtures
 #                  (output in target/parity-avx/, not committed).
 # Environment overrides:
-#   PARITY_PYTHON      Python 3.10 interpreter   (default /root/.pyenv/versions/3.10.13/bin/python3)
-#   PARITY_MODELS_DIR  original MJCF models      (default <repo>/../shared/models-original, then /work/shared/models-original)
+#   PARITY_PYTHON      Python 3.10 interpreter   (default /root/.pyenv/versions/3.10.13/bin/python3, then python3.10)
+#   PARITY_MODELS_DIR  original MJCF models (required): a folder with NerveNet's CentipedeFour/Six/Ten.xml, and
+#                      optionally gymnasium's four XMLs (else read from the venv's gymnasium 1.0.0); every file is
+#                      checked against tests/fixtures/originals/SHA256SUMS (docs/sources.md §9)
 #   PARITY_DEBIAN_LIB  Debian's libmujoco        (default /usr/lib/x86_64-linux-gnu/libmujoco.so.2.2.2)
 set -euo pipefail
 
@@ -20,7 +22,7 @@ AVX_COMPARE=0
 for arg in "$@"; do
   case "$arg" in
     --avx-compare) AVX_COMPARE=1 ;;
-    -h|--help) sed -n '2,18p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,20p' "$0"; exit 0 ;;
     *) echo "make_fixtures.sh: unknown argument: $arg" >&2; exit 2 ;;
   esac
 done
@@ -29,17 +31,21 @@ SCRIPT_DIR="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 REPO_ROOT="$(cd "$SCRIPT_DIR/../.." && pwd)"
 VENV="$REPO_ROOT/target/parity-venv"
 OUT_DIR="$REPO_ROOT/tests/fixtures/parity"
-PY310="${PARITY_PYTHON:-/root/.pyenv/versions/3.10.13/bin/python3}"
+PY310="${PARITY_PYTHON:-}"
+if [[ -z "$PY310" ]]; then
+  for candidate in /root/.pyenv/versions/3.10.13/bin/python3 "$(command -v python3.10 || true)"; do
+    if [[ -n "$candidate" && -x "$candidate" ]]; then PY310="$candidate"; break; fi
+  done
+fi
 DEBIAN_LIB="${PARITY_DEBIAN_LIB:-/usr/lib/x86_64-linux-gnu/libmujoco.so.2.2.2}"
 
-if [[ -z "${PARITY_MODELS_DIR:-}" ]]; then
-  if [[ -d "$REPO_ROOT/../shared/models-original" ]]; then
-    PARITY_MODELS_DIR="$(cd "$REPO_ROOT/../shared/models-original" && pwd)"
-  else
-    PARITY_MODELS_DIR=/work/shared/models-original
-  fi
-fi
+[[ -n "${PARITY_MODELS_DIR:-}" ]] || {
+  echo "make_fixtures.sh: ERROR: set PARITY_MODELS_DIR to a folder holding NerveNet's CentipedeFour.xml, CentipedeSix.xml and CentipedeTen.xml (docs/sources.md §9)" >&2
+  exit 1
+}
+PARITY_MODELS_DIR="$(cd "$PARITY_MODELS_DIR" && pwd)"
 export PARITY_MODELS_DIR
+export PARITY_SHA256SUMS="$REPO_ROOT/tests/fixtures/originals/SHA256SUMS"
 
 # Pinned packages. mujoco 2.2.2 is the version Debian 12 ships (and the Rust crate
 # links); gymnasium 1.0.0 is the release the original models were taken from and its
@@ -61,7 +67,7 @@ PINS=(
 
 die() { echo "make_fixtures.sh: ERROR: $*" >&2; exit 1; }
 
-[[ -x "$PY310" ]] || die "Python 3.10 not found at $PY310 (the mujoco==2.2.2 wheel used here is cp310). Install it with pyenv ('pyenv install 3.10.13') or set PARITY_PYTHON to a Python 3.10 interpreter."
+[[ -n "$PY310" && -x "$PY310" ]] || die "Python 3.10 not found${PY310:+ at $PY310} (the mujoco==2.2.2 wheel used here is cp310). Install it with pyenv ('pyenv install 3.10.13') or set PARITY_PYTHON to a Python 3.10 interpreter."
 "$PY310" -c 'import sys; sys.exit(0 if sys.version_info[:2] == (3, 10) else 1)' \
   || die "$PY310 is not Python 3.10 ($("$PY310" --version 2>&1))"
 [[ -f "$DEBIAN_LIB" ]] || die "Debian's MuJoCo library $DEBIAN_LIB is missing: run 'apt-get install libmujoco-dev' (Debian 12 ships 2.2.2)."
