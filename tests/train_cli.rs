@@ -207,3 +207,100 @@ fn a_diverging_run_stops_with_a_clear_error() {
         ]));
     }
 }
+
+/// Waits until `done()` holds, failing after `seconds`.
+fn wait_for(what: &str, seconds: u64, mut done: impl FnMut() -> bool) {
+    let start = std::time::Instant::now();
+    while !done() {
+        assert!(
+            start.elapsed() < std::time::Duration::from_secs(seconds),
+            "timed out waiting for {what}"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+}
+
+fn metrics_rows(run: &Path) -> usize {
+    std::fs::read_to_string(run.join("metrics.csv"))
+        .map_or(0, |text| text.lines().count().saturating_sub(1))
+}
+
+/// Kills the child when dropped, so a failing assertion never leaves a training process behind.
+struct Reaped(std::process::Child);
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// A budget no test waits for, on one thread, 1024 steps an iteration.
+const LONG: [&str; 10] = [
+    "--set",
+    "ppo.total_steps=100000000",
+    "--set",
+    "ppo.num_envs=2",
+    "--set",
+    "ppo.num_steps=512",
+    "--set",
+    "run.threads=1",
+    "--set",
+    "run.checkpoint_every=1",
+];
+
+fn spawn(args: &[&str]) -> Reaped {
+    Reaped(
+        Command::new(BIN)
+            .args(args)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("spawn coordigraph"),
+    )
+}
+
+#[test]
+fn a_live_run_is_refused_to_a_second_process_at_once_and_goes_on() {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let out = run.to_str().unwrap();
+    let mut args = vec!["train", "--config", "configs/mlp/hopper.json", "--out", out];
+    args.extend(LONG);
+    let mut live = spawn(&args);
+    wait_for("the run to log its first iteration", 120, || {
+        metrics_rows(&run) >= 1
+    });
+    let before = std::fs::read_dir(&run).unwrap().count();
+
+    for args in [
+        vec!["train", "--resume", out],
+        vec!["train", "--config", "configs/mlp/hopper.json", "--out", out],
+    ] {
+        let start = std::time::Instant::now();
+        let output = coordigraph(&args);
+        let seconds = start.elapsed().as_secs_f64();
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(!output.status.success(), "{args:?} must be refused");
+        assert!(
+            stderr.contains("is in use by another process") && stderr.contains("run.lock"),
+            "{args:?}: {stderr}"
+        );
+        assert!(seconds < 10.0, "{args:?} took {seconds:.1} s to be refused");
+    }
+
+    // The live run is undisturbed: still training, still logging, and nothing of the refused processes is there.
+    assert!(live.0.try_wait().unwrap().is_none(), "the live run still trains");
+    let rows = metrics_rows(&run);
+    wait_for("the live run to log another iteration", 120, || {
+        metrics_rows(&run) > rows
+    });
+    assert!(!run.join("resumes.jsonl").exists(), "the refused resume recorded nothing");
+    assert_eq!(std::fs::read_dir(&run).unwrap().count(), before);
+
+    // Once the holder is gone (killed, so it released nothing itself) the run can be resumed.
+    drop(live);
+    let _resumed = spawn(&["train", "--resume", out]);
+    wait_for("the resume to start", 60, || run.join("resumes.jsonl").is_file());
+}

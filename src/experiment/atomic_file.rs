@@ -16,14 +16,26 @@ pub(crate) fn tmp_path(target: &Path) -> PathBuf {
 ///
 /// The data sync comes before the rename so that the new name can never point at unwritten blocks; the
 /// directory sync makes the rename itself survive a power loss.
+/// On an error the scratch file is removed again and `target` is as it was.
+///
+/// Every file that marks the state of a run or a sweep (`config.json`, `summary.json`, checkpoints and
+/// `latest.ckpt`, `sweep.json`, job scripts, archived records, expected values) is written through this one
+/// function; files that only grow (`metrics.csv`, `resumes.jsonl`, `jobs.jsonl`) are appended to and synced.
 pub(crate) fn write_atomic(target: &Path, bytes: &[u8]) -> io::Result<()> {
     let tmp = tmp_path(target);
-    let mut file = File::create(&tmp)?;
-    file.write_all(bytes)?;
-    file.sync_all()?;
-    drop(file);
-    fs::rename(&tmp, target)?;
+    let written = write_synced(&tmp, bytes).and_then(|()| fs::rename(&tmp, target));
+    if let Err(error) = written {
+        // Best effort: the error that stopped the write is the one to report.
+        let _ = fs::remove_file(&tmp);
+        return Err(error);
+    }
     sync_dir(parent_dir(target))
+}
+
+fn write_synced(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    let mut file = File::create(path)?;
+    file.write_all(bytes)?;
+    file.sync_all()
 }
 
 /// The directory holding `path` ("." for a bare file name).
@@ -60,6 +72,22 @@ mod tests {
         write_atomic(&target, b"new").unwrap();
         assert_eq!(fs::read(&target).unwrap(), b"new");
         assert!(!tmp_path(&target).exists());
+    }
+
+    #[test]
+    fn a_failed_replacement_leaves_the_old_contents_and_no_partial_file() {
+        let dir = tempfile::tempdir().unwrap();
+        // A non-empty directory cannot be renamed over: the write fails after the scratch file is complete.
+        let target = dir.path().join("summary.json");
+        fs::create_dir(&target).unwrap();
+        fs::write(target.join("inside"), b"old").unwrap();
+        assert!(write_atomic(&target, b"new").is_err());
+        assert!(!tmp_path(&target).exists(), "the scratch file was removed");
+        assert_eq!(fs::read(target.join("inside")).unwrap(), b"old");
+        // A missing directory fails before anything is written.
+        let nowhere = dir.path().join("absent/summary.json");
+        assert!(write_atomic(&nowhere, b"new").is_err());
+        assert!(!nowhere.exists() && !tmp_path(&nowhere).exists());
     }
 
     #[test]

@@ -14,6 +14,7 @@ pub mod plot;
 pub mod progress;
 pub mod regress;
 pub mod run_dir;
+pub mod run_lock;
 pub mod stats;
 pub mod sweep;
 pub mod table;
@@ -27,4 +28,5 @@ pub use progress::{Progress, ProgressUpdate};
 pub use run_dir::{
     BuildRecord, CommandRecord, LoadedCheckpoint, Resume, RunDir, RunDirError, RunLocation,
 };
+pub use run_lock::RunLock;
 pub use train::{evaluate_run, train_new, train_resume, RunSummary};

@@ -1,6 +1,7 @@
 //! A run's directory: what was run, with what, and everything it produced.
 //!
 //! ```text
+//! <run>/run.lock             locked by the process training the run (see run_lock.rs)
 //! <run>/config.json          resolved TrainConfig
 //! <run>/command.json         argv, working directory, start time
 //! <run>/build.json           git commit, MuJoCo versions, crate version, threads, platform
@@ -10,11 +11,16 @@
 //! <run>/metrics.mcap         the same metrics for Foxglove
 //! <run>/checkpoints/latest.ckpt
 //! <run>/checkpoints/iter-<N>.ckpt   the last `run.keep_checkpoints` of them
+//! <run>/summary.json         the result, once the run has finished
 //! ```
+//!
+//! A [`RunDir`] that may write holds the run's [`RunLock`] for as long as it lives; every file that marks state
+//! is replaced atomically (`atomic_file::write_atomic`), and `resumes.jsonl` is only ever appended to.
 
 use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use chrono::{DateTime, Local};
 use serde::{Deserialize, Serialize};
@@ -23,6 +29,7 @@ use super::atomic_file::{sync_dir, write_atomic};
 use super::checkpoint::{Checkpoint, CheckpointError};
 use super::config::{ConfigError, TrainConfig};
 use super::metrics::{RunMetadata, METRICS_CSV};
+use super::run_lock::RunLock;
 use crate::build_info;
 use crate::error_chain::ErrorChain;
 use crate::sim;
@@ -31,6 +38,8 @@ pub const CONFIG_JSON: &str = "config.json";
 pub const COMMAND_JSON: &str = "command.json";
 pub const BUILD_JSON: &str = "build.json";
 pub const RESUMES_JSONL: &str = "resumes.jsonl";
+/// The result file of a finished run.
+pub const SUMMARY_JSON: &str = "summary.json";
 const CHECKPOINTS: &str = "checkpoints";
 const LATEST: &str = "latest.ckpt";
 
@@ -98,6 +107,11 @@ impl BuildRecord {
 pub enum RunDirError {
     #[error("{} already holds a run (it has {found}); resume it or choose another --out", path.display())]
     AlreadyHoldsRun { path: PathBuf, found: &'static str },
+    #[error(
+        "the run in {} is in use by another process (it holds {}); wait for that process to finish or stop it",
+        path.display(), path.join(super::run_lock::RUN_LOCK).display()
+    )]
+    InUse { path: PathBuf },
     #[error("{} holds no run to resume: {CONFIG_JSON} is missing", path.display())]
     NotARun { path: PathBuf },
     #[error("cannot resume {}", path.display())]
@@ -150,12 +164,23 @@ pub struct Resume {
     pub warnings: Vec<String>,
 }
 
-/// An open run directory.
-#[derive(Debug, Clone, PartialEq, Eq)]
+/// An open run directory. One made by [`RunDir::create`] or [`RunDir::open_for_resume`] holds the run's lock
+/// (shared by its clones) until the last clone is dropped; one from [`RunDir::inspect`] only reads.
+#[derive(Debug, Clone)]
 pub struct RunDir {
     root: PathBuf,
     keep_checkpoints: usize,
+    lock: Option<Arc<RunLock>>,
 }
+
+/// Two `RunDir`s are equal when they are the same directory with the same settings, locked or not.
+impl PartialEq for RunDir {
+    fn eq(&self, other: &RunDir) -> bool {
+        self.root == other.root && self.keep_checkpoints == other.keep_checkpoints
+    }
+}
+
+impl Eq for RunDir {}
 
 impl RunDir {
     /// `<name>-<env>-<policy kind>-s<seed>-<YYYYmmdd-HHMMSS>`, without `<name>-` when the config has none.
@@ -171,7 +196,7 @@ impl RunDir {
         parts.join("-")
     }
 
-    /// Creates the run directory and writes `config.json`, `command.json` and `build.json` into it.
+    /// Creates the run directory, locks it and writes `config.json`, `command.json` and `build.json` into it.
     pub fn create(
         location: &RunLocation,
         config: &TrainConfig,
@@ -183,11 +208,31 @@ impl RunDir {
             RunLocation::Exact(dir) => dir.clone(),
         };
         if let Some(found) = run_marker(&root) {
+            if super::run_lock::is_locked(&root) {
+                return Err(RunDirError::InUse { path: root });
+            }
+            return Err(RunDirError::AlreadyHoldsRun { path: root, found });
+        }
+        fs::create_dir_all(&root).map_err(io_error("create", &root))?;
+        Self::create_locked(RunLock::acquire(&root)?, config, command, build)
+    }
+
+    /// [`RunDir::create`] in the directory `lock` holds (a sweep takes the lock before it looks at the run).
+    pub fn create_locked(
+        lock: RunLock,
+        config: &TrainConfig,
+        command: &CommandRecord,
+        build: &BuildRecord,
+    ) -> Result<RunDir, RunDirError> {
+        let root = lock.dir().to_path_buf();
+        // Checked again under the lock: another process may have started a run here in the meantime.
+        if let Some(found) = run_marker(&root) {
             return Err(RunDirError::AlreadyHoldsRun { path: root, found });
         }
         let run = RunDir {
             keep_checkpoints: config.run.keep_checkpoints,
             root,
+            lock: Some(Arc::new(lock)),
         };
         let checkpoints = run.checkpoints_dir();
         fs::create_dir_all(&checkpoints).map_err(io_error("create", &checkpoints))?;
@@ -198,9 +243,27 @@ impl RunDir {
         Ok(run)
     }
 
-    /// Reopens a run: reads its config back and finds the newest checkpoint that loads, falling back to older
-    /// ones (with a warning) when newer ones are corrupt.
+    /// Reopens a run to continue it: locks it (refused while another process trains it), reads its config back
+    /// and finds the newest checkpoint that loads, falling back to older ones (with a warning) when newer ones
+    /// are corrupt.
     pub fn open_for_resume(dir: impl AsRef<Path>) -> Result<Resume, RunDirError> {
+        let root = dir.as_ref();
+        if !root.join(CONFIG_JSON).is_file() {
+            return Err(RunDirError::NotARun { path: root.into() });
+        }
+        Self::resume_locked(RunLock::acquire(root)?)
+    }
+
+    /// [`RunDir::open_for_resume`] of the directory `lock` holds.
+    pub fn resume_locked(lock: RunLock) -> Result<Resume, RunDirError> {
+        let mut resume = Self::inspect(lock.dir())?;
+        resume.run_dir.lock = Some(Arc::new(lock));
+        Ok(resume)
+    }
+
+    /// Reads a run as [`RunDir::open_for_resume`] does, without locking it: for evaluating a run or
+    /// initialising another from it, which works while it trains. The returned `RunDir` must not be written to.
+    pub fn inspect(dir: impl AsRef<Path>) -> Result<Resume, RunDirError> {
         let root = dir.as_ref().to_path_buf();
         let config_path = root.join(CONFIG_JSON);
         if !config_path.is_file() {
@@ -214,6 +277,7 @@ impl RunDir {
         let run_dir = RunDir {
             keep_checkpoints: config.run.keep_checkpoints,
             root,
+            lock: None,
         };
         let mut warnings = Vec::new();
         let checkpoint = run_dir.newest_valid_checkpoint(&mut warnings)?;
@@ -238,6 +302,16 @@ impl RunDir {
 
     pub fn path(&self) -> &Path {
         &self.root
+    }
+
+    /// Whether this `RunDir` holds the run's lock (it was created or opened for resuming).
+    pub fn is_locked(&self) -> bool {
+        self.lock.is_some()
+    }
+
+    /// Writes `summary.json` (atomically: a reader sees no summary or the whole one).
+    pub fn write_summary<T: Serialize>(&self, summary: &T) -> Result<(), RunDirError> {
+        self.write_json(SUMMARY_JSON, summary)
     }
 
     pub fn config_path(&self) -> PathBuf {
@@ -553,13 +627,14 @@ mod tests {
         let config = hopper();
         let run = create(&RunLocation::Exact(dir.path().join("run")), &config).unwrap();
 
-        let fresh = RunDir::open_for_resume(run.path()).unwrap();
+        let fresh = RunDir::inspect(run.path()).unwrap();
         assert_eq!(fresh.config, config);
         assert_eq!(fresh.checkpoint, None);
 
         run.save_checkpoint(&checkpoint(&config, 10)).unwrap();
         run.save_checkpoint(&checkpoint(&config, 20)).unwrap();
-        let resume = RunDir::open_for_resume(run.path()).unwrap();
+        let resume = RunDir::inspect(run.path()).unwrap();
+        assert!(!resume.run_dir.is_locked());
         let loaded = resume.checkpoint.unwrap();
         assert_eq!(loaded.path, run.latest_checkpoint_path());
         assert_eq!(loaded.checkpoint.header.iteration, 20);
@@ -593,7 +668,11 @@ mod tests {
         newest[last] ^= 1;
         fs::write(run.iteration_checkpoint_path(30), newest).unwrap();
 
-        let resume = RunDir::open_for_resume(run.path()).unwrap();
+        let path = run.path().to_path_buf();
+        drop(run);
+        let resume = RunDir::open_for_resume(&path).unwrap();
+        assert!(resume.run_dir.is_locked());
+        let run = resume.run_dir.clone();
         let loaded = resume.checkpoint.unwrap();
         assert_eq!(loaded.checkpoint.header.iteration, 20);
         assert_eq!(loaded.path, run.iteration_checkpoint_path(20));
@@ -616,7 +695,7 @@ mod tests {
         checkpoint(&config, 20)
             .save_atomic(run.iteration_checkpoint_path(20))
             .unwrap();
-        let resume = RunDir::open_for_resume(run.path()).unwrap();
+        let resume = RunDir::inspect(run.path()).unwrap();
         assert_eq!(resume.checkpoint.unwrap().checkpoint.header.iteration, 20);
         assert!(resume.warnings[0].contains("newer than latest.ckpt"));
     }
@@ -631,20 +710,68 @@ mod tests {
         let config = hopper();
         let run = create(&RunLocation::Exact(dir.path().join("run")), &config).unwrap();
         run.save_checkpoint(&checkpoint(&config, 10)).unwrap();
+        let run = run.path().to_path_buf();
+        let config_path = run.join(CONFIG_JSON);
         let mut edited = config.clone();
         edited.ppo.gamma = 0.9;
-        fs::write(run.config_path(), edited.to_json_pretty()).unwrap();
-        let error = RunDir::open_for_resume(run.path()).unwrap_err();
+        fs::write(&config_path, edited.to_json_pretty()).unwrap();
+        let error = RunDir::open_for_resume(&run).unwrap_err();
         assert!(
             matches!(error, RunDirError::ConfigMismatch { .. }),
             "{error}"
         );
 
-        fs::write(run.config_path(), "{\"env\": {").unwrap();
-        let error = RunDir::open_for_resume(run.path()).unwrap_err();
+        fs::write(&config_path, "{\"env\": {").unwrap();
+        let error = RunDir::open_for_resume(&run).unwrap_err();
         assert!(matches!(error, RunDirError::Config { .. }), "{error}");
         let message = ErrorChain(&error).to_string();
         assert!(message.starts_with("cannot resume "), "{message}");
         assert!(message.contains("not valid JSON"), "{message}");
+    }
+
+    #[test]
+    fn a_live_run_is_refused_to_a_second_writer_and_freed_with_its_last_handle() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = RunLocation::Exact(dir.path().join("run"));
+        let run = create(&out, &hopper()).unwrap();
+        assert!(run.is_locked());
+        let path = run.path().to_path_buf();
+        for error in [
+            RunDir::open_for_resume(&path).unwrap_err(),
+            create(&out, &hopper()).unwrap_err(),
+        ] {
+            assert!(matches!(error, RunDirError::InUse { .. }), "{error}");
+            let message = error.to_string();
+            assert!(message.contains("is in use by another process"), "{message}");
+            assert!(message.contains("run.lock"), "{message}");
+        }
+        // Readers are not refused, and the refused writers changed nothing.
+        assert_eq!(RunDir::inspect(&path).unwrap().config, hopper());
+        assert!(!path.join(RESUMES_JSONL).exists());
+        let clone = run.clone();
+        drop(run);
+        assert!(RunDir::open_for_resume(&path).is_err(), "a clone still holds the lock");
+        drop(clone);
+        let resume = RunDir::open_for_resume(&path).unwrap();
+        assert!(resume.run_dir.is_locked());
+        // A finished run that nobody holds is not "in use": it already holds a run.
+        drop(resume);
+        let error = create(&out, &hopper()).unwrap_err();
+        assert!(matches!(error, RunDirError::AlreadyHoldsRun { .. }), "{error}");
+    }
+
+    #[test]
+    fn the_summary_is_written_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        let run = create(&RunLocation::Exact(dir.path().join("run")), &hopper()).unwrap();
+        run.write_summary(&json!({"final_return_mean": 1.5})).unwrap();
+        let text = fs::read_to_string(run.path().join(SUMMARY_JSON)).unwrap();
+        assert_eq!(text, "{\n  \"final_return_mean\": 1.5\n}\n");
+        let leftovers: Vec<_> = fs::read_dir(run.path())
+            .unwrap()
+            .map(|entry| entry.unwrap().file_name().into_string().unwrap())
+            .filter(|name| name.ends_with(".tmp"))
+            .collect();
+        assert!(leftovers.is_empty(), "{leftovers:?}");
     }
 }

@@ -11,14 +11,14 @@ use super::checkpoint::Checkpoint;
 use super::config::{EnvSection, TrainConfig};
 use super::metrics::{keys, MetricRow, MetricsLogger};
 use super::progress::{Progress, ProgressUpdate};
-use super::run_dir::{BuildRecord, CommandRecord, LoadedCheckpoint, RunDir, RunLocation};
+use super::run_dir::{BuildRecord, CommandRecord, LoadedCheckpoint, Resume, RunDir, RunLocation};
+use super::run_lock::RunLock;
 use crate::envs::EnvMaker;
 use crate::graph::{GraphObserver, Morphology};
 use crate::policy::{CoordigraphPolicy, MlpPolicy, NervenetPolicy, Policy, PolicyConfig};
 use crate::ppo::{EvalResult, IterationMetrics, PpoError, Trainer};
 
-/// The result file of a finished run.
-pub const SUMMARY_JSON: &str = "summary.json";
+pub use super::run_dir::SUMMARY_JSON;
 
 /// What a finished run reports (also written to `summary.json` in its directory).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -37,13 +37,9 @@ pub struct RunSummary {
     pub steps_per_second: f64,
 }
 
-/// Starts a run in `location` from `config`.
+/// Starts a run in `location` from `config`. The run directory stays locked until training ends.
 pub fn train_new(config: TrainConfig, location: &RunLocation) -> anyhow::Result<RunSummary> {
-    if let Some(source) = &config.run.init_from {
-        // Checked before the run directory is made, like every other config error.
-        latest_checkpoint(source)
-            .with_context(|| format!("run.init_from: {}", source.display()))?;
-    }
+    check_init_from(&config)?;
     let threads = config.run.resolved_threads();
     let run_dir = RunDir::create(
         location,
@@ -51,6 +47,33 @@ pub fn train_new(config: TrainConfig, location: &RunLocation) -> anyhow::Result<
         &CommandRecord::current(),
         &BuildRecord::current(threads),
     )?;
+    train_created(config, run_dir)
+}
+
+/// [`train_new`] in the directory `lock` holds.
+pub fn train_new_locked(config: TrainConfig, lock: RunLock) -> anyhow::Result<RunSummary> {
+    check_init_from(&config)?;
+    let threads = config.run.resolved_threads();
+    let run_dir = RunDir::create_locked(
+        lock,
+        &config,
+        &CommandRecord::current(),
+        &BuildRecord::current(threads),
+    )?;
+    train_created(config, run_dir)
+}
+
+/// `run.init_from` must name a run with a checkpoint; checked before the run directory is made, like every
+/// other config error.
+fn check_init_from(config: &TrainConfig) -> anyhow::Result<()> {
+    if let Some(source) = &config.run.init_from {
+        latest_checkpoint(source)
+            .with_context(|| format!("run.init_from: {}", source.display()))?;
+    }
+    Ok(())
+}
+
+fn train_created(config: TrainConfig, run_dir: RunDir) -> anyhow::Result<RunSummary> {
     eprintln!("run directory: {}", run_dir.path().display());
     with_trainer(
         &config,
@@ -62,9 +85,19 @@ pub fn train_new(config: TrainConfig, location: &RunLocation) -> anyhow::Result<
     )
 }
 
-/// Continues the run in `dir` from its latest valid checkpoint (or from the start if it has none).
+/// Continues the run in `dir` from its latest valid checkpoint (or from the start if it has none). Refused at
+/// once while another process trains it; the run directory stays locked until training ends.
 pub fn train_resume(dir: &Path) -> anyhow::Result<RunSummary> {
-    let resume = RunDir::open_for_resume(dir)?;
+    resume_run(RunDir::open_for_resume(dir)?)
+}
+
+/// [`train_resume`] of the directory `lock` holds.
+pub fn train_resume_locked(lock: RunLock) -> anyhow::Result<RunSummary> {
+    resume_run(RunDir::resume_locked(lock)?)
+}
+
+fn resume_run(resume: Resume) -> anyhow::Result<RunSummary> {
+    let dir = resume.run_dir.path().to_path_buf();
     for warning in &resume.warnings {
         eprintln!("warning: {warning}");
     }
@@ -109,7 +142,7 @@ pub fn evaluate_run(
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let resume = RunDir::open_for_resume(dir)?;
+    let resume = RunDir::inspect(dir)?;
     let Some(loaded) = resume.checkpoint else {
         bail!("{} has no checkpoint to evaluate", dir.display());
     };
@@ -229,7 +262,7 @@ impl TrainerJob for EvaluateCheckpoint<'_> {
 
 /// The newest valid checkpoint of the run in `dir` (warnings about skipped ones are printed).
 fn latest_checkpoint(dir: &Path) -> anyhow::Result<LoadedCheckpoint> {
-    let resume = RunDir::open_for_resume(dir)?;
+    let resume = RunDir::inspect(dir)?;
     for warning in &resume.warnings {
         eprintln!("warning: {warning}");
     }
@@ -369,10 +402,7 @@ fn drive<P: Policy>(
             0.0
         },
     };
-    let path = run_dir.path().join(SUMMARY_JSON);
-    let text = serde_json::to_string_pretty(&summary).expect("a summary serialises");
-    std::fs::write(&path, text + "\n")
-        .with_context(|| format!("cannot write {}", path.display()))?;
+    run_dir.write_summary(&summary)?;
     Ok(summary)
 }
 

@@ -5,9 +5,8 @@
 //!
 //! ```text
 //! <sweep>/sweep.json          the plan: base configs (with `set` applied) and the runs
-//! <sweep>/runs/<run name>/    one run directory per run (see run_dir.rs)
+//! <sweep>/runs/<run name>/    one run directory per run (see run_dir.rs), locked while a process trains it
 //! <sweep>/logs/<run name>.log output of the processes that trained it
-//! <sweep>/locks/<run name>.lock  held while a process trains the run
 //! <sweep>/slurm/              job scripts, job ids (jobs.jsonl) and Slurm's output files
 //! ```
 
@@ -263,10 +262,6 @@ impl SweepDir {
 
     pub fn log_path(&self, run: &PlannedRun) -> PathBuf {
         self.root.join("logs").join(format!("{}.log", run.name))
-    }
-
-    pub fn lock_path(&self, run: &PlannedRun) -> PathBuf {
-        self.root.join("locks").join(format!("{}.lock", run.name))
     }
 
     pub fn slurm_dir(&self) -> PathBuf {

@@ -1,17 +1,18 @@
 //! Training one run of a sweep, the unit every backend executes (`coordigraph sweep run-one DIR --index I`):
 //! a finished run (it has `summary.json`) is skipped, a started one resumes from its latest checkpoint, a new
-//! one starts. An exclusive lock on `<sweep>/locks/<run>.lock` keeps two processes from training the same run.
+//! one starts. The run's own lock (`run_lock.rs`), taken before anything is looked at and held to the end, keeps
+//! two processes from training the same run.
 
-use std::fs::File;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 
 use super::plan::{SweepDir, SweepPlan};
 use crate::experiment::config::TrainConfig;
-use crate::experiment::run_dir::{RunLocation, CONFIG_JSON};
+use crate::experiment::run_dir::CONFIG_JSON;
+use crate::experiment::run_lock::{RunLock, RUN_LOCK};
 use crate::experiment::table::load_summary;
-use crate::experiment::train::{train_new, train_resume, RunSummary, SUMMARY_JSON};
+use crate::experiment::train::{train_new_locked, train_resume_locked, RunSummary, SUMMARY_JSON};
 
 /// What `run_one` did.
 #[derive(Debug, Clone, PartialEq)]
@@ -35,8 +36,9 @@ pub fn run_one(sweep: &SweepDir, index: usize) -> anyhow::Result<RunOutcome> {
     let plan = SweepPlan::read_manifest(sweep.path())?;
     let run = plan.run(index)?;
     let config = plan.config(index)?;
-    let _lock = RunLock::acquire(&sweep.lock_path(run))?;
     let dir = sweep.run_dir(run);
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let lock = RunLock::acquire(&dir)?;
     if dir.join(SUMMARY_JSON).is_file() {
         return Ok(RunOutcome::AlreadyFinished(load_summary(&dir)?));
     }
@@ -51,63 +53,24 @@ pub fn run_one(sweep: &SweepDir, index: usize) -> anyhow::Result<RunOutcome> {
                 config.config_hash()
             );
         }
-        return Ok(RunOutcome::Trained(train_resume(&dir)?));
+        return Ok(RunOutcome::Trained(train_resume_locked(lock)?));
     }
     clear_unstarted(&dir)?;
-    Ok(RunOutcome::Trained(train_new(
-        config,
-        &RunLocation::Exact(dir),
-    )?))
-}
-
-/// Whether a process holds the run's lock right now (it is being trained).
-pub fn is_locked(lock_path: &Path) -> bool {
-    match File::open(lock_path) {
-        Ok(file) => match fs4::FileExt::try_lock_shared(&file) {
-            Ok(()) => false,
-            Err(fs4::TryLockError::WouldBlock) => true,
-            Err(fs4::TryLockError::Error(_)) => false,
-        },
-        Err(_) => false,
-    }
-}
-
-/// An exclusive advisory lock, released when dropped (or when the process dies).
-struct RunLock {
-    _file: File,
-}
-
-impl RunLock {
-    fn acquire(path: &Path) -> anyhow::Result<RunLock> {
-        if let Some(parent) = path.parent() {
-            std::fs::create_dir_all(parent)
-                .with_context(|| format!("cannot create {}", parent.display()))?;
-        }
-        let file =
-            File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-        match fs4::FileExt::try_lock(&file) {
-            Ok(()) => Ok(RunLock { _file: file }),
-            Err(fs4::TryLockError::WouldBlock) => bail!(
-                "another process is training this run (it holds {}); wait for it or stop it",
-                path.display()
-            ),
-            Err(fs4::TryLockError::Error(error)) => {
-                Err(error).with_context(|| format!("cannot lock {}", path.display()))
-            }
-        }
-    }
+    Ok(RunOutcome::Trained(train_new_locked(config, lock)?))
 }
 
 /// A run directory whose creation was interrupted before `config.json` was written holds only what
-/// `RunDir::create` writes first; those files are removed so the run can start. Anything else is refused.
+/// `RunDir::create` writes first; those files are removed so the run can start (the lock file, which the caller
+/// holds, stays). Anything else is refused.
 fn clear_unstarted(dir: &Path) -> anyhow::Result<()> {
     if !dir.exists() {
         return Ok(());
     }
-    let leftovers: [PathBuf; 3] = [
+    let leftovers: [PathBuf; 4] = [
         dir.join("command.json"),
         dir.join("build.json"),
         dir.join("checkpoints"),
+        dir.join(RUN_LOCK),
     ];
     for entry in std::fs::read_dir(dir).with_context(|| format!("cannot list {}", dir.display()))? {
         let path = entry?.path();
@@ -142,33 +105,38 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_lock_is_exclusive_and_released_on_drop() {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("locks/a.lock");
-        assert!(!is_locked(&path));
-        let lock = RunLock::acquire(&path).unwrap();
-        assert!(is_locked(&path));
-        let error = RunLock::acquire(&path).err().unwrap().to_string();
-        assert!(
-            error.contains("another process is training this run"),
-            "{error}"
-        );
-        drop(lock);
-        assert!(!is_locked(&path));
-        RunLock::acquire(&path).unwrap();
-    }
-
-    #[test]
     fn only_an_interrupted_creation_is_cleared() {
         let dir = tempfile::tempdir().unwrap();
         let run = dir.path().join("run");
         clear_unstarted(&run).unwrap();
         std::fs::create_dir_all(run.join("checkpoints")).unwrap();
         std::fs::write(run.join("command.json"), "{}").unwrap();
+        let _lock = RunLock::acquire(&run).unwrap();
         clear_unstarted(&run).unwrap();
         assert!(!run.join("checkpoints").exists() && !run.join("command.json").exists());
+        assert!(run.join(RUN_LOCK).is_file(), "the held lock file stays");
         std::fs::write(run.join("notes.txt"), "mine").unwrap();
         let error = clear_unstarted(&run).unwrap_err().to_string();
         assert!(error.contains("notes.txt"), "{error}");
+    }
+
+    #[test]
+    fn a_run_another_process_holds_is_refused_and_left_alone() {
+        let dir = tempfile::tempdir().unwrap();
+        let base = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("configs/mlp/hopper.json");
+        let plan = SweepPlan::from_configs("locked", &[(base, Vec::new())]).unwrap();
+        plan.write_manifest(dir.path()).unwrap();
+        let sweep = SweepDir::new(dir.path());
+        let run = sweep.run_dir(plan.run(0).unwrap());
+        std::fs::create_dir_all(&run).unwrap();
+        let lock = RunLock::acquire(&run).unwrap();
+        let error = format!("{:#}", run_one(&sweep, 0).unwrap_err());
+        assert!(error.contains("is in use by another process"), "{error}");
+        let entries: Vec<_> = std::fs::read_dir(&run)
+            .unwrap()
+            .map(|entry| entry.unwrap().file_name())
+            .collect();
+        assert_eq!(entries, [RUN_LOCK], "the refused process wrote nothing");
+        drop(lock);
     }
 }

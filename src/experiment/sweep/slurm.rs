@@ -13,6 +13,7 @@ use anyhow::{bail, Context};
 use serde::{Deserialize, Serialize};
 
 use super::plan::{SweepDir, SweepPlan};
+use crate::experiment::atomic_file::write_atomic;
 
 const JOBS_JSONL: &str = "jobs.jsonl";
 
@@ -92,7 +93,8 @@ pub fn submit(
     let dir = sweep.slurm_dir();
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let path = dir.join(format!("job-{}.sh", read_jobs(sweep)?.len()));
-    std::fs::write(&path, script).with_context(|| format!("cannot write {}", path.display()))?;
+    write_atomic(&path, script.as_bytes())
+        .with_context(|| format!("cannot write {}", path.display()))?;
     let output = Command::new("sbatch")
         .arg("--parsable")
         .arg(&path)

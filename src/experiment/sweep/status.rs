@@ -5,7 +5,7 @@
 use std::fmt::Write as _;
 
 use super::plan::{PlannedRun, SweepDir, SweepPlan};
-use super::run_one::is_locked;
+use crate::experiment::run_lock::is_locked;
 use super::slurm::SlurmView;
 use crate::experiment::metrics::{read_metrics_csv, METRICS_CSV};
 use crate::experiment::run_dir::CONFIG_JSON;
@@ -84,7 +84,7 @@ pub fn collect_status(
                     Err(error) => status.problem = Some(format!("{error:#}")),
                 }
                 RunState::Finished
-            } else if is_locked(&sweep.lock_path(run)) {
+            } else if is_locked(&dir) {
                 RunState::Training
             } else if dir.join(CONFIG_JSON).is_file() {
                 RunState::Stopped
