@@ -18,7 +18,6 @@ fn main() {
     let version = std::env::var("DEP_MUJOCO_VERSION").unwrap_or_else(|_| "unknown".into());
     let lib_dir = std::env::var("DEP_MUJOCO_LIB_DIR").unwrap_or_default();
     println!("cargo:rustc-env=COORDIGRAPH_MUJOCO_VERSION={version}");
-    println!("cargo:rustc-env=COORDIGRAPH_MUJOCO_LIB_DIR={lib_dir}");
     if !lib_dir.is_empty() {
         println!("cargo:rustc-link-arg=-Wl,-rpath,{lib_dir}");
     }

@@ -4,6 +4,10 @@
 //! observers) → [`graph`] (morphology graphs and their per-node features) → [`nn`] (faer layers with hand-written
 //! backward passes, Adam; depends on no other module) → [`policy`] →
 //! [`ppo`] → `experiment` → [`cli`].
+//!
+//! `unsafe` is denied everywhere but in [`sim`], the one layer that calls into MuJoCo's C library.
+
+#![deny(unsafe_code)]
 
 pub mod cli;
 pub mod envs;
@@ -13,6 +17,7 @@ pub mod graph;
 pub mod nn;
 pub mod policy;
 pub mod ppo;
+#[allow(unsafe_code)]
 pub mod sim;
 
 /// Build facts embedded by `build.rs`.
@@ -21,6 +26,4 @@ pub mod build_info {
     pub const GIT_COMMIT: &str = env!("COORDIGRAPH_GIT_COMMIT");
     /// `mjVERSION_HEADER` of the MuJoCo headers used at build time.
     pub const MUJOCO_HEADER_VERSION: &str = env!("COORDIGRAPH_MUJOCO_VERSION");
-    /// Directory of the MuJoCo library linked at build time.
-    pub const MUJOCO_LIB_DIR: &str = env!("COORDIGRAPH_MUJOCO_LIB_DIR");
 }

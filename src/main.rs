@@ -1,3 +1,5 @@
+#![forbid(unsafe_code)]
+
 fn main() -> std::process::ExitCode {
     match coordigraph::cli::run() {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -71,11 +71,6 @@ impl ObservedEnv {
         &self.observer
     }
 
-    /// The inner environment's own observation of the current state.
-    pub fn base_observation(&self) -> &[f64] {
-        &self.base_obs
-    }
-
     fn check_obs(&self, obs: &[f64]) -> EnvResult<()> {
         if obs.len() == self.spec.obs_dim {
             Ok(())

@@ -11,6 +11,7 @@
 
 use std::sync::Arc;
 
+use nalgebra::Vector3;
 use serde_json::Value;
 
 use super::error::{GraphError, GraphResult};
@@ -154,7 +155,7 @@ impl GraphObserver {
         let (qpos, qvel) = (data.qpos(), data.qvel());
         let (xpos, xanchor, xaxis, xmat) = (data.xpos(), data.xanchor(), data.xaxis(), data.xmat());
         let (cvel, subtree_com, cfrc_ext) = (data.cvel(), data.subtree_com(), data.cfrc_ext());
-        let mut centroid = [0.0; 3];
+        let mut centroid = Vector3::zeros();
         for (n, source) in self.sources.iter().enumerate() {
             let b = source.body;
             let scalars = &mut out[layout.scalar_offsets[n]..][..layout.scalar_dims[n]];
@@ -169,39 +170,30 @@ impl GraphObserver {
                     vec3(xanchor, j)
                 }
             };
-            let omega = [cvel[6 * b], cvel[6 * b + 1], cvel[6 * b + 2]];
-            // cvel is the body's spatial velocity [angular; linear] about its tree's subtree_com: shift the linear
-            // part to the node's point, v_p = v_c + ω × (p − c).
-            let c = vec3(subtree_com, source.tree_root);
-            let lever = [point[0] - c[0], point[1] - c[1], point[2] - c[2]];
-            let turn = cross(omega, lever);
-            let velocity = [
-                cvel[6 * b + 3] + turn[0],
-                cvel[6 * b + 4] + turn[1],
-                cvel[6 * b + 5] + turn[2],
-            ];
-            let axis = source.joint.map_or([0.0; 3], |(j, _, _)| vec3(xaxis, j));
+            // cvel is the body's spatial velocity [angular; linear] about its tree's subtree_com.
+            let omega = vec3(&cvel[6 * b..], 0);
+            let linear = vec3(&cvel[6 * b + 3..], 0);
+            // The linear part shifted to the node's point: v_p = v_c + ω × (p − c).
+            let velocity = linear + omega.cross(&(point - vec3(subtree_com, source.tree_root)));
+            let axis = source
+                .joint
+                .map_or(Vector3::zeros(), |(j, _, _)| vec3(xaxis, j));
+            // xmat is row-major: the body frame's x and z axes are its first and last columns.
             let m = &xmat[9 * b..9 * b + 9];
             // In the order of VECTOR_CHANNELS (checked by the test below).
-            let channels: [[f64; 3]; NUM_VECTOR_CHANNELS] = [
+            let channels: [Vector3<f64>; NUM_VECTOR_CHANNELS] = [
                 point,
                 velocity,
                 omega,
                 axis,
-                [m[0], m[3], m[6]],
-                [m[2], m[5], m[8]],
-                [
-                    cfrc_ext[6 * b + 3],
-                    cfrc_ext[6 * b + 4],
-                    cfrc_ext[6 * b + 5],
-                ],
+                Vector3::new(m[0], m[3], m[6]),
+                Vector3::new(m[2], m[5], m[8]),
+                vec3(&cfrc_ext[6 * b + 3..], 0),
             ];
             for (channel, value) in channels.iter().enumerate() {
-                out[layout.vector(n, channel)..][..3].copy_from_slice(value);
+                out[layout.vector(n, channel)..][..3].copy_from_slice(value.as_slice());
             }
-            for k in 0..3 {
-                centroid[k] += point[k];
-            }
+            centroid += point;
         }
         let nodes = self.sources.len() as f64;
         for n in 0..self.sources.len() {
@@ -210,29 +202,15 @@ impl GraphObserver {
                 position[k] -= centroid[k] / nodes;
             }
         }
-        let gravity = data.model().gravity();
-        let norm = (gravity[0].powi(2) + gravity[1].powi(2) + gravity[2].powi(2)).sqrt();
-        for k in 0..3 {
-            out[layout.gravity() + k] = gravity[k] / norm;
-        }
+        let gravity = Vector3::from(data.model().gravity()).normalize();
+        out[layout.gravity()..][..3].copy_from_slice(gravity.as_slice());
         out[layout.direction()..][..3].copy_from_slice(&TASK_DIRECTION);
     }
 }
 
-fn vec3(values: &[f64], index: usize) -> [f64; 3] {
-    [
-        values[3 * index],
-        values[3 * index + 1],
-        values[3 * index + 2],
-    ]
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
+/// Entry `index` of an array of 3-vectors.
+fn vec3(values: &[f64], index: usize) -> Vector3<f64> {
+    Vector3::from_column_slice(&values[3 * index..3 * index + 3])
 }
 
 fn check_gravity(model: &Model) -> Result<(), String> {

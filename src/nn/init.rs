@@ -60,8 +60,3 @@ pub fn orthogonal_into<T: Scalar>(mut dst: MatMut<'_, T>, gain: f64, rng: &mut i
         }
     }
 }
-
-/// Sets every entry to zero (biases).
-pub fn zeros_into<T: Scalar>(dst: MatMut<'_, T>) {
-    faer::zip!(dst).for_each(|faer::unzip!(v)| *v = T::ZERO);
-}

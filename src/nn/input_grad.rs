@@ -34,9 +34,4 @@ impl<'a, T> InputGrad<'a, T> {
             Self::Add(m) => Some((m, Accum::Add)),
         }
     }
-
-    /// True for [`InputGrad::Skip`].
-    pub fn is_skip(&self) -> bool {
-        matches!(self, Self::Skip)
-    }
 }

@@ -276,11 +276,6 @@ impl<T: Scalar> MlpWorkspace<T> {
             .view()
     }
 
-    /// Output of layer `l` (after its activation) in the last forward pass.
-    pub fn layer_output(&self, l: usize) -> MatRef<'_, T> {
-        self.outputs[l].view()
-    }
-
     fn prepare(&mut self, mlp: &Mlp, batch: usize) {
         assert_eq!(
             self.outputs.len(),

@@ -7,7 +7,7 @@
 
 use core::ops::Range;
 
-use super::checkpoint::PolicySpec;
+use super::spec::PolicySpec;
 use super::config::{ActivationName, OutputNetworks};
 use super::error::{PolicyError, PolicyResult};
 use crate::graph::{Edge, FeatureLayout, Morphology, NUM_VECTOR_CHANNELS};

@@ -10,7 +10,7 @@ use std::sync::Arc;
 use faer::{MatRef, Par};
 use rand::Rng;
 
-use super::checkpoint::PolicySpec;
+use super::spec::PolicySpec;
 use super::config::MlpPolicyConfig;
 use super::error::{PolicyError, PolicyResult};
 use super::gaussian::LogStd;

@@ -14,7 +14,7 @@ use std::sync::Arc;
 use faer::{MatRef, Par};
 use rand::Rng;
 
-use super::checkpoint::PolicySpec;
+use super::spec::PolicySpec;
 use super::gaussian::DiagGaussian;
 use crate::nn::{Param, ParamBuf, ParamLayout, Scalar};
 

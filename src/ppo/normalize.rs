@@ -318,8 +318,8 @@ mod tests {
     }
 
     fn rotate_about_z(v: [f64; 3], angle: f64) -> [f64; 3] {
-        let (s, c) = angle.sin_cos();
-        [c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]]
+        let turn = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::z_axis(), angle);
+        (turn * nalgebra::Vector3::from(v)).into()
     }
 
     /// Rotates every vector triple of `rows` (coordinates 2..8 of each row) about z.

@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
+use nalgebra::{Quaternion, UnitQuaternion};
 use serde::{Deserialize, Serialize};
 
 use super::generator::{centipede_xml, committed_model_path};
@@ -327,10 +328,10 @@ impl CentipedeTask {
         }
         // The noise leaves the root quaternion off the unit sphere; MuJoCo would normalise it silently in
         // mj_forward, so do it here and keep qpos consistent with what is simulated.
-        let quat = &mut self.scratch_qpos[self.root_quat..self.root_quat + 4];
-        let norm = quat.iter().map(|c| c * c).sum::<f64>().sqrt();
-        if norm > 0.0 {
-            quat.iter_mut().for_each(|c| *c /= norm);
+        let q = &mut self.scratch_qpos[self.root_quat..self.root_quat + 4];
+        // MuJoCo's order (w, x, y, z) is Quaternion::new's.
+        if let Some(unit) = UnitQuaternion::try_new(Quaternion::new(q[0], q[1], q[2], q[3]), 0.0) {
+            q.copy_from_slice(&[unit.w, unit.i, unit.j, unit.k]);
         }
         for (v, init) in self.scratch_qvel.iter_mut().zip(&core.init_qvel) {
             *v = init + qvel_noise * normal(rng);

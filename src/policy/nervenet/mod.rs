@@ -41,7 +41,7 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 
 use self::folded::FoldedMessage;
-use super::checkpoint::PolicySpec;
+use super::spec::PolicySpec;
 use super::config::NervenetConfig;
 use super::error::{PolicyError, PolicyResult};
 use super::graph_common::{check_spec_fits, output_heads, value_head, GraphIndex};

@@ -11,7 +11,7 @@ use super::{NervenetPolicy, NERVENET_KIND};
 use crate::nn::graph::block_rows;
 use crate::nn::reduce::add_column_sums;
 use crate::nn::{InputGrad, Param, ParamBuf, ParamLayout, Scalar};
-use crate::policy::checkpoint::PolicySpec;
+use crate::policy::spec::PolicySpec;
 use crate::policy::traits::{OutputGrads, Policy, PolicyOutput};
 
 impl Policy for NervenetPolicy {
