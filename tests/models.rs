@@ -44,9 +44,7 @@ fn facts_path(ours: &str) -> PathBuf {
 }
 
 fn load(path: &Path) -> Arc<Model> {
-    Arc::new(
-        Model::from_xml_path(path).unwrap_or_else(|e| panic!("load {}: {e}", path.display())),
-    )
+    Arc::new(Model::from_xml_path(path).unwrap_or_else(|e| panic!("load {}: {e}", path.display())))
 }
 
 fn ours(file: &str) -> Arc<Model> {

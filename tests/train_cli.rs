@@ -291,16 +291,24 @@ fn a_live_run_is_refused_to_a_second_process_at_once_and_goes_on() {
     }
 
     // The live run is undisturbed: still training, still logging, and nothing of the refused processes is there.
-    assert!(live.0.try_wait().unwrap().is_none(), "the live run still trains");
+    assert!(
+        live.0.try_wait().unwrap().is_none(),
+        "the live run still trains"
+    );
     let rows = metrics_rows(&run);
     wait_for("the live run to log another iteration", 120, || {
         metrics_rows(&run) > rows
     });
-    assert!(!run.join("resumes.jsonl").exists(), "the refused resume recorded nothing");
+    assert!(
+        !run.join("resumes.jsonl").exists(),
+        "the refused resume recorded nothing"
+    );
     assert_eq!(std::fs::read_dir(&run).unwrap().count(), before);
 
     // Once the holder is gone (killed, so it released nothing itself) the run can be resumed.
     drop(live);
     let _resumed = spawn(&["train", "--resume", out]);
-    wait_for("the resume to start", 60, || run.join("resumes.jsonl").is_file());
+    wait_for("the resume to start", 60, || {
+        run.join("resumes.jsonl").is_file()
+    });
 }

@@ -742,7 +742,10 @@ mod tests {
         ] {
             assert!(matches!(error, RunDirError::InUse { .. }), "{error}");
             let message = error.to_string();
-            assert!(message.contains("is in use by another process"), "{message}");
+            assert!(
+                message.contains("is in use by another process"),
+                "{message}"
+            );
             assert!(message.contains("run.lock"), "{message}");
         }
         // Readers are not refused, and the refused writers changed nothing.
@@ -750,21 +753,28 @@ mod tests {
         assert!(!path.join(RESUMES_JSONL).exists());
         let clone = run.clone();
         drop(run);
-        assert!(RunDir::open_for_resume(&path).is_err(), "a clone still holds the lock");
+        assert!(
+            RunDir::open_for_resume(&path).is_err(),
+            "a clone still holds the lock"
+        );
         drop(clone);
         let resume = RunDir::open_for_resume(&path).unwrap();
         assert!(resume.run_dir.is_locked());
         // A finished run that nobody holds is not "in use": it already holds a run.
         drop(resume);
         let error = create(&out, &hopper()).unwrap_err();
-        assert!(matches!(error, RunDirError::AlreadyHoldsRun { .. }), "{error}");
+        assert!(
+            matches!(error, RunDirError::AlreadyHoldsRun { .. }),
+            "{error}"
+        );
     }
 
     #[test]
     fn the_summary_is_written_whole() {
         let dir = tempfile::tempdir().unwrap();
         let run = create(&RunLocation::Exact(dir.path().join("run")), &hopper()).unwrap();
-        run.write_summary(&json!({"final_return_mean": 1.5})).unwrap();
+        run.write_summary(&json!({"final_return_mean": 1.5}))
+            .unwrap();
         let text = fs::read_to_string(run.path().join(SUMMARY_JSON)).unwrap();
         assert_eq!(text, "{\n  \"final_return_mean\": 1.5\n}\n");
         let leftovers: Vec<_> = fs::read_dir(run.path())

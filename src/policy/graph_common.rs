@@ -7,9 +7,9 @@
 
 use core::ops::Range;
 
-use super::spec::PolicySpec;
 use super::config::{ActivationName, OutputNetworks};
 use super::error::{PolicyError, PolicyResult};
+use super::spec::PolicySpec;
 use crate::graph::{Edge, FeatureLayout, Morphology, NUM_VECTOR_CHANNELS};
 use crate::nn::graph::{GroupedMlp, NodeGroups, NodeHeads, PooledHead};
 use crate::nn::{Mlp, MlpConfig, ParamLayout};

@@ -10,10 +10,10 @@ use std::sync::Arc;
 use faer::{MatRef, Par};
 use rand::Rng;
 
-use super::spec::PolicySpec;
 use super::config::MlpPolicyConfig;
 use super::error::{PolicyError, PolicyResult};
 use super::gaussian::LogStd;
+use super::spec::PolicySpec;
 use super::traits::{OutputGrads, Policy, PolicyOutput};
 use crate::nn::{InputGrad, Mlp, MlpConfig, MlpWorkspace, Param, ParamBuf, ParamLayout, Scalar};
 

@@ -14,8 +14,8 @@ use std::sync::Arc;
 use faer::{MatRef, Par};
 use rand::Rng;
 
-use super::spec::PolicySpec;
 use super::gaussian::DiagGaussian;
+use super::spec::PolicySpec;
 use crate::nn::{Param, ParamBuf, ParamLayout, Scalar};
 
 /// What a forward pass produces: action means, the log σ row and values.

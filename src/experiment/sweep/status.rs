@@ -5,10 +5,10 @@
 use std::fmt::Write as _;
 
 use super::plan::{PlannedRun, SweepDir, SweepPlan};
-use crate::experiment::run_lock::is_locked;
 use super::slurm::SlurmView;
 use crate::experiment::metrics::{read_metrics_csv, METRICS_CSV};
 use crate::experiment::run_dir::CONFIG_JSON;
+use crate::experiment::run_lock::is_locked;
 use crate::experiment::table::load_summary;
 use crate::experiment::train::SUMMARY_JSON;
 

@@ -41,10 +41,10 @@ use rand::Rng;
 use rand_distr::StandardNormal;
 
 use self::folded::FoldedMessage;
-use super::spec::PolicySpec;
 use super::config::NervenetConfig;
 use super::error::{PolicyError, PolicyResult};
 use super::graph_common::{check_spec_fits, output_heads, value_head, GraphIndex};
+use super::spec::PolicySpec;
 use super::type_log_std::TypeLogStd;
 use crate::graph::{Edge, EdgeKind, Morphology, NUM_VECTOR_CHANNELS};
 use crate::nn::graph::{in_degrees, BlockMap, GroupedColumns, GroupedGru, NodeHeads, PooledHead};
