@@ -710,7 +710,9 @@ mod tests {
         let config = hopper();
         let run = create(&RunLocation::Exact(dir.path().join("run")), &config).unwrap();
         run.save_checkpoint(&checkpoint(&config, 10)).unwrap();
-        let run = run.path().to_path_buf();
+        let path = run.path().to_path_buf();
+        drop(run); // releases the lock, as the end of the training process does
+        let run = path;
         let config_path = run.join(CONFIG_JSON);
         let mut edited = config.clone();
         edited.ppo.gamma = 0.9;
