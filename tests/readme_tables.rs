@@ -1,7 +1,8 @@
-//! README's results tables printed from committed run records: every `coordigraph table results/…` (or
-//! `scripts/experiments/generalisation.sh --table results/…`) command in a README code block is run, and the table
-//! it prints (all its output before a blank line) must be the Markdown table that follows the block, byte for
-//! byte. So a table in README cannot drift from the records it names (an edited cell, a record added or removed).
+//! The results tables in README and the docs printed from committed run records: every `coordigraph table
+//! results/…` (or `scripts/experiments/generalisation.sh --table results/…`) command in a code block of a file in
+//! [`FILES`] is run, and the table it prints (all its output before a blank line) must be the Markdown table that
+//! follows the block, byte for byte. So a table cannot drift from the records it names (an edited cell, a record
+//! added or removed).
 
 mod sweep_common;
 
@@ -9,13 +10,17 @@ use std::process::Command;
 
 use sweep_common::{repo, BIN};
 
-/// The commands whose tables README shows from records: they print a table first, and read only `results/`.
+/// The files whose tables are checked (relative to the repository root); the files that hold checked commands
+/// must all be listed, so the test also fails if one of them has none.
+const FILES: [&str; 2] = ["README.md", "docs/results.md"];
+
+/// The commands whose tables the files show from records: they print a table first, and read only `results/`.
 const CHECKED: [&str; 2] = [
     "coordigraph table results/",
     "scripts/experiments/generalisation.sh --table results/",
 ];
 
-/// A checked command and the table README shows after it.
+/// A checked command and the table its file shows after it.
 struct Claim {
     line: usize,
     command: String,
@@ -23,7 +28,7 @@ struct Claim {
 }
 
 /// Pairs each code block's checked command with the first Markdown table after the block.
-fn claims(readme: &str) -> Vec<Claim> {
+fn claims(file: &str, readme: &str) -> Vec<Claim> {
     let lines: Vec<&str> = readme.lines().collect();
     let mut claims = Vec::new();
     let mut i = 0;
@@ -42,14 +47,14 @@ fn claims(readme: &str) -> Vec<Claim> {
             .collect();
         assert!(
             commands.len() <= 1,
-            "README.md:{}: one checked command ({CHECKED:?}) per code block, so the table after it is its output",
+            "{file}:{}: one checked command ({CHECKED:?}) per code block, so the table after it is its output",
             i + 1
         );
         if let Some(&(n, command)) = commands.first() {
             let start = (end + 1..lines.len())
                 .find(|&k| lines[k].starts_with('|') || lines[k].starts_with("```"))
                 .filter(|&k| lines[k].starts_with('|'))
-                .unwrap_or_else(|| panic!("README.md:{}: no table after `{command}`", n + 1));
+                .unwrap_or_else(|| panic!("{file}:{}: no table after `{command}`", n + 1));
             let table: Vec<&str> = lines[start..]
                 .iter()
                 .take_while(|l| l.starts_with('|'))
@@ -67,43 +72,69 @@ fn claims(readme: &str) -> Vec<Claim> {
 }
 
 #[test]
-fn readme_tables_are_what_their_commands_print_from_the_records() {
-    let readme = std::fs::read_to_string(repo("README.md")).unwrap();
-    let claims = claims(&readme);
-    assert!(
-        !claims.is_empty(),
-        "README names no checked command ({CHECKED:?})"
-    );
-    for claim in claims {
-        // The shell expands the command's globs and braces, as it does for a reader pasting it.
-        let script = match claim.command.strip_prefix("coordigraph ") {
-            Some(args) => format!("\"$COORDIGRAPH_BIN\" {args}"),
-            None => claim.command.clone(),
-        };
-        let output = Command::new("bash")
-            .arg("-c")
-            .arg(&script)
-            .env("COORDIGRAPH_BIN", BIN)
-            .current_dir(repo(""))
-            .output()
-            .expect("run bash");
-        let stdout = String::from_utf8_lossy(&output.stdout);
-        // The first paragraph it prints: all of `table`'s output; the study script's table, before its footnote.
-        let printed = match stdout.split_once("\n\n") {
-            Some((first, _)) => format!("{first}\n"),
-            None => stdout.to_string(),
-        };
+fn tables_are_what_their_commands_print_from_the_records() {
+    for file in FILES {
+        let text = std::fs::read_to_string(repo(file)).unwrap();
+        let claims = claims(file, &text);
         assert!(
-            output.status.success(),
-            "README.md:{}: `{}` failed:\n{}",
-            claim.line,
-            claim.command,
-            String::from_utf8_lossy(&output.stderr)
+            !claims.is_empty(),
+            "{file} names no checked command ({CHECKED:?})"
         );
-        assert_eq!(
-            printed, claim.table,
-            "README.md:{}: the table after `{}` is not what it prints",
-            claim.line, claim.command
+        for claim in claims {
+            check(file, &claim);
+        }
+    }
+}
+
+/// Runs a claim's command from the repository root and compares the table it prints with the file's.
+fn check(file: &str, claim: &Claim) {
+    // The shell expands the command's globs and braces, as it does for a reader pasting it.
+    let script = match claim.command.strip_prefix("coordigraph ") {
+        Some(args) => format!("\"$COORDIGRAPH_BIN\" {args}"),
+        None => claim.command.clone(),
+    };
+    let output = Command::new("bash")
+        .arg("-c")
+        .arg(&script)
+        .env("COORDIGRAPH_BIN", BIN)
+        .current_dir(repo(""))
+        .output()
+        .expect("run bash");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    // The first paragraph it prints: all of `table`'s output; the study script's table, before its footnote.
+    let printed = match stdout.split_once("\n\n") {
+        Some((first, _)) => format!("{first}\n"),
+        None => stdout.to_string(),
+    };
+    assert!(
+        output.status.success(),
+        "{file}:{}: `{}` failed:\n{}",
+        claim.line,
+        claim.command,
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert_eq!(
+        printed, claim.table,
+        "{file}:{}: the table after `{}` is not what it prints",
+        claim.line, claim.command
+    );
+}
+
+/// No file outside [`FILES`] holds a checked command (it would go unchecked): README and every doc are scanned.
+#[test]
+fn every_file_with_checked_commands_is_checked() {
+    let mut files = vec!["README.md".to_string()];
+    for entry in std::fs::read_dir(repo("docs")).unwrap() {
+        let name = entry.unwrap().file_name().into_string().unwrap();
+        if name.ends_with(".md") {
+            files.push(format!("docs/{name}"));
+        }
+    }
+    for file in files {
+        let text = std::fs::read_to_string(repo(&file)).unwrap();
+        assert!(
+            claims(&file, &text).is_empty() || FILES.contains(&file.as_str()),
+            "{file} shows tables from checked commands ({CHECKED:?}) but is not in FILES"
         );
     }
 }
@@ -111,14 +142,14 @@ fn readme_tables_are_what_their_commands_print_from_the_records() {
 #[test]
 fn a_claim_is_the_first_table_after_its_block() {
     let readme = "text\n```sh\ncoordigraph table results/x/*/ --paper   # below\nother\n```\n\nprose\n\n| a |\n|---|\n| 1 |\n\n| b |\n";
-    let found = claims(readme);
+    let found = claims("x.md", readme);
     assert_eq!(found.len(), 1);
     assert_eq!(found[0].command, "coordigraph table results/x/*/ --paper");
     assert_eq!(found[0].table, "| a |\n|---|\n| 1 |\n");
     assert_eq!(found[0].line, 3);
     // Commands over `runs/` (not committed) are recipes, not checked claims.
-    assert!(claims("```sh\ncoordigraph table runs/x/*/\n```\n| a |\n").is_empty());
+    assert!(claims("x.md", "```sh\ncoordigraph table runs/x/*/\n```\n| a |\n").is_empty());
     let study =
         "```sh\nscripts/experiments/generalisation.sh --table results/e results/g\n```\n| a |\n";
-    assert_eq!(claims(study)[0].table, "| a |\n");
+    assert_eq!(claims("x.md", study)[0].table, "| a |\n");
 }
