@@ -1,13 +1,30 @@
 #!/usr/bin/env bash
-# The main job: installs what it needs, builds the release binary, trains the default config
-# (configs/default.json: the MLP baseline on Hopper, 1M steps) and prints the results table.
-# Extra arguments go to `coordigraph train`, e.g. `./run.sh --set ppo.total_steps=200000`.
+# The main job: installs what it needs, builds the release binary, trains the paper's model (CoordiGraph) on Hopper
+# for 300k steps at the benchmark graph size (hidden 64, network [64, 64], 4 propagation steps, node hidden 32,
+# matrix embedding 16; PPO with CleanRL's settings plus early stopping at an epoch KL of 0.02, the setting that
+# helped CoordiGraph most on the tuning seeds, docs/results.md), prints its result beside the paper's numbers and
+# our committed records of the three models, and renders one episode to a video in the run directory.
+# Extra arguments go to `coordigraph train`, e.g. `./run.sh --set ppo.total_steps=100000`.
 set -euo pipefail
 cd "$(dirname "$0")"
 bash scripts/install-deps.sh
 [ -x "$HOME/.cargo/bin/cargo" ] && export PATH="$HOME/.cargo/bin:$PATH"
 cargo build --release --locked
 bin="${CARGO_TARGET_DIR:-target}/release/coordigraph"
-out="runs/default-$(date +%Y%m%d-%H%M%S)"
-"$bin" train --config configs/default.json --out "$out" "$@"
-"$bin" table "$out"
+out="runs/main-$(date +%Y%m%d-%H%M%S)"
+"$bin" train --config configs/coordigraph/hopper.json \
+    --set policy.hidden=64 --set policy.network=[64,64] --set policy.propagation_steps=4 \
+    --set policy.node_hidden=32 --set policy.matrix_embedding=16 \
+    --set ppo.total_steps=300000 --set ppo.target_kl=0.02 --set run.threads=2 --set run.eval_every=25 \
+    --out "$out" "$@"
+echo
+echo "This run beside the paper's Table 2 (Hopper):"
+"$bin" table "$out" --paper
+echo
+echo "Our committed records on Hopper (300k steps, seeds 0-2; earlier, unequal PPO settings, docs/results.md):"
+"$bin" table results/evidence/hopper-*/ --paper
+if "$bin" render --run "$out" --episodes 1 --seconds 5 --out "$out/episode.mp4"; then
+    echo "video of one deterministic episode: $out/episode.mp4"
+else
+    echo "no video: rendering needs Mesa's OSMesa and ffmpeg (scripts/install-deps.sh installs them)"
+fi

@@ -147,7 +147,11 @@ fn recorded_configs_re_serialise_unchanged() {
         .into_iter()
         .filter(|p| p.file_name().is_some_and(|n| n == "config.json"))
         .collect();
-    assert!(configs.len() > 50, "found only {} recorded configs", configs.len());
+    assert!(
+        configs.len() > 50,
+        "found only {} recorded configs",
+        configs.len()
+    );
     for path in configs {
         let text = std::fs::read_to_string(&path).unwrap();
         let value: serde_json::Value = serde_json::from_str(&text).unwrap();

@@ -7,9 +7,9 @@ mod synthetic_graphs;
 
 use std::sync::Arc;
 
+use coordigraph::graph::Morphology;
 use coordigraph::nn::gradcheck::{check_input, check_params, GradCheck};
 use coordigraph::nn::init::{gaussian, rng};
-use coordigraph::graph::Morphology;
 use coordigraph::nn::ParamBuf;
 use coordigraph::policy::config::{
     CoordigraphConfig, CriticNetwork, GramNorm, NervenetConfig, OutputNetworks, TorqueHead,
@@ -487,7 +487,9 @@ fn check_graph_policy<P: Policy>(policy: &P, what: &str) {
     let mut params = perturbed(policy, 21);
     for clip_vloss in [true, false] {
         let report = check_whole_loss(policy, &mut params, obs.as_ref(), &config(clip_vloss));
-        report.assert_ok(&format!("PPO loss through {what} (clip_vloss {clip_vloss})"));
+        report.assert_ok(&format!(
+            "PPO loss through {what} (clip_vloss {clip_vloss})"
+        ));
         assert_eq!(report.checked, policy.num_params());
     }
 
@@ -585,7 +587,9 @@ fn a_separate_critic_has_its_own_parameters_and_reports_their_range() {
     )
     .unwrap();
     assert!(shared.critic_params().is_none());
-    let range = separate.critic_params().expect("a separate critic reports its range");
+    let range = separate
+        .critic_params()
+        .expect("a separate critic reports its range");
     assert_eq!(range.end, separate.num_params());
     let layout = separate.layout();
     for e in layout.entries() {
@@ -601,10 +605,19 @@ fn a_separate_critic_has_its_own_parameters_and_reports_their_range() {
     let names: Vec<&str> = layout.entries().iter().map(|e| e.name.as_str()).collect();
     assert!(names.contains(&"critic.value.l0.weight"), "{names:?}");
     assert!(names.contains(&"critic.layer0.gru.ih.weight"), "{names:?}");
-    assert!(!names.iter().any(|n| n.starts_with("value.")), "the actor keeps no value head: {names:?}");
-    assert!(!names.iter().any(|n| n.starts_with("critic.output") || n.starts_with("critic.log_std")));
+    assert!(
+        !names.iter().any(|n| n.starts_with("value.")),
+        "the actor keeps no value head: {names:?}"
+    );
+    assert!(!names
+        .iter()
+        .any(|n| n.starts_with("critic.output") || n.starts_with("critic.log_std")));
     // The actor alone is the shared policy without its value head.
-    let actor: Vec<&str> = names.iter().copied().filter(|n| !n.starts_with("critic.")).collect();
+    let actor: Vec<&str> = names
+        .iter()
+        .copied()
+        .filter(|n| !n.starts_with("critic."))
+        .collect();
     let shared_names: Vec<&str> = shared
         .layout()
         .entries()

@@ -73,8 +73,16 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(kl_coef(&config, None), 1.0, "starts at kl_coef");
-        assert_eq!(adapt_kl_coef(&config, 1.0, 0.016), 2.0, "above 1.5 × target");
-        assert_eq!(adapt_kl_coef(&config, 1.0, 0.006), 0.5, "below target / 1.5");
+        assert_eq!(
+            adapt_kl_coef(&config, 1.0, 0.016),
+            2.0,
+            "above 1.5 × target"
+        );
+        assert_eq!(
+            adapt_kl_coef(&config, 1.0, 0.006),
+            0.5,
+            "below target / 1.5"
+        );
         assert_eq!(adapt_kl_coef(&config, 1.0, 0.0149), 1.0, "inside the band");
         assert_eq!(adapt_kl_coef(&config, 1.0, 0.0067), 1.0, "inside the band");
         assert_eq!(kl_coef(&config, Some(0.25)), 0.25, "then follows the state");
@@ -83,7 +91,11 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(adapt_kl_coef(&constant, 0.3, 1.0), 0.3);
-        assert_eq!(kl_coef(&constant, Some(7.0)), 0.3, "constant ignores any state");
+        assert_eq!(
+            kl_coef(&constant, Some(7.0)),
+            0.3,
+            "constant ignores any state"
+        );
     }
 
     #[test]

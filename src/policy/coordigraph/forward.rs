@@ -81,9 +81,18 @@ impl Policy for CoordigraphPolicy {
                 net.value_forward(params, cws, par)
             }
             _ => {
-                let head = self.value.as_ref().expect("a trunk without a critic has a value head");
+                let head = self
+                    .value
+                    .as_ref()
+                    .expect("a trunk without a critic has a value head");
                 let last = states[self.config.propagation_steps].view();
-                head.forward(params, value.as_mut().expect("value workspace"), last, *batch, par)
+                head.forward(
+                    params,
+                    value.as_mut().expect("value workspace"),
+                    last,
+                    *batch,
+                    par,
+                )
             }
         };
         let torque: &'a TorqueCache<T> = torque;
@@ -346,7 +355,10 @@ impl CoordigraphPolicy {
         ws: &'a mut CoordigraphWorkspace<T>,
         par: Par,
     ) -> MatRef<'a, T> {
-        let head = self.value.as_ref().expect("the critic trunk has a value head");
+        let head = self
+            .value
+            .as_ref()
+            .expect("the critic trunk has a value head");
         let last = ws.states[self.config.propagation_steps].view();
         let value = ws.value.as_mut().expect("value workspace");
         head.forward(params, value, last, ws.batch, par)

@@ -231,13 +231,7 @@ impl CoordigraphPolicy {
             .map(|l| {
                 let p = format!("layer{l}");
                 let mix = subequivariant.then(|| {
-                    ChannelMix::new(
-                        layout,
-                        &format!("{p}.mix"),
-                        NUM_VECTOR_CHANNELS,
-                        k,
-                        globals,
-                    )
+                    ChannelMix::new(layout, &format!("{p}.mix"), NUM_VECTOR_CHANNELS, k, globals)
                 });
                 let invariant = Linear::new(
                     layout,

@@ -184,11 +184,7 @@ impl NervenetPolicy {
             let width = ty.scalar_dim + 3 * NUM_VECTOR_CHANNELS;
             debug_assert!(index.groups.slots(t).is_empty() || inputs.width(t) == width);
             let config = MlpConfig::new(width, &[], h - e).with_output_activation(act);
-            input_nets.push(Mlp::new(
-                layout,
-                &format!("input.{}", ty.name),
-                &config,
-            ));
+            input_nets.push(Mlp::new(layout, &format!("input.{}", ty.name), &config));
             embeddings.push((e > 0).then(|| layout.add(format!("embedding.{}", ty.name), 1, e)));
         }
 

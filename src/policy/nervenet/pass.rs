@@ -81,20 +81,35 @@ impl Policy for NervenetPolicy {
         let value = match (&self.critic, critic) {
             (Some((net, _)), Some(cws)) => {
                 net.forward_pass(params, cws, input, par);
-                let head = net.value.as_ref().expect("the critic trunk has a value head");
+                let head = net
+                    .value
+                    .as_ref()
+                    .expect("the critic trunk has a value head");
                 let last = cws.states[net.config.propagation_steps].view();
                 let vws = cws.value.as_mut().expect("value workspace");
                 head.forward(params, vws, last, cws.batch, par)
             }
             _ => {
-                let head = self.value.as_ref().expect("a trunk without a critic has a value head");
+                let head = self
+                    .value
+                    .as_ref()
+                    .expect("a trunk without a critic has a value head");
                 let last = states[self.config.propagation_steps].view();
-                head.forward(params, value.as_mut().expect("value workspace"), last, *batch, par)
+                head.forward(
+                    params,
+                    value.as_mut().expect("value workspace"),
+                    last,
+                    *batch,
+                    par,
+                )
             }
         };
         let heads: &'a Option<_> = heads;
         PolicyOutput {
-            mean: heads.as_ref().expect("the actor trunk has action heads").output(),
+            mean: heads
+                .as_ref()
+                .expect("the actor trunk has action heads")
+                .output(),
             log_std: log_std.view(),
             value,
         }
