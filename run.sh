@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # The main job: installs what it needs, builds the release binary, trains the paper's model (CoordiGraph) on Hopper
 # for 300k steps at the benchmark graph size (hidden 64, network [64, 64], 4 propagation steps, node hidden 32,
-# matrix embedding 16; PPO with CleanRL's settings plus early stopping at an epoch KL of 0.02, the setting that
-# helped CoordiGraph most on the tuning seeds, docs/results.md), prints its result beside the paper's numbers and
-# our committed records of the three models, and renders one episode to a video in the run directory.
+# matrix embedding 16; PPO with CleanRL's settings plus early stopping at an epoch KL of 0.02, NerveNet's shipped
+# setting, until the fair comparison chooses one: docs/results.md), prints its result beside the paper's numbers
+# and our committed records of the three models, and renders one episode to a video in the run directory.
 # Extra arguments go to `coordigraph train`, e.g. `./run.sh --set ppo.total_steps=100000`.
 set -euo pipefail
 cd "$(dirname "$0")"
