@@ -557,10 +557,10 @@ fn scaled_equivariant_update_checks_gradients() {
         SEQ,
     );
     for a in 0..3 {
-        for r in 0..rows {
+        for (r, &s) in scale.iter().enumerate().take(rows) {
             let i = a * rows + r;
             for ch in 0..m {
-                let want = z[(i, ch)] + scale[r] * (plain[(i, ch)] - z[(i, ch)]);
+                let want = z[(i, ch)] + s * (plain[(i, ch)] - z[(i, ch)]);
                 assert!((scaled[(i, ch)] - want).abs() < 1e-12);
             }
         }

@@ -367,7 +367,7 @@ fn stats_in_json_cells_aggregates_and_improvement() {
     let ci = cell["iqm_ci"].as_array().unwrap();
     let (low, high) = (ci[0].as_f64().unwrap(), ci[1].as_f64().unwrap());
     assert!(
-        1000.0 <= low && low <= 3000.0 && 3000.0 <= high && high <= 10000.0,
+        (1000.0..=3000.0).contains(&low) && (3000.0..=10000.0).contains(&high),
         "{cell}"
     );
     assert!(cell.get("note").is_none(), "{cell}");

@@ -159,7 +159,7 @@ impl LayerNorm {
             var.fill(T::ZERO);
             for column in data.chunks_exact_mut(rows) {
                 for ((s, v), &m) in var.iter_mut().zip(column.iter_mut()).zip(mean.iter()) {
-                    *v = *v - m;
+                    *v -= m;
                     *s += *v * *v;
                 }
             }

@@ -104,8 +104,8 @@ impl Renderer {
         // SAFETY: zeroed memory is a valid value of these plain C structs (numbers, arrays and null pointers), and
         // the mj*_default* calls then set every field to MuJoCo's defaults.
         let (mut scene, mut context, option, perturb) = unsafe {
-            let mut scene = Box::<sys::mjvScene>::new_zeroed().assume_init();
-            let mut context = Box::<sys::mjrContext>::new_zeroed().assume_init();
+            let mut scene = Box::new(std::mem::zeroed::<sys::mjvScene>());
+            let mut context = Box::new(std::mem::zeroed::<sys::mjrContext>());
             let mut option = std::mem::zeroed::<sys::mjvOption>();
             let mut perturb = std::mem::zeroed::<sys::mjvPerturb>();
             sys::mjv_defaultScene(scene.as_mut());
