@@ -260,8 +260,10 @@ fn rotations_about_gravity_and_vertical_reflections_leave_outputs_unchanged() {
                     "f64 {what}: actions moved {dm:.2e} (scale {mean_scale:.1}), value {dv:.2e}"
                 );
                 let (dm, dv) = change::<f32>(&p, &params, &x, &y);
+                // f32 rounds at ~1e-7 per operation; the raw Gram entries of `gram_norm: output` (O(‖P‖)) and
+                // k = 9 channels amplify that to ~1e-5 of the outputs' scale (the f64 check is the exact claim).
                 assert!(
-                    dm < 1e-5 * mean_scale && dv < 1e-5 * value_scale,
+                    dm < 1e-4 * mean_scale && dv < 1e-4 * value_scale,
                     "f32 {what}: actions moved {dm:.2e} (scale {mean_scale:.1}), value {dv:.2e}"
                 );
             }
@@ -414,7 +416,9 @@ fn permuting_nodes_permutes_outputs() {
                     run::<f64>(&pp, &params, &px),
                 ),
                 (
-                    1e-5,
+                    // f32 sums in another node order round differently: ~1e-5 of outputs of O(1) after 3
+                    // layers with k = 9 (the f64 line above is the exact claim).
+                    1e-4,
                     run::<f32>(&p, &params, &x),
                     run::<f32>(&pp, &params, &px),
                 ),

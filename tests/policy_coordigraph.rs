@@ -237,16 +237,16 @@ fn parameters_are_named_by_type_and_layer() {
         let e = p.layout().entries().iter().find(|e| e.name == n).unwrap();
         (e.rows, e.cols)
     };
-    // Scalars + 9 shape features; 7 channels mixed into k − |G| = 2; [vech(Q) (10), h (5), s (9)] → 4;
+    // Scalars + 9 shape features; 7 channels mixed into k − |G| = 7; [vech(Q) (45), h (5), s (9)] → 4;
     // [W_s | W_r]; W_c: H → k·m; one log σ per joint type.
     assert_eq!(shape("input.root.l0.weight"), (1 + 9, 5));
     assert_eq!(shape("input.hip.l0.weight"), (2 + 9, 5));
-    assert_eq!(shape("layer0.mix.weight"), (NUM_VECTOR_CHANNELS, 2));
-    assert_eq!(shape("layer0.invariant.weight"), (10 + 5 + 9, 4));
+    assert_eq!(shape("layer0.mix.weight"), (NUM_VECTOR_CHANNELS, 7));
+    assert_eq!(shape("layer0.invariant.weight"), (45 + 5 + 9, 4));
     assert_eq!(shape("layer0.message.weight"), (4, 10));
     assert_eq!(shape("layer0.message.bias"), (1, 5));
-    assert_eq!(shape("layer0.update.weight"), (5, 4 * NUM_VECTOR_CHANNELS));
-    assert_eq!(shape("output.hip.l0.weight"), (10 + 5, 3));
+    assert_eq!(shape("layer0.update.weight"), (5, 9 * NUM_VECTOR_CHANNELS));
+    assert_eq!(shape("output.hip.l0.weight"), (45 + 5, 3));
     assert_eq!(shape("log_std"), (1, 4));
 
     // Without directionality one more mixed channel; the ablation feeds raw vectors and G to the input.
@@ -263,7 +263,7 @@ fn parameters_are_named_by_type_and_layer() {
     };
     assert_eq!(
         shape_of(&no_d, "layer0.mix.weight"),
-        (NUM_VECTOR_CHANNELS, 3)
+        (NUM_VECTOR_CHANNELS, 8)
     );
     let ablation = policy(
         &CoordigraphConfig {
@@ -292,7 +292,7 @@ fn parameters_are_named_by_type_and_layer() {
     assert_eq!(shape_of(&axis, "output.l0.weight"), (5, 3));
     assert_eq!(
         shape_of(&axis, "output.l1.weight"),
-        (3, 4),
+        (3, 9),
         "w has k entries"
     );
 

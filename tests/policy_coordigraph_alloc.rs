@@ -25,7 +25,7 @@ fn forward_and_backward_are_allocation_free() {
         hidden: 16,
         node_hidden: 12,
         network: vec![16],
-        matrix_embedding: 6,
+        matrix_embedding: 9,
         propagation_steps: 3,
         ..CoordigraphConfig::default()
     };

@@ -393,9 +393,11 @@ fn check_whole_loss<P: Policy>(
     ppo_loss(cfg, &out, &rec.view(), &mut lws);
     policy.backward(params, &mut grads, &mut pws, obs, lws.grads(), Par::Seq);
     // Central differences of the composed loss carry ~1e-10 absolute rounding error, 1e-6 relative for its
-    // smallest gradients; 1e-5 still exposes any wrong term.
+    // smallest gradients; 1e-5 still exposes any wrong term. Through a deep graph policy some gradients are
+    // ~1e-9, where that rounding is 1e-5 relative: entries below 1e-4 are judged by absolute error (1e-9).
     let opts = GradCheck {
         tol: 1e-5,
+        floor: 1e-4,
         ..GradCheck::default()
     };
     check_params(params, &grads, opts, |theta| {

@@ -2,7 +2,8 @@
 # Learning evidence for issue 4: MLP, NerveNet and CoordiGraph on Hopper and CentipedeFour, 3 seeds each, at a
 # common step budget, two runs at a time with one thread each (results do not depend on the thread count).
 # The graph policies run at the benchmark size (hidden 64, 4 propagation steps, network [64, 64]; CoordiGraph
-# with a matrix embedding of 8 and node hidden 32), not the paper's, so they fit this 2-core machine.
+# with a matrix embedding of 16 (the least power of two keeping all 7 vector channels beside g and d) and node
+# hidden 32), not the paper's, so they fit this 2-core machine.
 # Usage: scripts/experiments/graph_evidence.sh [OUT_DIR]   (default runs/evidence; STEPS=… sets the budget,
 # default 300000; an interrupted run resumes from its latest checkpoint; MODELS="mlp nervenet" and ENVS=hopper run
 # a subset, ENVS=all the seven agents (scripts/experiments/table2.sh); JOBS=1 runs one at a time; TABLE_ARGS=--paper
@@ -22,7 +23,7 @@ settings() { # model
     case $1 in
         mlp) echo "" ;;
         nervenet) echo "$graph --set policy.type_embedding=32 --set policy.node_hidden=64" ;;
-        coordigraph) echo "$graph --set policy.matrix_embedding=8 --set policy.node_hidden=32" ;;
+        coordigraph) echo "$graph --set policy.matrix_embedding=16 --set policy.node_hidden=32" ;;
     esac
 }
 
