@@ -40,8 +40,10 @@ enum Command {
     Rollout(rollout::RolloutArgs),
     /// Train a policy with PPO from a JSON config, or resume a run.
     Train(train::TrainArgs),
-    /// Evaluate a trained run's latest checkpoint.
+    /// Evaluate a trained run's latest checkpoint (optionally at several headings, the body turned alike).
     Eval(train::EvalArgs),
+    /// Print a trained run's policy output (action means, log σ, value) on a given state, as one JSON line.
+    Act(train::ActArgs),
     /// Results table (the paper's Table 2 shape) from finished run directories.
     Table(table::TableArgs),
     /// Copy finished runs' records (config, command, build, metrics, summary; no checkpoints) into a directory.
@@ -70,6 +72,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Rollout(args) => rollout::run(args),
         Command::Train(args) => train::run(args),
         Command::Eval(args) => train::eval(args),
+        Command::Act(args) => train::act(args),
         Command::Table(args) => table::run(args),
         Command::Archive(args) => archive::run(args),
         Command::Sweep(args) => sweep::run(args),

@@ -3,9 +3,8 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context};
 use clap::Args;
-use serde::Deserialize;
-
 use crate::envs::make_env;
+use crate::experiment::InitialState;
 
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
@@ -23,22 +22,12 @@ pub struct ReplayArgs {
     env_config: Option<String>,
 }
 
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct InitialState {
-    qpos: Vec<f64>,
-    qvel: Vec<f64>,
-}
-
 pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
     let mut env = make_env(
         &args.env,
         &super::parse_env_config(args.env_config.as_deref())?,
     )?;
-    let text = std::fs::read_to_string(&args.init)
-        .with_context(|| format!("cannot read {}", args.init.display()))?;
-    let init: InitialState = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not a {{qpos, qvel}} object", args.init.display()))?;
+    let init = InitialState::read(&args.init)?;
     let actions = std::fs::File::open(&args.actions)
         .with_context(|| format!("cannot read {}", args.actions.display()))?;
     let mut obs = vec![0.0; env.spec().obs_dim];

@@ -3,7 +3,8 @@ use std::path::PathBuf;
 use clap::Args;
 
 use crate::experiment::{
-    evaluate_run, train_new, train_resume, RunLocation, RunSummary, TrainConfig,
+    act_on_state, evaluate_run, evaluate_run_headings, train_new, train_resume, InitialState,
+    RunLocation, RunSummary, TrainConfig,
 };
 
 #[derive(Debug, Args)]
@@ -37,6 +38,26 @@ pub struct EvalArgs {
     /// family, e.g. a CentipedeFour run on `centipede_ten`); its default settings are used.
     #[arg(long)]
     env: Option<String>,
+    /// Evaluate at each of these headings (degrees from +x towards +y, comma-separated), the body turned alike,
+    /// and print the return per heading (3D agents: humanoid, centipede_*).
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true, value_name = "DEG,...")]
+    headings: Option<Vec<f64>>,
+}
+
+#[derive(Debug, Args)]
+pub struct ActArgs {
+    /// Run directory (its config and normaliser; its newest valid checkpoint unless --checkpoint).
+    #[arg(long)]
+    run: PathBuf,
+    /// JSON file `{"qpos": [...], "qvel": [...]}` with the state to act on (as `replay` reads).
+    #[arg(long)]
+    init: PathBuf,
+    /// Use this checkpoint file of the run instead of the newest.
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Change an environment setting, e.g. `--set env.settings.heading_deg=90` (value parsed as JSON).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    overrides: Vec<String>,
 }
 
 fn print_summary(summary: &RunSummary) {
@@ -74,6 +95,31 @@ pub fn run(args: TrainArgs) -> anyhow::Result<()> {
 }
 
 pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
+    let kind = if args.deterministic {
+        "deterministic"
+    } else {
+        "stochastic"
+    };
+    if let Some(headings) = &args.headings {
+        let results = evaluate_run_headings(
+            &args.run,
+            args.episodes,
+            args.deterministic,
+            args.env.as_deref(),
+            headings,
+        )?;
+        let on = args.env.map(|e| format!(" on {e}")).unwrap_or_default();
+        println!("{}{on}: return per heading", args.run.display());
+        for (heading, result) in results {
+            println!(
+                "heading {heading:>7.2}°  return {:.3} ± {:.3} over {} {kind} episodes",
+                result.mean(),
+                result.std(),
+                result.returns.len()
+            );
+        }
+        return Ok(());
+    }
     let result = evaluate_run(
         &args.run,
         args.episodes,
@@ -90,11 +136,22 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
         result.mean(),
         result.std(),
         result.returns.len(),
-        if args.deterministic {
-            "deterministic"
-        } else {
-            "stochastic"
-        }
+        kind
+    );
+    Ok(())
+}
+
+pub fn act(args: ActArgs) -> anyhow::Result<()> {
+    let state = InitialState::read(&args.init)?;
+    let out = act_on_state(
+        &args.run,
+        args.checkpoint.as_deref(),
+        &state,
+        &args.overrides,
+    )?;
+    println!(
+        "{}",
+        serde_json::to_string(&out).expect("finite numbers serialise")
     );
     Ok(())
 }

@@ -5,6 +5,7 @@ use std::sync::Arc;
 use rand::Rng;
 use rand_distr::StandardNormal;
 
+use super::direction::turn_free_root;
 use super::error::{EnvError, EnvResult};
 use super::spec::{EnvRng, EnvSnapshot, EnvSpec};
 use crate::sim::{Data, Model};
@@ -56,6 +57,7 @@ impl MujocoCore {
             action_low: (0..nu).map(|a| bound(a, 0)).collect(),
             action_high: (0..nu).map(|a| bound(a, 1)).collect(),
             model_source,
+            observes_direction: false,
             obs_groups: None,
         };
         let init_qpos = model.qpos0().to_vec();
@@ -162,6 +164,18 @@ impl MujocoCore {
         qpos_scale: f64,
         qvel_noise: Noise,
     ) -> EnvResult<()> {
+        self.reset_noisy_turned(rng, qpos_scale, qvel_noise, None)
+    }
+
+    /// [`MujocoCore::reset_noisy`], with the drawn state turned by `yaw` radians about the vertical through the
+    /// root when given (the first joint must be free; see [`turn_free_root`]).
+    pub fn reset_noisy_turned(
+        &mut self,
+        rng: &mut EnvRng,
+        qpos_scale: f64,
+        qvel_noise: Noise,
+        yaw: Option<f64>,
+    ) -> EnvResult<()> {
         let (mut qpos, mut qvel) = (
             std::mem::take(&mut self.scratch_qpos),
             std::mem::take(&mut self.scratch_qvel),
@@ -171,6 +185,9 @@ impl MujocoCore {
         }
         for (v, init) in qvel.iter_mut().zip(&self.init_qvel) {
             *v = init + qvel_noise.draw(rng);
+        }
+        if let Some(yaw) = yaw {
+            turn_free_root(&mut qpos, &mut qvel, 0, 0, yaw);
         }
         let result = self.set_state(&qpos, &qvel);
         (self.scratch_qpos, self.scratch_qvel) = (qpos, qvel);

@@ -3,6 +3,7 @@
 pub mod centipede;
 pub mod config;
 pub mod core;
+pub mod direction;
 mod error;
 pub mod gym;
 pub mod models;

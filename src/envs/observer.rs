@@ -24,8 +24,9 @@ pub trait Observer: Send + Sync + Debug {
     fn check_model(&self, model: &Model) -> Result<(), String>;
 
     /// Writes the observation of `data`'s current state into `out` (length [`Observer::obs_dim`]). `base_obs` is
-    /// the environment's own observation of the same state. Must not allocate: it runs on every step.
-    fn observe(&self, data: &Data, base_obs: &[f64], out: &mut [f64]);
+    /// the environment's own observation of the same state, `direction` its current task direction d (a
+    /// horizontal unit vector, see [`Env::task_direction`]). Must not allocate: it runs on every step.
+    fn observe(&self, data: &Data, base_obs: &[f64], direction: [f64; 3], out: &mut [f64]);
 
     /// One line naming the observer and everything that determines its output; two observers with the same
     /// description write the same observations.
@@ -89,8 +90,12 @@ impl ObservedEnv {
     }
 
     fn observe(&self, obs: &mut [f64]) {
-        self.observer
-            .observe(self.inner.data(), &self.base_obs, obs);
+        self.observer.observe(
+            self.inner.data(),
+            &self.base_obs,
+            self.inner.task_direction(),
+            obs,
+        );
     }
 }
 
@@ -130,6 +135,10 @@ impl Env for ObservedEnv {
 
     fn snapshot(&self) -> EnvSnapshot {
         self.inner.snapshot()
+    }
+
+    fn task_direction(&self) -> [f64; 3] {
+        self.inner.task_direction()
     }
 
     /// Restores the inner environment; the base observation is recomputed by the next reset, step or set_state

@@ -6,6 +6,7 @@ use serde_json::Value;
 
 use super::centipede::{CentipedeConfig, CentipedeEnv};
 use super::config::with_overrides;
+use super::direction::reject_for_planar;
 use super::error::{EnvError, EnvResult};
 use super::gym::{
     half_cheetah, hopper, humanoid, walker2d, HalfCheetahConfig, HumanoidConfig, PlanarConfig,
@@ -52,6 +53,9 @@ fn unknown(name: &str) -> EnvError {
 
 /// Builds environment `name` with the settings in `overrides` (a JSON object of that env's config keys, or null).
 pub fn make_env(name: &str, overrides: &Value) -> EnvResult<Box<dyn Env>> {
+    if matches!(name, "hopper" | "walker2d" | "half_cheetah") {
+        reject_for_planar(name, overrides)?;
+    }
     Ok(match name {
         "hopper" => Box::new(hopper(with_overrides(
             name,

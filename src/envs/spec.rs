@@ -4,6 +4,7 @@ use rand::SeedableRng;
 
 use serde::{Deserialize, Serialize};
 
+use super::direction::{DirectionState, DEFAULT_DIRECTION};
 use super::error::EnvResult;
 use super::obs_groups::ObsGroups;
 use crate::sim::{Data, DataSnapshot};
@@ -35,6 +36,9 @@ pub struct EnvSpec {
     pub action_high: Vec<f64>,
     /// Where the model came from: a path under `models/`, a user's file, or the Centipede generator.
     pub model_source: String,
+    /// Whether the environment's own observation ends with the task direction d as (cos, sin) of its heading
+    /// (`observe_direction`, on by default with `direction: random`).
+    pub observes_direction: bool,
     /// Which observation coordinates share normalisation statistics; `None`: each coordinate has its own.
     pub obs_groups: Option<ObsGroups>,
 }
@@ -75,6 +79,9 @@ pub struct StepInfo {
     pub terms: RewardTerms,
     /// Velocity of the tracked point along x (m/s).
     pub x_velocity: f64,
+    /// Velocity of the tracked point along the task direction d (m/s): what the forward reward weighs. Equal to
+    /// `x_velocity` for tasks without a direction and at the default heading.
+    pub forward_velocity: f64,
     /// MuJoCo warnings raised during this step (an unstable simulation is reset by MuJoCo and counted here).
     pub sim_warnings: u32,
 }
@@ -100,6 +107,11 @@ impl Transition {
 pub struct EnvSnapshot {
     pub data: DataSnapshot,
     pub elapsed_steps: usize,
+    /// The episode's heading and initial yaw (3D agents). Not part of this struct's serialised form, which
+    /// stays that of the checkpoints written before directions existed: [`crate::envs::VecEnvSnapshot`]
+    /// stores it after its slots.
+    #[serde(skip)]
+    pub direction: Option<DirectionState>,
 }
 
 /// An agent and its task. Observations are written into caller-owned buffers so stepping allocates nothing.
@@ -130,6 +142,11 @@ pub trait Env: Send {
 
     /// Puts back a state from [`Env::snapshot`] of the same environment kind.
     fn restore(&mut self, snapshot: &EnvSnapshot) -> EnvResult<()>;
+
+    /// The task direction d of the current episode (a horizontal unit vector): +x for tasks without one.
+    fn task_direction(&self) -> [f64; 3] {
+        DEFAULT_DIRECTION
+    }
 
     /// Resets from a fresh RNG seeded with `seed` and returns the observation.
     fn reset_with_seed(&mut self, seed: u64) -> EnvResult<Vec<f64>> {

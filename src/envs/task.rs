@@ -2,6 +2,7 @@
 //! [`TaskEnv`] joins the two and implements [`Env`] once for every agent.
 
 use super::core::MujocoCore;
+use super::direction::{DirectionState, TaskDirection, DEFAULT_DIRECTION};
 use super::error::EnvResult;
 use super::spec::{Env, EnvRng, EnvSnapshot, EnvSpec, RewardTerms, StepInfo, Transition};
 use crate::sim::Data;
@@ -14,11 +15,21 @@ pub trait Task: Send {
     /// Draws and sets an initial state.
     fn reset(&mut self, core: &mut MujocoCore, rng: &mut EnvRng) -> EnvResult<()>;
 
-    /// The x coordinate whose change over a step is the forward progress.
-    fn progress_x(&self, data: &Data) -> f64;
+    /// The horizontal position (x, y) of the tracked point whose change over a step is the progress (planar
+    /// agents: y = 0).
+    fn progress_point(&self, data: &Data) -> [f64; 2];
 
-    /// Reward terms and termination after a step, given the x velocity of the tracked point.
-    fn outcome(&self, core: &MujocoCore, x_velocity: f64) -> (RewardTerms, bool);
+    /// Reward terms and termination after a step, given the velocity of the tracked point along the task
+    /// direction (the x velocity for tasks without one, and for the default heading).
+    fn outcome(&self, core: &MujocoCore, forward_velocity: f64) -> (RewardTerms, bool);
+
+    /// The task direction, for tasks that have one (the 3D agents).
+    fn direction(&self) -> Option<&TaskDirection> {
+        None
+    }
+
+    /// Puts back the direction state of a snapshot (tasks with a direction).
+    fn restore_direction(&mut self, _state: DirectionState) {}
 }
 
 /// An [`Env`] made of a simulator core and a task.
@@ -51,10 +62,16 @@ impl<T: Task> Env for TaskEnv<T> {
 
     fn step(&mut self, action: &[f64], obs: &mut [f64]) -> EnvResult<Transition> {
         self.core.check_obs(obs)?;
-        let x_before = self.task.progress_x(&self.core.data);
+        let before = self.task.progress_point(&self.core.data);
         let sim_warnings = self.core.simulate(action)?;
-        let x_velocity = (self.task.progress_x(&self.core.data) - x_before) / self.core.spec.dt;
-        let (terms, terminated) = self.task.outcome(&self.core, x_velocity);
+        let after = self.task.progress_point(&self.core.data);
+        let dt = self.core.spec.dt;
+        let velocity = [(after[0] - before[0]) / dt, (after[1] - before[1]) / dt];
+        let forward_velocity = match self.task.direction() {
+            Some(direction) => direction.project(velocity),
+            None => velocity[0],
+        };
+        let (terms, terminated) = self.task.outcome(&self.core, forward_velocity);
         self.task.observe(&self.core.data, obs);
         Ok(Transition {
             reward: terms.total(),
@@ -62,7 +79,8 @@ impl<T: Task> Env for TaskEnv<T> {
             truncated: self.core.truncated(),
             info: StepInfo {
                 terms,
-                x_velocity,
+                x_velocity: velocity[0],
+                forward_velocity,
                 sim_warnings,
             },
         })
@@ -87,10 +105,21 @@ impl<T: Task> Env for TaskEnv<T> {
         EnvSnapshot {
             data: self.core.data.snapshot(),
             elapsed_steps: self.core.elapsed(),
+            direction: self.task.direction().map(TaskDirection::state),
         }
     }
 
     fn restore(&mut self, snapshot: &EnvSnapshot) -> EnvResult<()> {
-        self.core.restore(snapshot)
+        self.core.restore(snapshot)?;
+        if let Some(state) = snapshot.direction {
+            self.task.restore_direction(state);
+        }
+        Ok(())
+    }
+
+    fn task_direction(&self) -> [f64; 3] {
+        self.task
+            .direction()
+            .map_or(DEFAULT_DIRECTION, TaskDirection::vector)
     }
 }

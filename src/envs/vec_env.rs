@@ -13,6 +13,7 @@ use std::sync::Arc;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::direction::DirectionState;
 use super::error::{EnvError, EnvResult};
 use super::registry::EnvMaker;
 use super::spec::{env_rng, Env, EnvRng, EnvSnapshot, EnvSpec, Transition};
@@ -37,10 +38,91 @@ pub struct SlotSnapshot {
 }
 
 /// The state of every slot of a [`VecEnv`].
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+///
+/// Serialised as `env_name`, `slots`, then every slot's task direction (`EnvSnapshot::direction`): a snapshot
+/// written before directions existed ends after its slots and still reads (its slots get no direction state).
+#[derive(Debug, Clone, PartialEq)]
 pub struct VecEnvSnapshot {
     pub env_name: String,
     pub slots: Vec<SlotSnapshot>,
+}
+
+const SNAPSHOT_FIELDS: [&str; 3] = ["env_name", "slots", "directions"];
+
+impl Serialize for VecEnvSnapshot {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let directions: Vec<Option<DirectionState>> =
+            self.slots.iter().map(|slot| slot.env.direction).collect();
+        let mut out = serializer.serialize_struct("VecEnvSnapshot", SNAPSHOT_FIELDS.len())?;
+        out.serialize_field("env_name", &self.env_name)?;
+        out.serialize_field("slots", &self.slots)?;
+        out.serialize_field("directions", &directions)?;
+        out.end()
+    }
+}
+
+impl<'de> Deserialize<'de> for VecEnvSnapshot {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        deserializer.deserialize_struct("VecEnvSnapshot", &SNAPSHOT_FIELDS, SnapshotVisitor)
+    }
+}
+
+struct SnapshotVisitor;
+
+impl<'de> serde::de::Visitor<'de> for SnapshotVisitor {
+    type Value = VecEnvSnapshot;
+
+    fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("a vectorised environment snapshot")
+    }
+
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Self::Value, A::Error> {
+        use serde::de::Error;
+        let env_name: String = seq
+            .next_element()?
+            .ok_or_else(|| A::Error::invalid_length(0, &self))?;
+        let slots: Vec<SlotSnapshot> = seq
+            .next_element()?
+            .ok_or_else(|| A::Error::invalid_length(1, &self))?;
+        // Older snapshots end here; bincode (the checkpoints' encoding) reports the end of its input as an error
+        // rather than as a missing element, so both mean "no directions". Checkpoint sections are CRC-checked.
+        let directions: Option<Vec<Option<DirectionState>>> = seq.next_element().ok().flatten();
+        with_directions(env_name, slots, directions)
+    }
+
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, map: A) -> Result<Self::Value, A::Error> {
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Fields {
+            env_name: String,
+            slots: Vec<SlotSnapshot>,
+            #[serde(default)]
+            directions: Option<Vec<Option<DirectionState>>>,
+        }
+        let f = Fields::deserialize(serde::de::value::MapAccessDeserializer::new(map))?;
+        with_directions(f.env_name, f.slots, f.directions)
+    }
+}
+
+fn with_directions<E: serde::de::Error>(
+    env_name: String,
+    mut slots: Vec<SlotSnapshot>,
+    directions: Option<Vec<Option<DirectionState>>>,
+) -> Result<VecEnvSnapshot, E> {
+    if let Some(directions) = directions {
+        if directions.len() != slots.len() {
+            return Err(E::custom(format!(
+                "snapshot has {} slots but {} directions",
+                slots.len(),
+                directions.len()
+            )));
+        }
+        for (slot, direction) in slots.iter_mut().zip(directions) {
+            slot.env.direction = direction;
+        }
+    }
+    Ok(VecEnvSnapshot { env_name, slots })
 }
 
 struct Slot {

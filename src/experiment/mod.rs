@@ -2,6 +2,7 @@
 //!
 //! This layer sits above `ppo` and may use every layer below it; only the CLI uses it.
 
+pub mod act;
 pub mod archive;
 mod atomic_file;
 pub mod checkpoint;
@@ -27,4 +28,5 @@ pub use progress::{Progress, ProgressUpdate};
 pub use run_dir::{
     BuildRecord, CommandRecord, LoadedCheckpoint, Resume, RunDir, RunDirError, RunLocation,
 };
-pub use train::{evaluate_run, train_new, train_resume, RunSummary};
+pub use act::{act_on_state, ActOutput, InitialState};
+pub use train::{evaluate_run, evaluate_run_headings, train_new, train_resume, RunSummary};

@@ -12,6 +12,7 @@ use super::config::{EnvSection, TrainConfig};
 use super::metrics::{keys, MetricRow, MetricsLogger};
 use super::progress::{Progress, ProgressUpdate};
 use super::run_dir::{BuildRecord, CommandRecord, LoadedCheckpoint, RunDir, RunLocation};
+use crate::envs::direction::turned_settings;
 use crate::envs::EnvMaker;
 use crate::graph::{GraphObserver, Morphology};
 use crate::policy::{CoordigraphPolicy, MlpPolicy, NervenetPolicy, Policy, PolicyConfig};
@@ -106,6 +107,40 @@ pub fn evaluate_run(
     deterministic: bool,
     env: Option<&str>,
 ) -> anyhow::Result<EvalResult> {
+    evaluate_run_at(dir, episodes, deterministic, env, None)
+}
+
+/// [`evaluate_run`] at each heading of `headings_deg` (degrees from +x towards +y), the body turned alike: the
+/// environment's settings get `direction: fixed`, `heading_deg`, `initial_yaw: match`, and keep the observation's
+/// layout (see `envs::direction::turned_settings`). Every heading uses the same evaluation seeds, so its episodes
+/// start from the same noise, turned. Only the 3D agents have headings.
+pub fn evaluate_run_headings(
+    dir: &Path,
+    episodes: usize,
+    deterministic: bool,
+    env: Option<&str>,
+    headings_deg: &[f64],
+) -> anyhow::Result<Vec<(f64, EvalResult)>> {
+    if headings_deg.is_empty() {
+        bail!("--headings needs at least one heading");
+    }
+    headings_deg
+        .iter()
+        .map(|&heading| {
+            evaluate_run_at(dir, episodes, deterministic, env, Some(heading))
+                .map(|result| (heading, result))
+                .with_context(|| format!("at heading {heading}°"))
+        })
+        .collect()
+}
+
+fn evaluate_run_at(
+    dir: &Path,
+    episodes: usize,
+    deterministic: bool,
+    env: Option<&str>,
+    heading_deg: Option<f64>,
+) -> anyhow::Result<EvalResult> {
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
@@ -120,6 +155,12 @@ pub fn evaluate_run(
             name: name.to_string(),
             settings: serde_json::Value::Object(Default::default()),
         };
+    }
+    if let Some(heading) = heading_deg {
+        config.env.settings = turned_settings(&config.env.name, &config.env.settings, heading)?;
+        config.validate().map_err(|message| {
+            anyhow::anyhow!("cannot evaluate {} at heading {heading}°: {message}", config.env.name)
+        })?;
     }
     with_trainer(
         &config,
@@ -141,30 +182,35 @@ pub fn evaluate_run(
 
 /// Work that needs a trainer for the configured policy. A trait rather than a closure because it is generic over
 /// the policy type (training is statically dispatched per policy kind).
-trait TrainerJob {
+pub(super) trait TrainerJob {
     type Output;
-    fn run<P: Policy>(self, trainer: Trainer<P>) -> anyhow::Result<Self::Output>;
+    /// Runs with `trainer`; `maker` builds environments like the trainer's (observing what the policy reads).
+    fn run<P: Policy>(self, trainer: Trainer<P>, maker: &EnvMaker)
+        -> anyhow::Result<Self::Output>;
 }
 
 /// Builds the configured policy, its environments and a trainer, and runs `job` with them.
-fn with_trainer<J: TrainerJob>(config: &TrainConfig, job: J) -> anyhow::Result<J::Output> {
+pub(super) fn with_trainer<J: TrainerJob>(
+    config: &TrainConfig,
+    job: J,
+) -> anyhow::Result<J::Output> {
     let maker = EnvMaker::new(&config.env.name).with_overrides(config.env.settings.clone());
     let init_log_std = config.ppo.init_log_std;
     match &config.policy {
         PolicyConfig::Mlp(mlp) => {
             let spec = maker.build()?.spec().clone();
             let policy = MlpPolicy::new(mlp, spec.obs_dim, spec.action_dim, init_log_std)?;
-            job.run(build_trainer(config, policy, maker)?)
+            job.run(build_trainer(config, policy, maker.clone())?, &maker)
         }
         PolicyConfig::Nervenet(nervenet) => {
             let (morphology, maker) = observe_graph(maker)?;
             let policy = NervenetPolicy::new(nervenet, morphology, init_log_std)?;
-            job.run(build_trainer(config, policy, maker)?)
+            job.run(build_trainer(config, policy, maker.clone())?, &maker)
         }
         PolicyConfig::Coordigraph(coordigraph) => {
             let (morphology, maker) = observe_graph(maker)?;
             let policy = CoordigraphPolicy::new(coordigraph, morphology, init_log_std)?;
-            job.run(build_trainer(config, policy, maker)?)
+            job.run(build_trainer(config, policy, maker.clone())?, &maker)
         }
     }
 }
@@ -201,7 +247,7 @@ struct Drive<'a> {
 
 impl TrainerJob for Drive<'_> {
     type Output = RunSummary;
-    fn run<P: Policy>(self, trainer: Trainer<P>) -> anyhow::Result<RunSummary> {
+    fn run<P: Policy>(self, trainer: Trainer<P>, _: &EnvMaker) -> anyhow::Result<RunSummary> {
         drive(self.config, trainer, self.run_dir, self.checkpoint)
     }
 }
@@ -217,7 +263,7 @@ struct EvaluateCheckpoint<'a> {
 
 impl TrainerJob for EvaluateCheckpoint<'_> {
     type Output = EvalResult;
-    fn run<P: Policy>(self, mut trainer: Trainer<P>) -> anyhow::Result<EvalResult> {
+    fn run<P: Policy>(self, mut trainer: Trainer<P>, _: &EnvMaker) -> anyhow::Result<EvalResult> {
         if self.transferred {
             transfer(&mut trainer, self.checkpoint)?;
         } else {
@@ -242,7 +288,10 @@ fn transfer<P: Policy>(trainer: &mut Trainer<P>, checkpoint: &Checkpoint) -> any
     Ok(trainer.load_transfer(&|name| checkpoint.section(name).ok().map(<[u8]>::to_vec))?)
 }
 
-fn restore<P: Policy>(trainer: &mut Trainer<P>, checkpoint: &Checkpoint) -> anyhow::Result<()> {
+pub(super) fn restore<P: Policy>(
+    trainer: &mut Trainer<P>,
+    checkpoint: &Checkpoint,
+) -> anyhow::Result<()> {
     trainer
         .load_sections(&|name| checkpoint.section(name).ok().map(<[u8]>::to_vec))
         .context("checkpoint does not fit this run's trainer")
@@ -421,7 +470,7 @@ struct TimeIterations {
 
 impl TrainerJob for TimeIterations {
     type Output = TrainingSpeed;
-    fn run<P: Policy>(self, mut trainer: Trainer<P>) -> anyhow::Result<TrainingSpeed> {
+    fn run<P: Policy>(self, mut trainer: Trainer<P>, _: &EnvMaker) -> anyhow::Result<TrainingSpeed> {
         let (mut collect, start) = (0.0, std::time::Instant::now());
         for _ in 0..self.iterations {
             collect += trainer.iteration()?.get("collect_seconds").unwrap_or(0.0);

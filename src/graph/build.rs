@@ -152,13 +152,16 @@ impl Morphology {
             tree_edges,
             shape,
             action_dim: model.nu(),
+            direction_input: false,
         })
     }
 
     /// The morphology of environment `name` built with `settings` (a JSON object of its config keys, or null).
     pub fn for_env(name: &str, settings: &Value) -> GraphResult<Morphology> {
         let env = make_env(name, settings)?;
-        Morphology::from_model(&env.spec().name, env.data().model())
+        let mut morphology = Morphology::from_model(&env.spec().name, env.data().model())?;
+        morphology.direction_input = env.spec().observes_direction;
+        Ok(morphology)
     }
 }
 

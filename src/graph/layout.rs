@@ -81,6 +81,11 @@ pub struct Morphology {
     pub shape: Vec<[f64; SHAPE_DIM]>,
     /// Number of actions; every action has exactly one node.
     pub action_dim: usize,
+    /// The task direction varies between episodes and the flat observation shows it (`observe_direction`):
+    /// NerveNet's root nodes then also read d's horizontal coordinates. Not a property of the model, so
+    /// `from_model` leaves it off; `GraphObserver::for_env` and `Morphology::for_env` set it from the settings.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub direction_input: bool,
 }
 
 impl Morphology {

@@ -4,7 +4,8 @@
 //! node's point minus the centroid of all node points (the root's point is its body origin, a joint node's its
 //! joint anchor), that point's linear velocity as a point of the node's body, the body's angular velocity, the
 //! joint's axis (zero for the root), the body frame's x and z axes, the force part of the body's external (contact)
-//! force. Globals: the gravity direction g (the model's gravity, normalised) and the task direction d = +x.
+//! force. Globals: the gravity direction g (the model's gravity, normalised) and the task direction d (the
+//! environment's, +x unless its settings give another heading; see `envs::direction`).
 //!
 //! The state is read as the environment left it: after a step that is MuJoCo's post-step state, whose derived
 //! quantities (positions, velocities) belong to the last substep's start, as in the environments' own observations.
@@ -18,8 +19,8 @@ use super::layout::{FeatureLayout, Morphology, NUM_VECTOR_CHANNELS};
 use crate::envs::{make_env, EnvMaker, GroupKind, ObsGroups, Observer};
 use crate::sim::{Data, Model, ModelSizes};
 
-/// The task direction d: the reward measures progress along +x.
-pub const TASK_DIRECTION: [f64; 3] = [1.0, 0.0, 0.0];
+/// The default task direction d: the original tasks reward progress along +x.
+pub const TASK_DIRECTION: [f64; 3] = crate::envs::direction::DEFAULT_DIRECTION;
 
 /// Where one node's features come from, resolved once.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -116,9 +117,13 @@ impl GraphObserver {
     }
 
     /// An observer for environment `name` with `settings` (a JSON object of its config keys, or null).
+    /// When the environment shows its task direction in its own observation (`observe_direction`), the
+    /// morphology says so too ([`Morphology::direction_input`]): NerveNet then reads d.
     pub fn for_env(name: &str, settings: &Value) -> GraphResult<GraphObserver> {
         let env = make_env(name, settings)?;
-        GraphObserver::from_model(&env.spec().name, env.data().model())
+        let mut morphology = Morphology::from_model(&env.spec().name, env.data().model())?;
+        morphology.direction_input = env.spec().observes_direction;
+        GraphObserver::new(Arc::new(morphology), env.data().model())
     }
 
     pub fn morphology(&self) -> &Arc<Morphology> {
@@ -129,9 +134,21 @@ impl GraphObserver {
         &self.layout
     }
 
-    /// Writes the features of `data`'s state into `out`; checks that `data` is a state of a model like the one
-    /// this observer was made for and that `out` has [`FeatureLayout::dim`] entries.
+    /// Writes the features of `data`'s state into `out`, with the default task direction d = +x; checks that
+    /// `data` is a state of a model like the one this observer was made for and that `out` has
+    /// [`FeatureLayout::dim`] entries.
     pub fn write_features(&self, data: &Data, out: &mut [f64]) -> GraphResult<()> {
+        self.write_task_features(data, TASK_DIRECTION, out)
+    }
+
+    /// [`GraphObserver::write_features`] with the task direction `direction` (an environment's
+    /// [`crate::envs::Env::task_direction`]).
+    pub fn write_task_features(
+        &self,
+        data: &Data,
+        direction: [f64; 3],
+        out: &mut [f64],
+    ) -> GraphResult<()> {
         let mismatch = |message: String| GraphError::ModelMismatch {
             env: self.morphology.env_name.clone(),
             message,
@@ -144,12 +161,12 @@ impl GraphObserver {
             )));
         }
         self.check_model(data.model()).map_err(mismatch)?;
-        self.write(data, out);
+        self.write(data, direction, out);
         Ok(())
     }
 
-    /// The unchecked body of [`GraphObserver::write_features`]; allocates nothing.
-    fn write(&self, data: &Data, out: &mut [f64]) {
+    /// The unchecked body of [`GraphObserver::write_task_features`]; allocates nothing.
+    fn write(&self, data: &Data, direction: [f64; 3], out: &mut [f64]) {
         let layout = &self.layout;
         let (qpos, qvel) = (data.qpos(), data.qvel());
         let (xpos, xanchor, xaxis, xmat) = (data.xpos(), data.xanchor(), data.xaxis(), data.xmat());
@@ -215,7 +232,7 @@ impl GraphObserver {
         for k in 0..3 {
             out[layout.gravity() + k] = gravity[k] / norm;
         }
-        out[layout.direction()..][..3].copy_from_slice(&TASK_DIRECTION);
+        out[layout.direction()..][..3].copy_from_slice(&direction);
     }
 }
 
@@ -359,9 +376,9 @@ impl Observer for GraphObserver {
         check_gravity(model)
     }
 
-    /// Ignores `base_obs`: every feature comes from `data`.
-    fn observe(&self, data: &Data, _base_obs: &[f64], out: &mut [f64]) {
-        self.write(data, out);
+    /// Ignores `base_obs`: every feature comes from `data` and the task direction.
+    fn observe(&self, data: &Data, _base_obs: &[f64], direction: [f64; 3], out: &mut [f64]) {
+        self.write(data, direction, out);
     }
 
     fn describe(&self) -> String {

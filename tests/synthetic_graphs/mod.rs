@@ -100,6 +100,7 @@ pub fn centipede(legs: usize) -> Morphology {
             .map(|i| core::array::from_fn(|j| 0.1 * (i + j) as f64))
             .collect::<Vec<[f64; SHAPE_DIM]>>(),
         action_dim: n - 1,
+        direction_input: false,
     }
 }
 
@@ -141,6 +142,7 @@ pub fn permuted(m: &Morphology, order: &[usize], renumber_actions: bool) -> Morp
         tree_edges,
         shape: order.iter().map(|&o| m.shape[o]).collect(),
         action_dim: m.action_dim,
+        direction_input: m.direction_input,
     }
 }
 

@@ -1,5 +1,6 @@
 //! CentipedeN-v1 (REFERENCE §3, NerveNet's `centipede_env.py`): walk along +x without tipping over or turning
-//! sideways.
+//! sideways. With a target direction (`envs::direction`): walk along d, and do not turn away from the initial
+//! facing.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -8,6 +9,9 @@ use serde::{Deserialize, Serialize};
 
 use super::generator::{centipede_xml, committed_model_path};
 use crate::envs::core::{normal, uniform, write_clipped, MujocoCore};
+use crate::envs::direction::{
+    turn_free_root, DirectionMode, DirectionSettings, DirectionState, InitialYaw, TaskDirection,
+};
 use crate::envs::error::{EnvError, EnvResult};
 use crate::envs::spec::{EnvRng, RewardTerms};
 use crate::envs::task::{Task, TaskEnv};
@@ -30,7 +34,9 @@ pub struct CentipedeConfig {
     pub alive_reward: f64,
     /// Healthy while every torso sphere's centre height is strictly inside this range.
     pub healthy_z_range: [f64; 2],
-    /// Healthy while consecutive torso spheres are strictly closer than this in y (a turned body fails it).
+    /// Healthy while consecutive torso spheres are strictly closer than this in y (a turned body fails it). With
+    /// an `initial_yaw`, "y" is taken across the body's initial facing: the body must not turn away from where it
+    /// started.
     pub max_torso_y_offset: f64,
     /// End the episode when the state is unhealthy (non-finite, too low or high, turned).
     pub terminate_when_unhealthy: bool,
@@ -50,6 +56,14 @@ pub struct CentipedeConfig {
     /// Load this MJCF file instead of the generated model. It must have NerveNet's names: a free root joint
     /// first, bodies `torso_k` and geoms `torsoGeom_k` for every segment, and joints `ankle_i` for every leg.
     pub model: Option<PathBuf>,
+    /// `fixed` (`heading_deg` every episode) or `random` (a heading per episode); see `envs::direction`.
+    pub direction: DirectionMode,
+    /// The target heading in degrees from +x towards +y when `direction` is `fixed`.
+    pub heading_deg: f64,
+    /// How the body starts turned: `zero` (facing +x), `match` (the heading) or `random`.
+    pub initial_yaw: InitialYaw,
+    /// Whether the observation ends with (cos, sin) of the heading; null: when `direction` is `random`.
+    pub observe_direction: Option<bool>,
 }
 
 impl Default for CentipedeConfig {
@@ -71,11 +85,24 @@ impl Default for CentipedeConfig {
             reset_qvel_noise: 0.1,
             max_reset_attempts: 100,
             model: None,
+            direction: DirectionMode::Fixed,
+            heading_deg: 0.0,
+            initial_yaw: InitialYaw::Zero,
+            observe_direction: None,
         }
     }
 }
 
 impl CentipedeConfig {
+    fn direction_settings(&self) -> DirectionSettings {
+        DirectionSettings {
+            direction: self.direction,
+            heading_deg: self.heading_deg,
+            initial_yaw: self.initial_yaw,
+            observe_direction: self.observe_direction,
+        }
+    }
+
     /// Rejects settings no episode could run with (the messages name the key).
     fn validate(&self, env: &str) -> EnvResult<()> {
         let problem = |message: String| {
@@ -143,7 +170,8 @@ pub fn env_name(legs: usize) -> String {
 }
 
 /// CentipedeN-v1. Observation: `qpos[2..]`, `qvel`, then `clip(cfrc_ext)` of every body (world included), 6 per
-/// body. Reward: forward velocity of the last torso + alive − control cost − contact cost.
+/// body, then (cos, sin) of the heading when observed. Reward: velocity of the last torso along the task direction
+/// (+x by default) + alive − control cost − contact cost.
 pub type CentipedeEnv = TaskEnv<CentipedeTask>;
 
 /// The Centipede task: where its parts are in the model, and its settings.
@@ -157,6 +185,10 @@ pub struct CentipedeTask {
     /// qpos addresses of the ankle joints, and of the root quaternion (w, x, y, z).
     ankle_qpos: Vec<usize>,
     root_quat: usize,
+    /// qpos and dof addresses of the free root joint.
+    root_qpos: usize,
+    root_dof: usize,
+    direction: TaskDirection,
     /// Cost weights after the optional 4 / legs scaling.
     ctrl_weight: f64,
     contact_weight: f64,
@@ -194,11 +226,12 @@ impl TaskEnv<CentipedeTask> {
             });
         }
         config.validate(&name)?;
+        let direction = TaskDirection::new(&name, &config.direction_settings())?;
         let (model, source) = load(legs, &config)?;
         let layout = Layout::find(&name, &model, legs)?;
         layout.check_ankle_angle(&name, &model, config.ankle_init_deg)?;
 
-        let obs_dim = model.nq() - 2 + model.nv() + 6 * model.nbody();
+        let obs_dim = model.nq() - 2 + model.nv() + 6 * model.nbody() + direction.obs_extra();
         let mut core = MujocoCore::new(
             &name,
             model,
@@ -207,6 +240,7 @@ impl TaskEnv<CentipedeTask> {
             obs_dim,
             config.max_episode_steps,
         )?;
+        core.spec.observes_direction = direction.observed();
         let ankle = config.ankle_init_deg.to_radians();
         for &adr in &layout.ankle_qpos {
             core.init_qpos[adr] = ankle;
@@ -231,6 +265,9 @@ impl TaskEnv<CentipedeTask> {
             torso_geoms: layout.torso_geoms,
             ankle_qpos: layout.ankle_qpos,
             root_quat: layout.root_quat,
+            root_qpos: layout.root_qpos,
+            root_dof: layout.root_dof,
+            direction,
             reset_attempts: 0,
         };
         Ok(TaskEnv::from_parts(core, task))
@@ -282,7 +319,7 @@ impl TaskEnv<CentipedeTask> {
 
 impl CentipedeTask {
     /// Whether the current state is healthy: finite, every torso sphere's height inside `healthy_z_range`, and
-    /// consecutive spheres less than `max_torso_y_offset` apart in y. Positions are those MuJoCo computed last
+    /// consecutive spheres less than `max_torso_y_offset` apart in y (across the initial facing). Positions are those MuJoCo computed last
     /// (inside the final step's last stage), as NerveNet read them.
     pub fn is_healthy(&self, data: &Data) -> bool {
         if !(data.qpos().iter().all(|q| q.is_finite()) && data.qvel().iter().all(|v| v.is_finite()))
@@ -297,7 +334,11 @@ impl CentipedeTask {
         });
         // A NaN offset fails the comparison, so it counts as unhealthy.
         let heading_ok = self.torso_geoms.windows(2).all(|pair| {
-            (xpos[3 * pair[0] + 1] - xpos[3 * pair[1] + 1]).abs() < self.config.max_torso_y_offset
+            let offset = [
+                xpos[3 * pair[0]] - xpos[3 * pair[1]],
+                xpos[3 * pair[0] + 1] - xpos[3 * pair[1] + 1],
+            ];
+            self.direction.across_initial_facing(offset).abs() < self.config.max_torso_y_offset
         });
         heights_ok && heading_ok
     }
@@ -305,10 +346,12 @@ impl CentipedeTask {
     fn write_observation(&self, data: &Data, obs: &mut [f64]) {
         let (qpos, qvel) = (data.qpos(), data.qvel());
         let (positions, rest) = obs.split_at_mut(qpos.len() - 2);
-        let (velocities, forces) = rest.split_at_mut(qvel.len());
+        let (velocities, rest) = rest.split_at_mut(qvel.len());
+        let (forces, direction) = rest.split_at_mut(data.cfrc_ext().len());
         positions.copy_from_slice(&qpos[2..]);
         velocities.copy_from_slice(qvel);
         write_clipped(forces, data.cfrc_ext(), self.config.contact_force_clip);
+        self.direction.write_observation(direction);
     }
 
     fn contact_sq_sum(&self, data: &Data) -> f64 {
@@ -319,8 +362,9 @@ impl CentipedeTask {
             .sum()
     }
 
-    /// Draws one initial state into the scratch buffers: qpos first, then qvel, from the same stream.
-    fn draw_initial_state(&mut self, core: &MujocoCore, rng: &mut EnvRng) {
+    /// Draws one initial state into the scratch buffers: qpos first, then qvel, from the same stream; then turns
+    /// it by `yaw` about the vertical through the root, if given.
+    fn draw_initial_state(&mut self, core: &MujocoCore, rng: &mut EnvRng, yaw: Option<f64>) {
         let (qpos_noise, qvel_noise) = (self.config.reset_qpos_noise, self.config.reset_qvel_noise);
         for (q, init) in self.scratch_qpos.iter_mut().zip(&core.init_qpos) {
             *q = init + uniform(rng, qpos_noise);
@@ -335,6 +379,15 @@ impl CentipedeTask {
         for (v, init) in self.scratch_qvel.iter_mut().zip(&core.init_qvel) {
             *v = init + qvel_noise * normal(rng);
         }
+        if let Some(yaw) = yaw {
+            turn_free_root(
+                &mut self.scratch_qpos,
+                &mut self.scratch_qvel,
+                self.root_qpos,
+                self.root_dof,
+                yaw,
+            );
+        }
     }
 }
 
@@ -343,10 +396,12 @@ impl Task for CentipedeTask {
         self.write_observation(data, obs);
     }
 
-    /// Redraws until the state is healthy, at most `max_reset_attempts` times.
+    /// Draws the episode's heading and yaw (when random), then redraws the state until it is healthy, at most
+    /// `max_reset_attempts` times.
     fn reset(&mut self, core: &mut MujocoCore, rng: &mut EnvRng) -> EnvResult<()> {
+        let yaw = self.direction.start_episode(rng);
         for attempt in 1..=self.config.max_reset_attempts {
-            self.draw_initial_state(core, rng);
+            self.draw_initial_state(core, rng, yaw);
             core.set_state(&self.scratch_qpos, &self.scratch_qvel)?;
             if self.is_healthy(&core.data) {
                 self.reset_attempts = attempt;
@@ -359,13 +414,22 @@ impl Task for CentipedeTask {
         })
     }
 
-    fn progress_x(&self, data: &Data) -> f64 {
-        data.xpos()[3 * self.track_body]
+    fn progress_point(&self, data: &Data) -> [f64; 2] {
+        let xpos = data.xpos();
+        [xpos[3 * self.track_body], xpos[3 * self.track_body + 1]]
     }
 
-    fn outcome(&self, core: &MujocoCore, x_velocity: f64) -> (RewardTerms, bool) {
+    fn direction(&self) -> Option<&TaskDirection> {
+        Some(&self.direction)
+    }
+
+    fn restore_direction(&mut self, state: DirectionState) {
+        self.direction.restore(state);
+    }
+
+    fn outcome(&self, core: &MujocoCore, forward_velocity: f64) -> (RewardTerms, bool) {
         let terms = RewardTerms {
-            forward: self.config.forward_reward_weight * x_velocity,
+            forward: self.config.forward_reward_weight * forward_velocity,
             alive: self.config.alive_reward,
             ctrl_cost: self.ctrl_weight * core.action_sq_norm(),
             contact_cost: self.contact_weight * self.contact_sq_sum(&core.data),
@@ -384,6 +448,8 @@ struct Layout {
     ankle_qpos: Vec<usize>,
     ankle_joints: Vec<usize>,
     root_quat: usize,
+    root_qpos: usize,
+    root_dof: usize,
 }
 
 impl Layout {
@@ -429,6 +495,8 @@ impl Layout {
             ankle_qpos,
             ankle_joints,
             root_quat: qposadr[0] as usize + 3,
+            root_qpos: qposadr[0] as usize,
+            root_dof: model.jnt_dofadr()[0] as usize,
         })
     }
 

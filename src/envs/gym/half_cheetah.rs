@@ -62,8 +62,8 @@ impl Task for HalfCheetahTask {
         core.reset_noisy(rng, scale, Noise::Normal(scale))
     }
 
-    fn progress_x(&self, data: &Data) -> f64 {
-        data.qpos()[0]
+    fn progress_point(&self, data: &Data) -> [f64; 2] {
+        [data.qpos()[0], 0.0]
     }
 
     fn outcome(&self, core: &MujocoCore, x_velocity: f64) -> (RewardTerms, bool) {

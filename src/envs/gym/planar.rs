@@ -116,8 +116,8 @@ impl Task for PlanarTask {
         core.reset_noisy(rng, scale, Noise::Uniform(scale))
     }
 
-    fn progress_x(&self, data: &Data) -> f64 {
-        data.qpos()[0]
+    fn progress_point(&self, data: &Data) -> [f64; 2] {
+        [data.qpos()[0], 0.0]
     }
 
     fn outcome(&self, core: &MujocoCore, x_velocity: f64) -> (RewardTerms, bool) {

@@ -2,7 +2,8 @@
 //!
 //! With H = `hidden`, E = `type_embedding`, T = `propagation_steps`, per node n of type t:
 //!
-//! 1. `x_n = [scalars_n, vectors_n (3·7, raw world-frame coordinates)]`,
+//! 1. `x_n = [scalars_n, vectors_n (3·7, raw world-frame coordinates)]` (root nodes also read d's x and y when
+//!    the task direction varies, `Morphology::direction_input`),
 //!    `h0_n = [act(W_in,t x_n + b_in,t) (H − E), e_t (E)]`;
 //! 2. T times: `m_v = mean_{u→v} M_{k(u→v)}(h_u)` with one message MLP `M_k(h) = W2 act(W1 h + b1) + b2` per
 //!    edge kind (`tree`, and `root_skip` when enabled), then `h_v ← GRU_t(m_v, h_v)` per node type;
@@ -118,11 +119,18 @@ impl NervenetPolicy {
         let num_nodes = index.num_nodes();
         let mut layout = ParamLayout::new();
 
+        // With a varying task direction (`Morphology::direction_input`) root nodes also read d's x and y.
+        let direction_columns = |n: usize| {
+            let d = index.features.direction();
+            let read = m.direction_input && m.nodes[n].node_type == 0;
+            (d..d + if read { 2 } else { 0 }).collect::<Vec<_>>()
+        };
         let node_columns: Vec<Vec<usize>> = (0..num_nodes)
             .map(|n| {
                 index
                     .scalar_columns(n)
                     .chain(index.vector_columns(n))
+                    .chain(direction_columns(n))
                     .collect()
             })
             .collect();
@@ -131,7 +139,9 @@ impl NervenetPolicy {
         let mut embeddings = Vec::with_capacity(m.node_types.len());
         for (t, ty) in m.node_types.iter().enumerate() {
             // A type's nodes read their scalars and the 3·7 vector coordinates.
-            let width = ty.scalar_dim + 3 * NUM_VECTOR_CHANNELS;
+            let width = ty.scalar_dim
+                + 3 * NUM_VECTOR_CHANNELS
+                + if m.direction_input && t == 0 { 2 } else { 0 };
             debug_assert!(index.groups.slots(t).is_empty() || inputs.width(t) == width);
             let config = MlpConfig::new(width, &[], h - e).with_output_activation(act);
             input_nets.push(Mlp::new(
