@@ -50,7 +50,8 @@ fn the_forward_reward_is_the_velocity_projected_on_d() {
             let dt = env.spec().dt;
             for t in 0..20 {
                 let before = tracked_point(name, env.as_ref());
-                let step = env.step(&action(env.as_ref(), t), &mut obs).unwrap();
+                let a = action(env.as_ref(), t);
+                let step = env.step(&a, &mut obs).unwrap();
                 let after = tracked_point(name, env.as_ref());
                 let (vx, vy) = ((after[0] - before[0]) / dt, (after[1] - before[1]) / dt);
                 let by_hand = weight * (c * vx + s * vy);
@@ -60,10 +61,17 @@ fn the_forward_reward_is_the_velocity_projected_on_d() {
                     "{at}: forward {} vs {by_hand} by hand",
                     step.info.terms.forward
                 );
-                assert!((step.info.x_velocity - vx).abs() <= 1e-9 * vx.abs().max(1.0), "{at}");
+                assert!(
+                    (step.info.x_velocity - vx).abs() <= 1e-9 * vx.abs().max(1.0),
+                    "{at}"
+                );
                 if heading_deg == 0.0 {
                     assert_eq!(step.info.forward_velocity, step.info.x_velocity, "{at}");
-                    assert_eq!(step.info.terms.forward, weight * step.info.x_velocity, "{at}");
+                    assert_eq!(
+                        step.info.terms.forward,
+                        weight * step.info.x_velocity,
+                        "{at}"
+                    );
                 }
                 if step.done() {
                     break;
@@ -78,7 +86,7 @@ fn trajectory(env: &mut dyn Env, seed: u64, steps: usize) -> Vec<Vec<f64>> {
     let mut obs = env.reset_with_seed(seed).unwrap();
     let mut out = vec![obs.clone()];
     for t in 0..steps {
-        let a = action(env, t);
+        let a = action(&*env, t);
         let step = env.step(&a, &mut obs).unwrap();
         let mut row = obs.clone();
         row.extend([
@@ -121,7 +129,11 @@ fn random_headings_are_drawn_per_episode_from_the_seed_for_any_thread_count() {
         let headings = |seed: u64, threads: usize| {
             let mut envs = VecEnv::new(&maker, 3, seed, threads).unwrap();
             assert!(envs.spec().observes_direction);
-            assert_eq!(envs.spec().obs_dim, plain_dim + 2, "{name}: d adds (cos, sin)");
+            assert_eq!(
+                envs.spec().obs_dim,
+                plain_dim + 2,
+                "{name}: d adds (cos, sin)"
+            );
             let mut seen = Vec::new();
             let mut rng = env_rng(seed, 99);
             let mut actions = vec![0.0; 3 * envs.spec().action_dim];
@@ -132,19 +144,34 @@ fn random_headings_are_drawn_per_episode_from_the_seed_for_any_thread_count() {
                 for i in 0..3 {
                     let d = envs.env(i).task_direction();
                     let obs = &envs.observations()[i * dim..(i + 1) * dim];
-                    assert_eq!(&obs[dim - 2..], &d[..2], "{name}: the observation ends with d");
+                    assert_eq!(
+                        &obs[dim - 2..],
+                        &d[..2],
+                        "{name}: the observation ends with d"
+                    );
                     seen.push(d[0].atan2(d[1]));
                 }
             }
             seen
         };
         let first = headings(4, 1);
-        assert_eq!(first, headings(4, 2), "{name}: thread count changed the headings");
-        assert_ne!(first, headings(5, 1), "{name}: the seed does not decide the headings");
+        assert_eq!(
+            first,
+            headings(4, 2),
+            "{name}: thread count changed the headings"
+        );
+        assert_ne!(
+            first,
+            headings(5, 1),
+            "{name}: the seed does not decide the headings"
+        );
         let mut distinct = first.clone();
         distinct.sort_by(f64::total_cmp);
         distinct.dedup();
-        assert!(distinct.len() >= 6, "{name}: headings do not change between episodes: {first:?}");
+        assert!(
+            distinct.len() >= 6,
+            "{name}: headings do not change between episodes: {first:?}"
+        );
     }
 }
 
@@ -162,16 +189,24 @@ fn a_matched_initial_yaw_turns_the_body_to_the_heading() {
     // Facing +y, the body is healthy and walks: the turned-sideways check follows its initial facing.
     let mut steps = 0;
     for t in 0..50 {
-        let step = env.step(&action(env.as_ref(), t), &mut obs).unwrap();
+        let a = action(env.as_ref(), t);
+        let step = env.step(&a, &mut obs).unwrap();
         steps += 1;
         if step.terminated {
             break;
         }
     }
-    assert!(steps > 20, "a body turned to its heading terminated after {steps} steps");
+    assert!(
+        steps > 20,
+        "a body turned to its heading terminated after {steps} steps"
+    );
 
     // With the default `zero`, the body starts facing +x whatever the heading.
-    let mut env = make_env("humanoid", &json!({ "heading_deg": 90.0, "reset_noise_scale": 0.0 })).unwrap();
+    let mut env = make_env(
+        "humanoid",
+        &json!({ "heading_deg": 90.0, "reset_noise_scale": 0.0 }),
+    )
+    .unwrap();
     env.reset_with_seed(0).unwrap();
     assert_eq!(&env.data().qpos()[3..7], &[1.0, 0.0, 0.0, 0.0]);
     let mut env = make_env(
@@ -181,7 +216,10 @@ fn a_matched_initial_yaw_turns_the_body_to_the_heading() {
     .unwrap();
     env.reset_with_seed(0).unwrap();
     let q = &env.data().qpos()[3..7];
-    assert!((q[0] - h).abs() < 1e-12 && (q[3] - h).abs() < 1e-12, "{q:?}");
+    assert!(
+        (q[0] - h).abs() < 1e-12 && (q[3] - h).abs() < 1e-12,
+        "{q:?}"
+    );
 }
 
 #[derive(Serialize)]
@@ -233,8 +271,15 @@ fn snapshots_keep_the_heading_and_read_the_old_format() {
 #[test]
 fn planar_agents_refuse_direction_settings_and_say_why() {
     for name in ["hopper", "walker2d", "half_cheetah"] {
-        for key in ["direction", "heading_deg", "initial_yaw", "observe_direction"] {
-            let error = make_env(name, &json!({ key: Value::Null })).err().expect("an error");
+        for key in [
+            "direction",
+            "heading_deg",
+            "initial_yaw",
+            "observe_direction",
+        ] {
+            let error = make_env(name, &json!({ key: Value::Null }))
+                .err()
+                .expect("an error");
             let text = error.to_string();
             assert!(
                 text.contains(name) && text.contains(key) && text.contains("planar"),
@@ -252,7 +297,10 @@ fn bad_direction_settings_are_named() {
         (json!({ "heading_deg": "north" }), "heading_deg"),
     ] {
         for name in THREE_D {
-            let text = make_env(name, &settings).err().expect("an error").to_string();
+            let text = make_env(name, &settings)
+                .err()
+                .expect("an error")
+                .to_string();
             assert!(text.contains(needle), "{name} {settings}: {text}");
         }
     }

@@ -224,7 +224,12 @@ fn eval_headings_and_act_work_for_every_policy() {
 fn act_and_eval_headings_reject_bad_input_clearly() {
     let tmp = tempfile::tempdir().unwrap();
     let run = tmp.path().join("mlp");
-    train("mlp", "centipede_four", &run, &["--set", "ppo.total_steps=1024"]);
+    train(
+        "mlp",
+        "centipede_four",
+        &run,
+        &["--set", "ppo.total_steps=1024"],
+    );
     let good = state_file(tmp.path(), "state.json", 0.0);
     let state: Value = serde_json::from_str(&std::fs::read_to_string(&good).unwrap()).unwrap();
     let run_arg = run.to_str().unwrap();
@@ -242,7 +247,9 @@ fn act_and_eval_headings_reject_bad_input_clearly() {
     let long = write("long.json", long.to_string());
     let huge = write(
         "huge.json",
-        state.to_string().replacen("\"qvel\":[", "\"qvel\":[1e999,", 1),
+        state
+            .to_string()
+            .replacen("\"qvel\":[", "\"qvel\":[1e999,", 1),
     );
     let text = write("text.json", r#"{"qpos": "up", "qvel": []}"#.into());
     let extra = write(
@@ -252,8 +259,14 @@ fn act_and_eval_headings_reject_bad_input_clearly() {
     let cases: Vec<(Vec<&str>, Vec<&str>)> = vec![
         (vec!["--init", short.to_str().unwrap()], vec!["qpos", "17"]),
         (vec!["--init", long.to_str().unwrap()], vec!["qvel", "16"]),
-        (vec!["--init", huge.to_str().unwrap()], vec!["huge.json", "number"]),
-        (vec!["--init", text.to_str().unwrap()], vec!["text.json", "qpos"]),
+        (
+            vec!["--init", huge.to_str().unwrap()],
+            vec!["huge.json", "number"],
+        ),
+        (
+            vec!["--init", text.to_str().unwrap()],
+            vec!["text.json", "qpos"],
+        ),
         (vec!["--init", extra.to_str().unwrap()], vec!["ctrl"]),
         (
             vec!["--init", "missing.json"],

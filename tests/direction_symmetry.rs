@@ -17,8 +17,6 @@
 //! rotation-equivariant (contact forces of a turned state differ by ~0.2%), and "to float precision" needs the
 //! simulation itself to be exact.
 
-mod synthetic_graphs;
-
 use std::sync::Arc;
 
 use coordigraph::envs::direction::turn_free_root;
@@ -27,9 +25,7 @@ use coordigraph::graph::{FeatureLayout, GraphObserver, NUM_VECTOR_CHANNELS};
 use coordigraph::nn::init::{gaussian, rng};
 use coordigraph::nn::ParamBuf;
 use coordigraph::policy::config::{CoordigraphConfig, NervenetConfig};
-use coordigraph::policy::{
-    CoordigraphPolicy, MlpPolicy, MlpPolicyConfig, NervenetPolicy, Policy,
-};
+use coordigraph::policy::{CoordigraphPolicy, MlpPolicy, MlpPolicyConfig, NervenetPolicy, Policy};
 use coordigraph::sim::ObjectKind;
 use faer::{Mat, Par};
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
@@ -44,9 +40,7 @@ fn real_state() -> (Vec<f64>, Vec<f64>) {
     let mut obs = vec![0.0; env.spec().obs_dim];
     let nu = env.spec().action_dim;
     for t in 0..30 {
-        let action: Vec<f64> = (0..nu)
-            .map(|a| (0.3 * t as f64 + a as f64).sin())
-            .collect();
+        let action: Vec<f64> = (0..nu).map(|a| (0.3 * t as f64 + a as f64).sin()).collect();
         env.step(&action, &mut obs).unwrap();
     }
     let (mut qpos, qvel) = (env.data().qpos().to_vec(), env.data().qvel().to_vec());
@@ -99,11 +93,16 @@ fn outputs<P: Policy>(p: &P, params: &ParamBuf<f64>, row: &[f64]) -> (Vec<f64>, 
 
 fn max_diff(a: &[f64], b: &[f64]) -> f64 {
     assert_eq!(a.len(), b.len());
-    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max)
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
 }
 
 fn scale(mean: &[f64], value: f64) -> f64 {
-    mean.iter().fold(value.abs(), |m, v| m.max(v.abs())).max(1.0)
+    mean.iter()
+        .fold(value.abs(), |m, v| m.max(v.abs()))
+        .max(1.0)
 }
 
 /// `row` with every 3-vector (each node's channels, g and d) mapped by `m`.
@@ -153,7 +152,10 @@ fn turning_a_real_state_and_its_heading_leaves_only_coordigraph_unchanged() {
     let (cg_mean, cg_value) = outputs(&coordigraph, &cg_params, &x);
     let (nn_mean, nn_value) = outputs(&nervenet, &nn_params, &x);
     let (mlp_mean, mlp_value) = outputs(&mlp, &mlp_params, &flat);
-    assert!(cg_mean.iter().any(|v| v.abs() > 0.05), "outputs too small to judge");
+    assert!(
+        cg_mean.iter().any(|v| v.abs() > 0.05),
+        "outputs too small to judge"
+    );
 
     for angle in [0.9f64, -2.4, std::f64::consts::PI] {
         let (mut qp, mut qv) = (qpos.clone(), qvel.clone());
@@ -281,7 +283,7 @@ fn mirror_state(map: &JointMap, qpos: &[f64], qvel: &[f64], psi: f64) -> (Vec<f6
     let (mut qp, mut qv) = (qpos.to_vec(), qvel.to_vec());
     let q = nalgebra::Quaternion::new(qpos[3], qpos[4], qpos[5], qpos[6]);
     let r = UnitQuaternion::from_quaternion(q).to_rotation_matrix();
-    let mirrored = Rotation3::from_matrix(&(reflection * r.matrix() * s));
+    let mirrored = Rotation3::from_matrix_unchecked(reflection * r.matrix() * s);
     let mq = UnitQuaternion::from_rotation_matrix(&mirrored);
     qp[3..7].copy_from_slice(&[mq.w, mq.i, mq.j, mq.k]);
     let v = reflection * Vector3::new(qvel[0], qvel[1], qvel[2]);
@@ -298,12 +300,15 @@ fn mirror_state(map: &JointMap, qpos: &[f64], qvel: &[f64], psi: f64) -> (Vec<f6
 /// The mirrored action: each actuator takes its mirror joint's torque, signed alike.
 fn mirror_action(env: &dyn Env, map: &JointMap, action: &[f64]) -> Vec<f64> {
     let model = env.data().model();
-    let trnid = model.actuator_trnid();
     let qadr = model.jnt_qposadr();
     let actuator_of_qpos = |adr: usize| {
         (0..model.nu())
-            .find(|&a| qadr[trnid[2 * a] as usize] as usize == adr)
-            .unwrap()
+            .find(|&a| {
+                model
+                    .actuator_joint(a)
+                    .is_some_and(|j| qadr[j] as usize == adr)
+            })
+            .expect("every joint is actuated")
     };
     let mut out = vec![0.0; action.len()];
     for &(q, _, pq, _, sign) in map {
@@ -348,15 +353,13 @@ fn a_physically_mirrored_state_is_not_mirrored_by_the_mlp() {
             a.reward,
             b.reward
         );
-        let (expect_q, expect_v) = mirror_state(
-            &map,
-            env.data().qpos(),
-            env.data().qvel(),
-            psi,
-        );
+        let (expect_q, expect_v) = mirror_state(&map, env.data().qpos(), env.data().qvel(), psi);
         let diff = max_diff(&expect_q[2..], &mirror_env.data().qpos()[2..])
             .max(max_diff(&expect_v, mirror_env.data().qvel()));
-        assert!(diff < 1e-7, "step {t}: the mirrored run left the mirror by {diff:.2e}");
+        assert!(
+            diff < 1e-7,
+            "step {t}: the mirrored run left the mirror by {diff:.2e}"
+        );
     }
 
     let mlp = MlpPolicy::new(&MlpPolicyConfig::default(), dim, map.len(), -0.5).unwrap();

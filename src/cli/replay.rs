@@ -1,10 +1,10 @@
 use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
 
-use anyhow::{bail, Context};
-use clap::Args;
 use crate::envs::make_env;
 use crate::experiment::InitialState;
+use anyhow::{bail, Context};
+use clap::Args;
 
 #[derive(Debug, Args)]
 pub struct ReplayArgs {

@@ -40,7 +40,12 @@ pub struct EvalArgs {
     env: Option<String>,
     /// Evaluate at each of these headings (degrees from +x towards +y, comma-separated), the body turned alike,
     /// and print the return per heading (3D agents: humanoid, centipede_*).
-    #[arg(long, value_delimiter = ',', allow_negative_numbers = true, value_name = "DEG,...")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_negative_numbers = true,
+        value_name = "DEG,..."
+    )]
     headings: Option<Vec<f64>>,
 }
 

@@ -224,7 +224,13 @@ impl TaskDirection {
 /// `dof_adr`) by `yaw` radians: the root position stays, its orientation is turned (`q_z(yaw) ⊗ q`, using the
 /// quaternion as it is, normalised or not), the linear velocity (world frame) is turned, and the angular velocity
 /// (body frame) and every other joint are unchanged.
-pub fn turn_free_root(qpos: &mut [f64], qvel: &mut [f64], qpos_adr: usize, dof_adr: usize, yaw: f64) {
+pub fn turn_free_root(
+    qpos: &mut [f64],
+    qvel: &mut [f64],
+    qpos_adr: usize,
+    dof_adr: usize,
+    yaw: f64,
+) {
     let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw);
     let q = &mut qpos[qpos_adr + 3..qpos_adr + 7];
     let turned = turn.quaternion() * Quaternion::new(q[0], q[1], q[2], q[3]);
@@ -263,15 +269,25 @@ pub fn turned_settings(env: &str, settings: &Value, heading_deg: f64) -> EnvResu
     let mut keys = match settings {
         Value::Null => serde_json::Map::new(),
         Value::Object(keys) => keys.clone(),
-        other => return Err(fail(format!("expected a JSON object of settings, got {other}"))),
+        other => {
+            return Err(fail(format!(
+                "expected a JSON object of settings, got {other}"
+            )))
+        }
     };
     if !heading_deg.is_finite() {
-        return Err(fail(format!("heading {heading_deg} is not a finite number of degrees")));
+        return Err(fail(format!(
+            "heading {heading_deg} is not a finite number of degrees"
+        )));
     }
     let observed = match keys.get("observe_direction") {
         Some(Value::Bool(observed)) => *observed,
         Some(Value::Null) | None => keys.get("direction") == Some(&Value::from("random")),
-        Some(other) => return Err(fail(format!("observe_direction must be true, false or null, got {other}"))),
+        Some(other) => {
+            return Err(fail(format!(
+                "observe_direction must be true, false or null, got {other}"
+            )))
+        }
     };
     keys.insert("direction".into(), Value::from("fixed"));
     keys.insert("heading_deg".into(), Value::from(heading_deg));
@@ -285,7 +301,11 @@ mod tests {
     use super::*;
     use crate::envs::env_rng;
 
-    fn settings(direction: DirectionMode, heading_deg: f64, initial_yaw: InitialYaw) -> DirectionSettings {
+    fn settings(
+        direction: DirectionMode,
+        heading_deg: f64,
+        initial_yaw: InitialYaw,
+    ) -> DirectionSettings {
         DirectionSettings {
             direction,
             heading_deg,
@@ -296,7 +316,8 @@ mod tests {
 
     #[test]
     fn the_default_draws_nothing_and_projects_the_x_velocity_exactly() {
-        let mut d = TaskDirection::new("t", &settings(DirectionMode::Fixed, 0.0, InitialYaw::Zero)).unwrap();
+        let mut d = TaskDirection::new("t", &settings(DirectionMode::Fixed, 0.0, InitialYaw::Zero))
+            .unwrap();
         let mut rng = env_rng(3, 0);
         let before = rng.clone();
         assert_eq!(d.start_episode(&mut rng), None);
@@ -344,7 +365,12 @@ mod tests {
 
     #[test]
     fn turned_settings_keep_the_observation_layout() {
-        let s = turned_settings("t", &serde_json::json!({"direction": "random", "alive_reward": 2}), 90.0).unwrap();
+        let s = turned_settings(
+            "t",
+            &serde_json::json!({"direction": "random", "alive_reward": 2}),
+            90.0,
+        )
+        .unwrap();
         assert_eq!(
             s,
             serde_json::json!({"direction": "fixed", "heading_deg": 90.0, "initial_yaw": "match",

@@ -113,7 +113,11 @@ struct ActJob<'a> {
 impl TrainerJob for ActJob<'_> {
     type Output = ActOutput;
 
-    fn run<P: Policy>(self, mut trainer: Trainer<P>, maker: &EnvMaker) -> anyhow::Result<ActOutput> {
+    fn run<P: Policy>(
+        self,
+        mut trainer: Trainer<P>,
+        maker: &EnvMaker,
+    ) -> anyhow::Result<ActOutput> {
         restore(&mut trainer, self.checkpoint)?;
         let mut env = maker.build()?;
         let dim = env.spec().obs_dim;

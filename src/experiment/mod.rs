@@ -20,6 +20,7 @@ pub mod sweep;
 pub mod table;
 pub mod train;
 
+pub use act::{act_on_state, ActOutput, InitialState};
 pub use checkpoint::{Checkpoint, CheckpointError, CheckpointHeader, FormatError};
 pub use config::{ConfigError, EnvSection, RunSettings, TrainConfig};
 pub use metrics::{MetricRow, MetricsError, MetricsLogger, RunMetadata};
@@ -28,5 +29,4 @@ pub use progress::{Progress, ProgressUpdate};
 pub use run_dir::{
     BuildRecord, CommandRecord, LoadedCheckpoint, Resume, RunDir, RunDirError, RunLocation,
 };
-pub use act::{act_on_state, ActOutput, InitialState};
 pub use train::{evaluate_run, evaluate_run_headings, train_new, train_resume, RunSummary};

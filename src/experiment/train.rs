@@ -159,7 +159,10 @@ fn evaluate_run_at(
     if let Some(heading) = heading_deg {
         config.env.settings = turned_settings(&config.env.name, &config.env.settings, heading)?;
         config.validate().map_err(|message| {
-            anyhow::anyhow!("cannot evaluate {} at heading {heading}°: {message}", config.env.name)
+            anyhow::anyhow!(
+                "cannot evaluate {} at heading {heading}°: {message}",
+                config.env.name
+            )
         })?;
     }
     with_trainer(
@@ -185,8 +188,7 @@ fn evaluate_run_at(
 pub(super) trait TrainerJob {
     type Output;
     /// Runs with `trainer`; `maker` builds environments like the trainer's (observing what the policy reads).
-    fn run<P: Policy>(self, trainer: Trainer<P>, maker: &EnvMaker)
-        -> anyhow::Result<Self::Output>;
+    fn run<P: Policy>(self, trainer: Trainer<P>, maker: &EnvMaker) -> anyhow::Result<Self::Output>;
 }
 
 /// Builds the configured policy, its environments and a trainer, and runs `job` with them.
@@ -470,7 +472,11 @@ struct TimeIterations {
 
 impl TrainerJob for TimeIterations {
     type Output = TrainingSpeed;
-    fn run<P: Policy>(self, mut trainer: Trainer<P>, _: &EnvMaker) -> anyhow::Result<TrainingSpeed> {
+    fn run<P: Policy>(
+        self,
+        mut trainer: Trainer<P>,
+        _: &EnvMaker,
+    ) -> anyhow::Result<TrainingSpeed> {
         let (mut collect, start) = (0.0, std::time::Instant::now());
         for _ in 0..self.iterations {
             collect += trainer.iteration()?.get("collect_seconds").unwrap_or(0.0);
