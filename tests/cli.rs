@@ -230,7 +230,8 @@ fn replay_errors_name_the_file_and_line() {
     std::fs::write(&malformed, r#"{"qpos": [0, 1.25, 0"#).unwrap();
     let run = replay("hopper", &malformed, &actions);
     assert!(
-        run.stderr.contains("malformed.json") && run.stderr.contains("qpos, qvel"),
+        run.stderr.contains("malformed.json")
+            && run.stderr.contains(r#"{"qpos": [...], "qvel": [...]}"#),
         "{}",
         run.stderr
     );

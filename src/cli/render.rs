@@ -9,10 +9,10 @@ use anyhow::{bail, Context};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use super::replay::{read_actions, read_initial_state};
+use super::replay::read_actions;
 use super::video::{FrameSink, Output};
 use crate::envs::{make_env, EnvSpec};
-use crate::experiment::{watch_run, EpisodeWatcher, WatchedEpisode};
+use crate::experiment::{watch_run, EpisodeWatcher, InitialState, WatchedEpisode};
 use crate::sim::{CameraView, Data, RenderSettings, Renderer};
 
 #[derive(Debug, Args)]
@@ -156,7 +156,7 @@ fn render_trajectory(args: &RenderArgs, frames: &mut FrameWriter) -> anyhow::Res
         env_name,
         &super::parse_env_config(args.env_config.as_deref())?,
     )?;
-    let init = read_initial_state(init_path)?;
+    let init = InitialState::read(init_path)?;
     let actions = read_actions(actions_path)?.collect::<anyhow::Result<Vec<_>>>()?;
     let mut obs = vec![0.0; env.spec().obs_dim];
     env.set_state(&init.qpos, &init.qvel, &mut obs)

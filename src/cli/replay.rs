@@ -1,11 +1,10 @@
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 
+use crate::envs::make_env;
+use crate::experiment::InitialState;
 use anyhow::{bail, Context};
 use clap::Args;
-use serde::Deserialize;
-
-use crate::envs::make_env;
 
 #[derive(Debug, Args)]
 pub struct ReplayArgs {
@@ -21,22 +20,6 @@ pub struct ReplayArgs {
     /// Environment settings as a JSON object, e.g. '{"contact_cost_weight": 5e-7}'.
     #[arg(long)]
     env_config: Option<String>,
-}
-
-/// The initial state of a trajectory: `{"qpos": [...], "qvel": [...]}`.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub(super) struct InitialState {
-    pub qpos: Vec<f64>,
-    pub qvel: Vec<f64>,
-}
-
-/// Reads a trajectory's initial state file.
-pub(super) fn read_initial_state(path: &Path) -> anyhow::Result<InitialState> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    serde_json::from_str(&text)
-        .with_context(|| format!("{} is not a {{qpos, qvel}} object", path.display()))
 }
 
 /// The actions of a trajectory file, one JSON array per line (blank lines skipped), with their line numbers.
@@ -78,7 +61,7 @@ pub fn run(args: ReplayArgs) -> anyhow::Result<()> {
         &args.env,
         &super::parse_env_config(args.env_config.as_deref())?,
     )?;
-    let init = read_initial_state(&args.init)?;
+    let init = InitialState::read(&args.init)?;
     let actions = read_actions(&args.actions)?;
     let mut obs = vec![0.0; env.spec().obs_dim];
     env.set_state(&init.qpos, &init.qvel, &mut obs)

@@ -2,6 +2,7 @@
 //!
 //! This layer sits above `ppo` and may use every layer below it; only the CLI uses it.
 
+pub mod act;
 pub mod archive;
 mod atomic_file;
 pub mod checkpoint;
@@ -22,6 +23,7 @@ pub mod table;
 pub mod train;
 pub mod watch;
 
+pub use act::{act_on_state, ActOutput, InitialState};
 pub use checkpoint::{Checkpoint, CheckpointError, CheckpointHeader, FormatError};
 pub use config::{ConfigError, EnvSection, RunSettings, TrainConfig};
 pub use metrics::{MetricRow, MetricsError, MetricsLogger, RunMetadata};
@@ -31,5 +33,5 @@ pub use run_dir::{
     BuildRecord, CommandRecord, LoadedCheckpoint, Resume, RunDir, RunDirError, RunLocation,
 };
 pub use run_lock::RunLock;
-pub use train::{evaluate_run, train_new, train_resume, RunSummary};
+pub use train::{evaluate_run, evaluate_run_headings, train_new, train_resume, RunSummary};
 pub use watch::{watch_run, EpisodeWatcher, WatchedEpisode};

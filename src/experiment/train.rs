@@ -13,6 +13,7 @@ use super::metrics::{keys, MetricRow, MetricsLogger};
 use super::progress::{Progress, ProgressUpdate};
 use super::run_dir::{BuildRecord, CommandRecord, LoadedCheckpoint, Resume, RunDir, RunLocation};
 use super::run_lock::RunLock;
+use crate::envs::direction::turned_settings;
 use crate::envs::EnvMaker;
 use crate::graph::{GraphObserver, Morphology};
 use crate::policy::{CoordigraphPolicy, MlpPolicy, NervenetPolicy, Policy, PolicyConfig};
@@ -142,10 +143,54 @@ pub fn evaluate_run(
     deterministic: bool,
     env: Option<&str>,
 ) -> anyhow::Result<EvalResult> {
+    evaluate_run_at(dir, episodes, deterministic, env, None)
+}
+
+/// [`evaluate_run`] at each heading of `headings_deg` (degrees from +x towards +y), the body turned alike: the
+/// environment's settings get `direction: fixed`, `heading_deg`, `initial_yaw: match`, and keep the observation's
+/// layout (see `envs::direction::turned_settings`). Every heading uses the same evaluation seeds, so its episodes
+/// start from the same noise, turned. Only the 3D agents have headings.
+pub fn evaluate_run_headings(
+    dir: &Path,
+    episodes: usize,
+    deterministic: bool,
+    env: Option<&str>,
+    headings_deg: &[f64],
+) -> anyhow::Result<Vec<(f64, EvalResult)>> {
+    if headings_deg.is_empty() {
+        bail!("--headings needs at least one heading");
+    }
+    headings_deg
+        .iter()
+        .map(|&heading| {
+            evaluate_run_at(dir, episodes, deterministic, env, Some(heading))
+                .map(|result| (heading, result))
+                .with_context(|| format!("at heading {heading}°"))
+        })
+        .collect()
+}
+
+fn evaluate_run_at(
+    dir: &Path,
+    episodes: usize,
+    deterministic: bool,
+    env: Option<&str>,
+    heading_deg: Option<f64>,
+) -> anyhow::Result<EvalResult> {
     if episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let policy = RunPolicy::open(dir, None, env, "evaluate")?;
+    let mut policy = RunPolicy::open(dir, None, env, "evaluate")?;
+    if let Some(heading) = heading_deg {
+        let config = &mut policy.config;
+        config.env.settings = turned_settings(&config.env.name, &config.env.settings, heading)?;
+        config.validate().map_err(|message| {
+            anyhow::anyhow!(
+                "cannot evaluate {} at heading {heading}°: {message}",
+                config.env.name
+            )
+        })?;
+    }
     with_trainer(
         &policy.config,
         EvaluateCheckpoint {
@@ -179,7 +224,8 @@ impl RunPolicy {
         let mut config = resume.config;
         let checkpoint = match checkpoint {
             Some(path) => {
-                let loaded = Checkpoint::load(path)?;
+                let loaded = Checkpoint::load(path)
+                    .with_context(|| format!("cannot load checkpoint {}", path.display()))?;
                 let expected = config.config_hash();
                 if loaded.header.config_hash != expected {
                     bail!(
@@ -243,7 +289,8 @@ impl RunPolicy {
 /// the policy type (training is statically dispatched per policy kind).
 pub(super) trait TrainerJob {
     type Output;
-    fn run<P: Policy>(self, trainer: Trainer<P>) -> anyhow::Result<Self::Output>;
+    /// Runs with `trainer`; `maker` builds environments like the trainer's (observing what the policy reads).
+    fn run<P: Policy>(self, trainer: Trainer<P>, maker: &EnvMaker) -> anyhow::Result<Self::Output>;
 }
 
 /// Builds the configured policy, its environments and a trainer, and runs `job` with them.
@@ -257,17 +304,17 @@ pub(super) fn with_trainer<J: TrainerJob>(
         PolicyConfig::Mlp(mlp) => {
             let spec = maker.build()?.spec().clone();
             let policy = MlpPolicy::new(mlp, spec.obs_dim, spec.action_dim, init_log_std)?;
-            job.run(build_trainer(config, policy, maker)?)
+            job.run(build_trainer(config, policy, maker.clone())?, &maker)
         }
         PolicyConfig::Nervenet(nervenet) => {
             let (morphology, maker) = observe_graph(maker)?;
             let policy = NervenetPolicy::new(nervenet, morphology, init_log_std)?;
-            job.run(build_trainer(config, policy, maker)?)
+            job.run(build_trainer(config, policy, maker.clone())?, &maker)
         }
         PolicyConfig::Coordigraph(coordigraph) => {
             let (morphology, maker) = observe_graph(maker)?;
             let policy = CoordigraphPolicy::new(coordigraph, morphology, init_log_std)?;
-            job.run(build_trainer(config, policy, maker)?)
+            job.run(build_trainer(config, policy, maker.clone())?, &maker)
         }
     }
 }
@@ -304,7 +351,7 @@ struct Drive<'a> {
 
 impl TrainerJob for Drive<'_> {
     type Output = RunSummary;
-    fn run<P: Policy>(self, trainer: Trainer<P>) -> anyhow::Result<RunSummary> {
+    fn run<P: Policy>(self, trainer: Trainer<P>, _: &EnvMaker) -> anyhow::Result<RunSummary> {
         drive(self.config, trainer, self.run_dir, self.checkpoint)
     }
 }
@@ -318,7 +365,7 @@ struct EvaluateCheckpoint<'a> {
 
 impl TrainerJob for EvaluateCheckpoint<'_> {
     type Output = EvalResult;
-    fn run<P: Policy>(self, mut trainer: Trainer<P>) -> anyhow::Result<EvalResult> {
+    fn run<P: Policy>(self, mut trainer: Trainer<P>, _: &EnvMaker) -> anyhow::Result<EvalResult> {
         self.policy.load_into(&mut trainer)?;
         Ok(trainer.evaluate(self.episodes, self.deterministic, EVAL_INDEX)?)
     }
@@ -339,7 +386,10 @@ fn transfer<P: Policy>(trainer: &mut Trainer<P>, checkpoint: &Checkpoint) -> any
     Ok(trainer.load_transfer(&|name| checkpoint.section(name).ok().map(<[u8]>::to_vec))?)
 }
 
-fn restore<P: Policy>(trainer: &mut Trainer<P>, checkpoint: &Checkpoint) -> anyhow::Result<()> {
+pub(super) fn restore<P: Policy>(
+    trainer: &mut Trainer<P>,
+    checkpoint: &Checkpoint,
+) -> anyhow::Result<()> {
     trainer
         .load_sections(&|name| checkpoint.section(name).ok().map(<[u8]>::to_vec))
         .context("checkpoint does not fit this run's trainer")
@@ -518,7 +568,11 @@ struct TimeIterations {
 
 impl TrainerJob for TimeIterations {
     type Output = TrainingSpeed;
-    fn run<P: Policy>(self, mut trainer: Trainer<P>) -> anyhow::Result<TrainingSpeed> {
+    fn run<P: Policy>(
+        self,
+        mut trainer: Trainer<P>,
+        _: &EnvMaker,
+    ) -> anyhow::Result<TrainingSpeed> {
         let (mut collect, start) = (0.0, std::time::Instant::now());
         for _ in 0..self.iterations {
             collect += trainer.iteration()?.get("collect_seconds").unwrap_or(0.0);

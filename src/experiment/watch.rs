@@ -13,7 +13,7 @@ use std::path::Path;
 use anyhow::bail;
 
 use super::train::{with_trainer, RunPolicy, TrainerJob, EVAL_INDEX};
-use crate::envs::EnvSpec;
+use crate::envs::{EnvMaker, EnvSpec};
 use crate::policy::Policy;
 use crate::ppo::Trainer;
 use crate::sim::Data;
@@ -74,7 +74,11 @@ struct WatchEpisodes<'a> {
 
 impl TrainerJob for WatchEpisodes<'_> {
     type Output = Vec<WatchedEpisode>;
-    fn run<P: Policy>(self, mut trainer: Trainer<P>) -> anyhow::Result<Vec<WatchedEpisode>> {
+    fn run<P: Policy>(
+        self,
+        mut trainer: Trainer<P>,
+        _: &EnvMaker,
+    ) -> anyhow::Result<Vec<WatchedEpisode>> {
         self.policy.load_into(&mut trainer)?;
         (0..self.episodes)
             .map(|index| watch_episode(&mut trainer, self.episodes, index, self.watcher))
