@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# The main job: installs what it needs, builds the release binary, trains the paper's model (CoordiGraph) on Hopper
-# for 300k steps at the benchmark graph size (hidden 64, network [64, 64], 4 propagation steps, node hidden 32,
-# matrix embedding 16; PPO with CleanRL's settings plus early stopping at an epoch KL of 0.02, NerveNet's shipped
-# setting, until the fair comparison chooses one: docs/results.md), prints its result beside the paper's numbers
-# and our committed records of the three models, and renders one episode to a video in the run directory.
-# Extra arguments go to `coordigraph train`, e.g. `./run.sh --set ppo.total_steps=100000`.
+# The main job: installs what it needs, builds the release binary, trains the paper's model (CoordiGraph) on
+# Hopper with configs/default.json (300k steps at the benchmark graph size: hidden 64, network [64, 64], 4
+# propagation steps, node hidden 32, matrix embedding 16; PPO with CleanRL's settings plus early stopping at an
+# epoch KL of 0.02, NerveNet's shipped setting, until the fair comparison chooses one: docs/results.md), prints its
+# result beside the paper's numbers and our committed records of the three models, and renders one episode to a
+# video in the run directory. Extra arguments go to `coordigraph train`, e.g. `./run.sh --set ppo.total_steps=100000`.
 set -euo pipefail
 cd "$(dirname "$0")"
 bash scripts/install-deps.sh
@@ -12,11 +12,7 @@ bash scripts/install-deps.sh
 cargo build --release --locked
 bin="${CARGO_TARGET_DIR:-target}/release/coordigraph"
 out="runs/main-$(date +%Y%m%d-%H%M%S)"
-"$bin" train --config configs/coordigraph/hopper.json \
-    --set policy.hidden=64 --set policy.network=[64,64] --set policy.propagation_steps=4 \
-    --set policy.node_hidden=32 --set policy.matrix_embedding=16 \
-    --set ppo.total_steps=300000 --set ppo.target_kl=0.02 --set run.threads=2 --set run.eval_every=25 \
-    --out "$out" "$@"
+"$bin" train --config configs/default.json --out "$out" "$@"
 echo
 echo "This run beside the paper's Table 2 (Hopper):"
 "$bin" table "$out" --paper

@@ -129,11 +129,24 @@ fn the_graph_configs_are_the_mlp_settings_nervenet_with_early_stopping_on_the_kl
     }
 }
 
+/// The main job (`./run.sh`): CoordiGraph on Hopper at the benchmark graph size, 300k steps.
 #[test]
-fn the_default_config_is_the_hopper_mlp() {
+fn the_default_config_is_coordigraph_on_hopper_at_the_benchmark_size() {
     let dir = configs_dir();
     let default = TrainConfig::from_file(dir.join("default.json"), &[]).unwrap();
-    let hopper = TrainConfig::from_file(dir.join("mlp/hopper.json"), &[]).unwrap();
+    let overrides: Vec<String> = [
+        "policy.hidden=64",
+        "policy.node_hidden=32",
+        "policy.network=[64,64]",
+        "policy.propagation_steps=4",
+        "policy.matrix_embedding=16",
+        "ppo.total_steps=300000",
+        "ppo.target_kl=0.02",
+        "run.eval_every=25",
+    ]
+    .map(String::from)
+    .to_vec();
+    let hopper = TrainConfig::from_file(dir.join("coordigraph/hopper.json"), &overrides).unwrap();
     assert_eq!(default, hopper);
 }
 

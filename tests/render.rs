@@ -250,6 +250,50 @@ fn an_mp4_has_one_frame_per_state_and_a_gif_follows_real_time() {
     }
     assert_eq!(frames, (steps + 1).div_ceil(3));
     assert_eq!(centiseconds, 24, "30 states of 8 ms");
+
+    // --colors 16: every frame's palette has at most 16 colours, and the file is smaller.
+    let small = dir.path().join("small.gif");
+    render_trajectory(&init, &actions, &["--out", s(&small), "--colors", "16"]);
+    let mut decoder = gif::DecodeOptions::new()
+        .read_info(std::fs::File::open(&small).unwrap())
+        .unwrap();
+    let mut small_frames = 0;
+    while let Some(frame) = decoder.read_next_frame().unwrap() {
+        small_frames += 1;
+        let palette = frame.palette.as_ref().expect("a local palette per frame");
+        assert!(palette.len() <= 16 * 3, "{} colours", palette.len() / 3);
+    }
+    assert_eq!(small_frames, frames);
+    let size = |p: &Path| std::fs::metadata(p).unwrap().len();
+    assert!(
+        size(&small) < size(&gif_path),
+        "{} vs {}",
+        size(&small),
+        size(&gif_path)
+    );
+}
+
+#[test]
+fn a_plain_frame_has_fewer_colours_and_still_shows_the_body() {
+    let dir = tempfile::tempdir().unwrap();
+    let (init, actions) = hopper_trajectory(dir.path(), 2);
+    let (full, plain) = (dir.path().join("full"), dir.path().join("plain"));
+    render_trajectory(&init, &actions, &["--frames", s(&full)]);
+    render_trajectory(&init, &actions, &["--frames", s(&plain), "--plain"]);
+    let (full, plain) = (read_frames(&full), read_frames(&plain));
+    assert_eq!(full.len(), plain.len());
+    let (f, p) = (colours(&full[0].2), colours(&plain[0].2));
+    assert!(p < f, "plain {p} colours, full {f}");
+    // The top tenth is mostly sky: a skybox's shades in the full frame, a flat background when plain.
+    let sky = |frame: &(u32, u32, Vec<u8>)| {
+        colours(&frame.2[..(frame.1 as usize / 10) * frame.0 as usize * 3])
+    };
+    let (full_sky, plain_sky) = (sky(&full[0]), sky(&plain[0]));
+    assert!(
+        plain_sky < full_sky,
+        "sky colours: plain {plain_sky}, full {full_sky}"
+    );
+    assert!(changed_share(&full[0].2, &plain[0].2) > 0.05);
 }
 
 #[test]
@@ -286,6 +330,13 @@ fn bad_input_gets_a_clear_error() {
         error.contains(&format!("cannot write {}", unwritable.display())),
         "{error}"
     );
+    let error = trajectory(&["--out", s(&dir.path().join("out.gif")), "--colors", "1"]);
+    assert!(
+        error.contains("--colors must be between 2 and 256, not 1"),
+        "{error}"
+    );
+    let error = trajectory(&["--out", s(&dir.path().join("out.mp4")), "--colors", "16"]);
+    assert!(error.contains("needs --out FILE.gif"), "{error}");
     let error = trajectory(&["--out", s(&dir.path().join("out.avi"))]);
     assert!(error.contains("must end in .mp4 or .gif"), "{error}");
     let error = trajectory(&["--frames", s(&frames), "--fps", "0"]);

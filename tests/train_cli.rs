@@ -41,12 +41,13 @@ const SMALL: [&str; 12] = [
     "run.checkpoint_every=1",
 ];
 
-/// `train --config configs/default.json --out OUT` at the small size, plus `extra`.
+/// `train --config configs/mlp/hopper.json --out OUT` at the small size, plus `extra`: the run machinery, with
+/// the cheapest policy.
 fn small_train(out: &Path, extra: &[&str]) -> Output {
     let mut args = vec![
         "train",
         "--config",
-        "configs/default.json",
+        "configs/mlp/hopper.json",
         "--out",
         out.to_str().unwrap(),
     ];

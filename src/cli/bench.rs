@@ -22,8 +22,9 @@ pub enum BenchCommand {
 
 #[derive(Debug, Args)]
 pub struct TrainBenchArgs {
-    /// Training config to time (its policy, PPO settings and thread count).
-    #[arg(long, default_value = "configs/default.json")]
+    /// Training config to time (its policy, PPO settings and thread count); the default is the MLP, which
+    /// `--compare-sb3` needs.
+    #[arg(long, default_value = "configs/mlp/hopper.json")]
     config: std::path::PathBuf,
     /// Config overrides, as for `coordigraph train`.
     #[arg(long = "set", value_name = "KEY=VALUE")]

@@ -64,6 +64,12 @@ pub struct RenderArgs {
     /// its full return is printed).
     #[arg(long)]
     seconds: Option<f64>,
+    /// Draw without floor reflections, skybox and anti-aliasing: flatter frames, a smaller GIF.
+    #[arg(long)]
+    plain: bool,
+    /// A GIF's palette size per frame, 2 to 256 (default 256): fewer colours, a smaller file.
+    #[arg(long)]
+    colors: Option<usize>,
 }
 
 pub fn run(args: RenderArgs) -> anyhow::Result<()> {
@@ -74,6 +80,7 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
             .camera
             .clone()
             .map_or(CameraView::Tracking, CameraView::Named),
+        plain: args.plain,
     };
     settings.check()?;
     for (flag, value) in [("--fps", args.fps), ("--seconds", args.seconds)] {
@@ -83,7 +90,7 @@ pub fn run(args: RenderArgs) -> anyhow::Result<()> {
             }
         }
     }
-    let output = Output::from_args(args.out.as_deref(), args.frames.as_deref())?;
+    let output = Output::from_args(args.out.as_deref(), args.frames.as_deref(), args.colors)?;
     output.prepare()?;
     let mut frames = FrameWriter {
         settings,

@@ -20,13 +20,33 @@ const GIF_QUANTIZER_SPEED: i32 = 10;
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub(super) enum Output {
     Mp4(PathBuf),
-    Gif(PathBuf),
+    /// The file and its palette size per frame.
+    Gif(PathBuf, usize),
     Frames(PathBuf),
 }
 
 impl Output {
     /// `--out FILE.mp4|FILE.gif` or `--frames DIR`.
-    pub fn from_args(out: Option<&Path>, frames: Option<&Path>) -> anyhow::Result<Output> {
+    /// `colors`: the GIF palette size (`--colors`), 2 to 256; only for a GIF.
+    pub fn from_args(
+        out: Option<&Path>,
+        frames: Option<&Path>,
+        colors: Option<usize>,
+    ) -> anyhow::Result<Output> {
+        let output = Self::from_paths(out, frames)?;
+        match (colors, &output) {
+            (None, _) => Ok(output),
+            (Some(n), Output::Gif(path, _)) => {
+                if !(2..=256).contains(&n) {
+                    bail!("--colors must be between 2 and 256, not {n}");
+                }
+                Ok(Output::Gif(path.clone(), n))
+            }
+            (Some(_), _) => bail!("--colors sets a GIF's palette size; it needs --out FILE.gif"),
+        }
+    }
+
+    fn from_paths(out: Option<&Path>, frames: Option<&Path>) -> anyhow::Result<Output> {
         match (out, frames) {
             (Some(path), None) => {
                 let extension = path
@@ -35,7 +55,7 @@ impl Output {
                     .map(str::to_ascii_lowercase);
                 match extension.as_deref() {
                     Some("mp4") => Ok(Output::Mp4(path.to_path_buf())),
-                    Some("gif") => Ok(Output::Gif(path.to_path_buf())),
+                    Some("gif") => Ok(Output::Gif(path.to_path_buf(), 256)),
                     _ => bail!(
                         "--out {}: the file name must end in .mp4 or .gif (or write PNG frames with --frames DIR)",
                         path.display()
@@ -63,7 +83,7 @@ impl Output {
                 }
                 create_file(path).map(drop)
             }
-            Output::Gif(path) => create_file(path).map(drop),
+            Output::Gif(path, _) => create_file(path).map(drop),
             Output::Frames(dir) => {
                 std::fs::create_dir_all(dir).with_context(|| {
                     format!("cannot create the frames directory {}", dir.display())
@@ -80,7 +100,7 @@ impl Output {
     pub fn open(&self, width: u32, height: u32, fps: f64) -> anyhow::Result<Box<dyn FrameSink>> {
         Ok(match self {
             Output::Mp4(path) => Box::new(Mp4::start(path, width, height, fps)?),
-            Output::Gif(path) => Box::new(Gif::create(path, width, height, fps)?),
+            Output::Gif(path, colors) => Box::new(Gif::create(path, width, height, fps, *colors)?),
             Output::Frames(dir) => Box::new(PngFrames {
                 dir: dir.clone(),
                 width,
@@ -92,14 +112,14 @@ impl Output {
 
     /// Removes a partly written video after a failure (frames already written stay).
     pub fn discard(&self) {
-        if let Output::Mp4(path) | Output::Gif(path) = self {
+        if let Output::Mp4(path) | Output::Gif(path, _) = self {
             let _ = std::fs::remove_file(path);
         }
     }
 
     pub fn path(&self) -> &Path {
         match self {
-            Output::Mp4(path) | Output::Gif(path) | Output::Frames(path) => path,
+            Output::Mp4(path) | Output::Gif(path, _) | Output::Frames(path) => path,
         }
     }
 }
@@ -210,7 +230,7 @@ impl Drop for Mp4 {
     }
 }
 
-/// An animated GIF that loops, each frame with its own 256-colour palette.
+/// An animated GIF that loops, each frame with its own palette (256 colours unless `--colors` says fewer).
 ///
 /// GIF delays are whole hundredths of a second, and viewers slow delays under 2/100 s down. So at a higher frame
 /// rate every `stride`-th frame is kept, and each kept frame's delay is chosen so that the total shown time
@@ -223,6 +243,8 @@ struct Gif {
     stride: usize,
     /// Seconds per pushed frame.
     period: f64,
+    /// Palette size of each frame.
+    colors: usize,
     pushed: usize,
     written: usize,
     /// Hundredths of a second covered by the frames written so far.
@@ -232,7 +254,13 @@ struct Gif {
 }
 
 impl Gif {
-    fn create(path: &Path, width: u32, height: u32, fps: f64) -> anyhow::Result<Gif> {
+    fn create(
+        path: &Path,
+        width: u32,
+        height: u32,
+        fps: f64,
+        colors: usize,
+    ) -> anyhow::Result<Gif> {
         let file = create_file(path)?;
         let (w, h) = (to_u16(width)?, to_u16(height)?);
         let mut encoder = gif::Encoder::new(BufWriter::new(file), w, h, &[])
@@ -249,6 +277,7 @@ impl Gif {
             height: h,
             stride,
             period,
+            colors,
             pushed: 0,
             written: 0,
             shown_cs: 0,
@@ -283,12 +312,27 @@ impl FrameSink for Gif {
     fn push(&mut self, rgb: &[u8]) -> anyhow::Result<()> {
         if self.pushed % self.stride == 0 {
             self.flush_pending(self.pushed)?;
-            self.pending = Some(gif::Frame::from_rgb_speed(
-                self.width,
-                self.height,
-                rgb,
-                GIF_QUANTIZER_SPEED,
-            ));
+            self.pending = Some(if self.colors == 256 {
+                gif::Frame::from_rgb_speed(self.width, self.height, rgb, GIF_QUANTIZER_SPEED)
+            } else {
+                // A smaller palette: shorter LZW codes, and smooth shading collapses into flat areas.
+                let rgba: Vec<u8> = rgb
+                    .chunks_exact(3)
+                    .flat_map(|p| [p[0], p[1], p[2], 255])
+                    .collect();
+                let quant = color_quant::NeuQuant::new(GIF_QUANTIZER_SPEED, self.colors, &rgba);
+                let indices: Vec<u8> = rgba
+                    .chunks_exact(4)
+                    .map(|p| quant.index_of(p) as u8)
+                    .collect();
+                gif::Frame::from_palette_pixels(
+                    self.width,
+                    self.height,
+                    indices,
+                    quant.color_map_rgb(),
+                    None,
+                )
+            });
         }
         self.pushed += 1;
         Ok(())

@@ -25,7 +25,7 @@ pub const MAX_FRAME_SIDE: u32 = 4096;
 const TRACKED_BODIES: [&str; 2] = ["torso", "torso_0"];
 /// Tracking-camera distance in units of the model's extent, and its angles (degrees): a side view from slightly
 /// above, as gym's MuJoCo agents are shown.
-const TRACK_DISTANCE: f64 = 0.6;
+const TRACK_DISTANCE: f64 = 1.0;
 const TRACK_AZIMUTH: f64 = 90.0;
 const TRACK_ELEVATION: f64 = -20.0;
 
@@ -41,12 +41,15 @@ pub enum CameraView {
     Named(String),
 }
 
-/// Frame size and camera.
+/// Frame size, camera and style.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RenderSettings {
     pub width: u32,
     pub height: u32,
     pub camera: CameraView,
+    /// No floor reflections, no skybox and no anti-aliasing: flat areas and few colours, which a GIF's LZW
+    /// compresses several times better.
+    pub plain: bool,
 }
 
 impl RenderSettings {
@@ -96,6 +99,10 @@ impl Renderer {
         let context_model = model.copy_with(|m| {
             m.vis.global.offwidth = m.vis.global.offwidth.max(width);
             m.vis.global.offheight = m.vis.global.offheight.max(height);
+            if settings.plain {
+                // No multisampling: hard edges, so far fewer distinct colours for a GIF palette.
+                m.vis.quality.offsamples = 0;
+            }
         })?;
         let mut gl = GlContext::new(settings.width, settings.height)?;
         gl.make_current()?;
@@ -128,6 +135,14 @@ impl Renderer {
                 sys::mjtFontScale__mjFONTSCALE_100 as i32,
             );
             sys::mjr_setBuffer(sys::mjtFramebuffer__mjFB_OFFSCREEN as i32, context.as_mut());
+        }
+        if settings.plain {
+            for flag in [
+                sys::mjtRndFlag__mjRND_REFLECTION,
+                sys::mjtRndFlag__mjRND_SKYBOX,
+            ] {
+                scene.flags[flag as usize] = 0;
+            }
         }
         let renderer = Renderer {
             scene,
