@@ -6,7 +6,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use common::{cli_fails, cli_ok, repo_path};
+use common::{cli_fails, cli_ok, train_config};
 use coordigraph::envs::direction::turn_free_root;
 use coordigraph::envs::make_env;
 use serde_json::{json, Value};
@@ -34,17 +34,7 @@ const SHORT: [&str; 18] = [
 ];
 
 fn train(kind: &str, env: &str, out: &Path, extra: &[&str]) {
-    let config = repo_path(&format!("configs/{kind}/{env}.json"));
-    let mut args = vec![
-        "train",
-        "--config",
-        config.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend(SHORT);
-    args.extend(extra);
-    cli_ok(&args);
+    train_config(&format!("configs/{kind}/{env}.json"), out, &SHORT, extra);
 }
 
 /// (heading, mean, std) per line of `eval --headings`.

@@ -6,20 +6,10 @@ mod common;
 
 use std::path::Path;
 
-use common::{cli_fails, cli_ok, repo_path, TINY_TRAINING};
+use common::{cli_fails, cli_ok, repo_path, train_config, TINY_TRAINING};
 
 fn train(config: &str, out: &Path, extra: &[&str]) {
-    let config = repo_path(config);
-    let mut args = vec![
-        "train",
-        "--config",
-        config.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend(TINY_TRAINING);
-    args.extend(extra);
-    cli_ok(&args);
+    train_config(config, out, &TINY_TRAINING, extra);
 }
 
 fn read(path: &Path) -> String {

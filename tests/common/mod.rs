@@ -32,6 +32,22 @@ pub const TINY_TRAINING: [&str; 16] = [
     "env.settings.max_episode_steps=50",
 ];
 
+/// `coordigraph train --config CONFIG --out OUT` with the `size` overrides (e.g. [`TINY_TRAINING`]) and then
+/// `extra`; `config` is relative to the repository. Panics with the output if training fails.
+pub fn train_config(config: &str, out: &std::path::Path, size: &[&str], extra: &[&str]) -> CliRun {
+    let config = repo_path(config);
+    let mut args = vec![
+        "train",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend(size);
+    args.extend(extra);
+    cli_ok(&args)
+}
+
 pub fn repo_path(relative: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(relative)
 }
