@@ -1,8 +1,9 @@
 //! The results tables in README and the docs printed from committed run records: every `coordigraph table
 //! results/…` (or `scripts/experiments/generalisation.sh --table results/…`) command in a code block of a file in
 //! [`FILES`] is run, and the table it prints (all its output before a blank line) must be the Markdown table that
-//! follows the block, byte for byte. So a table cannot drift from the records it names (an edited cell, a record
-//! added or removed).
+//! follows the block, byte for byte; where a ```json block follows instead, the JSON it prints must be that
+//! block's value (the block may lay it out differently). So a table cannot drift from the records it names (an
+//! edited cell, a record added or removed). A command may go on over lines ending in `\`.
 
 mod sweep_common;
 
@@ -12,7 +13,7 @@ use sweep_common::{repo, BIN};
 
 /// The files whose tables are checked (relative to the repository root); the files that hold checked commands
 /// must all be listed, so the test also fails if one of them has none.
-const FILES: [&str; 2] = ["README.md", "docs/results.md"];
+const FILES: [&str; 3] = ["README.md", "docs/results.md", "docs/statistics.md"];
 
 /// The commands whose tables the files show from records: they print a table first, and read only `results/`.
 const CHECKED: [&str; 2] = [
@@ -20,11 +21,20 @@ const CHECKED: [&str; 2] = [
     "scripts/experiments/generalisation.sh --table results/",
 ];
 
-/// A checked command and the table its file shows after it.
+/// A checked command and the output its file shows after it.
 struct Claim {
     line: usize,
     command: String,
-    table: String,
+    shown: Shown,
+}
+
+/// What a file shows as a command's output.
+#[derive(Debug, PartialEq)]
+enum Shown {
+    /// A Markdown table, compared byte for byte.
+    Table(String),
+    /// A ```json block, compared as a JSON value.
+    Json(String),
 }
 
 /// Pairs each code block's checked command with the first Markdown table after the block.
@@ -41,29 +51,43 @@ fn claims(file: &str, readme: &str) -> Vec<Claim> {
         while end < lines.len() && !lines[end].starts_with("```") {
             end += 1;
         }
-        let commands: Vec<(usize, &str)> = (i + 1..end)
-            .map(|n| (n, lines[n]))
-            .filter(|(_, l)| CHECKED.iter().any(|prefix| l.starts_with(prefix)))
+        let commands: Vec<(usize, String)> = (i + 1..end)
+            .filter(|&n| CHECKED.iter().any(|prefix| lines[n].starts_with(prefix)))
+            .map(|n| (n, joined(&lines[n..end])))
             .collect();
         assert!(
             commands.len() <= 1,
             "{file}:{}: one checked command ({CHECKED:?}) per code block, so the table after it is its output",
             i + 1
         );
-        if let Some(&(n, command)) = commands.first() {
+        if let Some((n, command)) = commands.into_iter().next() {
             let start = (end + 1..lines.len())
                 .find(|&k| lines[k].starts_with('|') || lines[k].starts_with("```"))
-                .filter(|&k| lines[k].starts_with('|'))
                 .unwrap_or_else(|| panic!("{file}:{}: no table after `{command}`", n + 1));
-            let table: Vec<&str> = lines[start..]
-                .iter()
-                .take_while(|l| l.starts_with('|'))
-                .copied()
-                .collect();
+            let shown = if lines[start].starts_with('|') {
+                let table: Vec<&str> = lines[start..]
+                    .iter()
+                    .take_while(|l| l.starts_with('|'))
+                    .copied()
+                    .collect();
+                Shown::Table(table.join("\n") + "\n")
+            } else if lines[start] == "```json" {
+                let block: Vec<&str> = lines[start + 1..]
+                    .iter()
+                    .take_while(|l| !l.starts_with("```"))
+                    .copied()
+                    .collect();
+                Shown::Json(block.join("\n"))
+            } else {
+                panic!(
+                    "{file}:{}: no table or ```json block after `{command}`",
+                    n + 1
+                )
+            };
             claims.push(Claim {
                 line: n + 1,
                 command: command.split(" #").next().unwrap().trim().to_string(),
-                table: table.join("\n") + "\n",
+                shown,
             });
         }
         i = end + 1;
@@ -86,6 +110,22 @@ fn tables_are_what_their_commands_print_from_the_records() {
     }
 }
 
+/// A command from its first line on, continued over lines that end in `\`.
+fn joined(lines: &[&str]) -> String {
+    let mut command = String::new();
+    for line in lines {
+        match line.trim_end().strip_suffix('\\') {
+            Some(head) => command.push_str(head.trim_end()),
+            None => {
+                command.push_str(line.trim());
+                break;
+            }
+        }
+        command.push(' ');
+    }
+    command.split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
 /// Runs a claim's command from the repository root and compares the table it prints with the file's.
 fn check(file: &str, claim: &Claim) {
     // The shell expands the command's globs and braces, as it does for a reader pasting it.
@@ -101,11 +141,6 @@ fn check(file: &str, claim: &Claim) {
         .output()
         .expect("run bash");
     let stdout = String::from_utf8_lossy(&output.stdout);
-    // The first paragraph it prints: all of `table`'s output; the study script's table, before its footnote.
-    let printed = match stdout.split_once("\n\n") {
-        Some((first, _)) => format!("{first}\n"),
-        None => stdout.to_string(),
-    };
     assert!(
         output.status.success(),
         "{file}:{}: `{}` failed:\n{}",
@@ -113,11 +148,37 @@ fn check(file: &str, claim: &Claim) {
         claim.command,
         String::from_utf8_lossy(&output.stderr)
     );
-    assert_eq!(
-        printed, claim.table,
-        "{file}:{}: the table after `{}` is not what it prints",
-        claim.line, claim.command
-    );
+    match &claim.shown {
+        Shown::Table(table) => {
+            // The first paragraph it prints: all of `table`'s output; the study script's table, before its
+            // footnote.
+            let printed = match stdout.split_once("\n\n") {
+                Some((first, _)) => format!("{first}\n"),
+                None => stdout.to_string(),
+            };
+            assert_eq!(
+                &printed, table,
+                "{file}:{}: the table after `{}` is not what it prints",
+                claim.line, claim.command
+            );
+        }
+        Shown::Json(block) => {
+            let printed: serde_json::Value = serde_json::from_str(&stdout).unwrap_or_else(|e| {
+                panic!(
+                    "{file}:{}: `{}` printed no JSON: {e}",
+                    claim.line, claim.command
+                )
+            });
+            let shown: serde_json::Value = serde_json::from_str(block).unwrap_or_else(|e| {
+                panic!("{file}:{}: the ```json block is not JSON: {e}", claim.line)
+            });
+            assert_eq!(
+                printed, shown,
+                "{file}:{}: the JSON after `{}` is not what it prints",
+                claim.line, claim.command
+            );
+        }
+    }
 }
 
 /// No file outside [`FILES`] holds a checked command (it would go unchecked): README and every doc are scanned.
@@ -145,11 +206,22 @@ fn a_claim_is_the_first_table_after_its_block() {
     let found = claims("x.md", readme);
     assert_eq!(found.len(), 1);
     assert_eq!(found[0].command, "coordigraph table results/x/*/ --paper");
-    assert_eq!(found[0].table, "| a |\n|---|\n| 1 |\n");
+    assert_eq!(found[0].shown, Shown::Table("| a |\n|---|\n| 1 |\n".into()));
     assert_eq!(found[0].line, 3);
     // Commands over `runs/` (not committed) are recipes, not checked claims.
     assert!(claims("x.md", "```sh\ncoordigraph table runs/x/*/\n```\n| a |\n").is_empty());
     let study =
         "```sh\nscripts/experiments/generalisation.sh --table results/e results/g\n```\n| a |\n";
-    assert_eq!(claims("x.md", study)[0].table, "| a |\n");
+    assert_eq!(
+        claims("x.md", study)[0].shown,
+        Shown::Table("| a |\n".into())
+    );
+    // A command over continued lines, shown as JSON.
+    let json = "```sh\ncoordigraph table results/a \\\n    results/b --format json\n```\n\n```json\n{\"a\": 1}\n```\n";
+    let found = claims("x.md", json);
+    assert_eq!(
+        found[0].command,
+        "coordigraph table results/a results/b --format json"
+    );
+    assert_eq!(found[0].shown, Shown::Json("{\"a\": 1}".into()));
 }
