@@ -152,6 +152,75 @@ fn a_crashed_run_resumes_to_the_same_metrics() {
     );
 }
 
+/// `metrics.csv` as a binary with other metrics would have written it: without the column `dropped` and with one
+/// more, `retired` (valued 1.0), at the end.
+fn as_if_logged_by_another_binary(metrics: &str, dropped: &str) -> String {
+    let mut lines = metrics
+        .lines()
+        .map(|line| line.split(',').collect::<Vec<_>>());
+    let header = lines.next().unwrap();
+    let at = header.iter().position(|&key| key == dropped).unwrap();
+    let mut text = String::new();
+    for (index, mut fields) in std::iter::once(header).chain(lines).enumerate() {
+        fields.remove(at);
+        fields.push(if index == 0 { "retired" } else { "1.0" });
+        text.push_str(&fields.join(","));
+        text.push('\n');
+    }
+    text
+}
+
+#[test]
+fn a_run_resumed_by_a_binary_with_other_metrics_goes_on_in_the_same_file() {
+    let tmp = tempfile::tempdir().unwrap();
+    let full = tmp.path().join("full");
+    train(&full, &[]);
+    // Crashed after its second checkpoint, by a binary that did not log `episodes` and logged `retired`.
+    let older = tmp.path().join("older");
+    train(&older, &[]);
+    for name in [
+        "checkpoints/latest.ckpt",
+        "checkpoints/iter-4.ckpt",
+        "checkpoints/iter-3.ckpt",
+        "summary.json",
+    ] {
+        std::fs::remove_file(older.join(name)).unwrap();
+    }
+    let metrics = older.join("metrics.csv");
+    std::fs::write(
+        &metrics,
+        as_if_logged_by_another_binary(&read(&metrics), "episodes"),
+    )
+    .unwrap();
+    ok(&coordigraph(&[
+        "train",
+        "--resume",
+        older.to_str().unwrap(),
+    ]));
+
+    // `episodes` is back in its place, empty in the two rows kept; `retired` is empty in the rows after them.
+    let full_metrics = read(&full.join("metrics.csv"));
+    let mut lines = full_metrics.lines();
+    let header = lines.next().unwrap();
+    let episodes = header.split(',').position(|key| key == "episodes").unwrap();
+    let mut expected = format!("{header},retired\n");
+    for line in lines {
+        let mut fields: Vec<&str> = line.split(',').collect();
+        let kept = fields[0].parse::<u64>().unwrap() <= 2;
+        if kept {
+            fields[episodes] = "";
+        }
+        expected.push_str(&format!(
+            "{},{}\n",
+            fields.join(","),
+            if kept { "1.0" } else { "" }
+        ));
+    }
+    assert_eq!(read(&metrics), expected);
+    assert!(!older.join("metrics.csv.tmp").exists());
+    assert!(read(&older.join("summary.json")).contains("final_returns"));
+}
+
 #[test]
 fn config_errors_never_start_a_run() {
     let tmp = tempfile::tempdir().unwrap();

@@ -2,6 +2,9 @@
 //!
 //! * `metrics.csv`: iteration, global step and the named values, in the order of the first row. It holds no
 //!   wall-clock time, so for a given seed it is the same file bit for bit, resumed or not.
+//!   A row need not have every column: a key the file has and the row lacks is an empty cell, and a key the
+//!   file lacks widens it (see [`MetricsLogger::log_at`]), so a run resumed by a binary that logs other
+//!   metrics goes on in the same file.
 //! * `timing.csv`: the wall-clock time each row was logged at.
 //! * `metrics.mcap`: the same values on Foxglove-ready channels (see `mcap_sink`), log times from the clock.
 //!
@@ -162,6 +165,19 @@ impl MetricRow {
             .collect()
     }
 
+    /// This row's values under `keys`, in their order: empty for a key the row lacks, and keys not in `keys`
+    /// left out.
+    fn aligned(&self, keys: &[String]) -> MetricRow {
+        MetricRow {
+            iteration: self.iteration,
+            global_step: self.global_step,
+            values: keys
+                .iter()
+                .map(|key| (key.clone(), self.get(key)))
+                .collect(),
+        }
+    }
+
     fn fields(&self) -> Vec<String> {
         let mut fields = vec![self.iteration.to_string(), self.global_step.to_string()];
         fields.extend(self.values.iter().map(|(_, value)| format_value(*value)));
@@ -233,12 +249,6 @@ pub enum MetricsError {
     },
     #[error("{}: {message}", path.display())]
     Parse { path: PathBuf, message: String },
-    #[error("iteration {iteration}: metric keys {got:?} differ from the first row's {expected:?}")]
-    KeyMismatch {
-        iteration: u64,
-        expected: Vec<String>,
-        got: Vec<String>,
-    },
     #[error("metric key {0:?} must be a non-empty lower-case identifier other than iteration and global_step")]
     InvalidKey(String),
     #[error("metric key {0:?} appears twice in a row")]
@@ -258,6 +268,8 @@ impl MetricsError {
 
 /// Writes metric rows to `metrics.csv`, `timing.csv` and `metrics.mcap` in a run directory.
 pub struct MetricsLogger {
+    dir: PathBuf,
+    metadata: RunMetadata,
     metrics: CsvSink,
     timing: CsvSink,
     mcap: McapSink,
@@ -272,6 +284,8 @@ impl MetricsLogger {
         let timing = CsvSink::create(&dir.join(TIMING_CSV))?;
         let mcap = McapSink::create(&dir.join(METRICS_MCAP), metadata)?;
         Ok(MetricsLogger {
+            dir: dir.to_path_buf(),
+            metadata: metadata.clone(),
             metrics,
             timing,
             mcap,
@@ -294,23 +308,18 @@ impl MetricsLogger {
         let metrics_path = dir.join(METRICS_CSV);
         let (metrics, header, records) = CsvSink::resume(&metrics_path, up_to_iteration)?;
         let (timing, _, timing_records) = CsvSink::resume(&dir.join(TIMING_CSV), up_to_iteration)?;
-        let times: BTreeMap<u64, u64> = timing_records
-            .iter()
-            .filter_map(|record| Some((record[0].parse().ok()?, record.get(2)?.parse().ok()?)))
-            .collect();
         let rows = match records.is_empty() {
             true => Vec::new(),
             false => rows_with_header(&metrics_path, &header, &records)?,
         };
-
-        let mut mcap = McapSink::create(&dir.join(METRICS_MCAP), metadata)?;
-        let mut last_time = 0;
-        for row in &rows {
-            // A row whose time was lost (a crash between the two files) is placed at the previous row's time.
-            last_time = times.get(&row.iteration).copied().unwrap_or(last_time);
-            mcap.write(row, last_time)?;
-        }
+        let mcap = McapSink::rebuild(
+            &dir.join(METRICS_MCAP),
+            metadata,
+            timed(&rows, &log_times(&timing_records)),
+        )?;
         Ok(MetricsLogger {
+            dir: dir.to_path_buf(),
+            metadata: metadata.clone(),
             metrics,
             timing,
             mcap,
@@ -327,26 +336,63 @@ impl MetricsLogger {
         self.log_at(row, now)
     }
 
-    /// Logs a row as of `unix_time_ns`. A row whose keys differ from the first row's is rejected before
-    /// anything is written.
+    /// Logs a row as of `unix_time_ns`, under the file's columns: the first row sets them; a later row's value
+    /// goes under its key's column, a column the row has no key for gets an empty cell, and a key the file has
+    /// no column for widens it first. The new column takes the place the row gives it (after the key before
+    /// it), the columns already there keep their order, and earlier rows get empty cells in it: `metrics.csv`
+    /// is rewritten atomically with the wider header and `metrics.mcap` rebuilt from it. A row with an invalid or
+    /// repeated key is rejected before anything is written.
     pub fn log_at(&mut self, row: &MetricRow, unix_time_ns: u64) -> Result<(), MetricsError> {
         row.check_keys()?;
-        self.metrics
-            .write(row.header(), &row.fields(), row.iteration)?;
+        let keys = match self.metrics.header() {
+            None => row.keys().map(str::to_string).collect(),
+            Some(header) => {
+                let columns = &header[FIXED_COLUMNS.len()..];
+                let keys = widened_keys(columns, row);
+                if keys.len() > columns.len() {
+                    self.widen(&keys)?;
+                }
+                keys
+            }
+        };
+        let row = row.aligned(&keys);
+        self.metrics.write(&row.header(), &row.fields())?;
         self.timing.write(
-            ["iteration", "global_step", "unix_time_ns"]
-                .map(String::from)
-                .to_vec(),
+            &["iteration", "global_step", "unix_time_ns"].map(String::from),
             &[
                 row.iteration.to_string(),
                 row.global_step.to_string(),
                 unix_time_ns.to_string(),
             ],
-            row.iteration,
         )?;
-        self.mcap.write(row, unix_time_ns)?;
+        self.mcap.write(&row, unix_time_ns)?;
         self.rows += 1;
         self.last_iteration = Some(row.iteration);
+        Ok(())
+    }
+
+    /// Rewrites `metrics.csv` with the metric columns `keys` (a superset of its own) and rebuilds `metrics.mcap`
+    /// from it, so that its channels carry the new keys too.
+    fn widen(&mut self, keys: &[String]) -> Result<(), MetricsError> {
+        let header = FIXED_COLUMNS
+            .iter()
+            .map(|column| column.to_string())
+            .chain(keys.iter().cloned())
+            .collect();
+        self.metrics.widen(header)?;
+        let rows = read_metrics_csv(self.dir.join(METRICS_CSV))?;
+        let timing_path = self.dir.join(TIMING_CSV);
+        let timing_records = csv::Reader::from_path(&timing_path)
+            .and_then(|mut reader| reader.records().collect::<Result<Vec<_>, _>>())
+            .map_err(|source| MetricsError::Csv {
+                path: timing_path,
+                source,
+            })?;
+        self.mcap = McapSink::rebuild(
+            &self.dir.join(METRICS_MCAP),
+            &self.metadata,
+            timed(&rows, &log_times(&timing_records)),
+        )?;
         Ok(())
     }
 
@@ -384,6 +430,44 @@ pub fn read_metrics_csv(path: impl AsRef<Path>) -> Result<Vec<MetricRow>, Metric
         .collect::<Result<Vec<_>, _>>()
         .map_err(csv_error)?;
     rows_with_header(path, &header, &records)
+}
+
+/// `columns` with the keys of `row` they lack: each new key right after the key the row has before it (first
+/// when it is the row's first), so the columns keep their order and a resumed run's header is the one a fresh
+/// run of the binary that logs the row would write (as far as the columns it no longer logs allow).
+fn widened_keys(columns: &[String], row: &MetricRow) -> Vec<String> {
+    let mut keys = columns.to_vec();
+    let mut next = 0;
+    for key in row.keys() {
+        match keys.iter().position(|column| column == key) {
+            Some(at) => next = at + 1,
+            None => {
+                keys.insert(next, key.to_string());
+                next += 1;
+            }
+        }
+    }
+    keys
+}
+
+/// Iteration → log time, from `timing.csv`'s records.
+fn log_times(timing_records: &[StringRecord]) -> BTreeMap<u64, u64> {
+    timing_records
+        .iter()
+        .filter_map(|record| Some((record[0].parse().ok()?, record.get(2)?.parse().ok()?)))
+        .collect()
+}
+
+/// Each row with its log time; a row whose time was lost (a crash between the two files) is placed at the
+/// previous row's time.
+fn timed<'a>(
+    rows: &'a [MetricRow],
+    times: &'a BTreeMap<u64, u64>,
+) -> impl Iterator<Item = (&'a MetricRow, u64)> + 'a {
+    rows.iter().scan(0, move |last_time, row| {
+        *last_time = times.get(&row.iteration).copied().unwrap_or(*last_time);
+        Some((row, *last_time))
+    })
 }
 
 /// Rows from records whose header is the fixed columns plus metric keys.

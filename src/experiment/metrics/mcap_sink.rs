@@ -5,13 +5,14 @@
 //! in log times. Each row finishes a chunk, so a crash leaves a file readable up to the last row.
 
 use std::collections::BTreeMap;
-use std::fs::File;
+use std::fs::{self, File};
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
 use serde_json::{json, Map, Value};
 
 use super::{MetricRow, MetricsError, RunMetadata, EVAL_PREFIX, LOSS_KEYS};
+use crate::experiment::atomic_file::tmp_path;
 
 pub const LOSSES_TOPIC: &str = "/train/losses";
 pub const CHARTS_TOPIC: &str = "/train/charts";
@@ -38,7 +39,8 @@ struct Channel {
 pub(super) struct McapSink {
     path: PathBuf,
     writer: mcap::Writer<BufWriter<File>>,
-    /// Registered at the first row, whose keys fix every channel's fields.
+    /// Registered at the first row, whose keys fix every channel's fields (the logger gives every row the CSV's
+    /// columns, and rebuilds the file when they widen).
     channels: Option<Vec<Channel>>,
 }
 
@@ -69,6 +71,29 @@ impl McapSink {
             writer,
             channels: None,
         })
+    }
+
+    /// A new file holding `rows` at their log times, written beside the file at `path` and renamed over it, so a
+    /// reader (or an old writer still open on it) never sees a half-built file.
+    pub(super) fn rebuild<'a>(
+        path: &Path,
+        metadata: &RunMetadata,
+        rows: impl IntoIterator<Item = (&'a MetricRow, u64)>,
+    ) -> Result<McapSink, MetricsError> {
+        let tmp = tmp_path(path);
+        let built = Self::create(&tmp, metadata).and_then(|mut sink| {
+            for (row, log_time_ns) in rows {
+                sink.write(row, log_time_ns)?;
+            }
+            fs::rename(&tmp, path).map_err(MetricsError::io("replace", path))?;
+            sink.path = path.to_path_buf();
+            Ok(sink)
+        });
+        if built.is_err() {
+            // Best effort: the error that stopped the rebuild is the one to report.
+            let _ = fs::remove_file(&tmp);
+        }
+        built
     }
 
     /// Writes the row's values to their channels; a channel gets no message when the row has none of its values.

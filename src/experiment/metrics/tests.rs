@@ -171,35 +171,222 @@ fn non_finite_values_round_trip_through_the_csv() {
     assert!(mcap.messages.is_empty(), "{:?}", mcap.messages);
 }
 
+/// A row with the keys `keys` (in that order), each valued from the iteration and its position.
+fn row_with(iteration: u64, keys: &[&str]) -> MetricRow {
+    let mut row = MetricRow::new(iteration, iteration * 10);
+    for (index, key) in keys.iter().enumerate() {
+        row.set(key, iteration as f64 + index as f64 * 0.25);
+    }
+    row
+}
+
+fn csv_text(dir: &Path) -> String {
+    fs::read_to_string(dir.join(METRICS_CSV)).unwrap()
+}
+
 #[test]
-fn a_row_with_other_keys_is_rejected_before_anything_is_written() {
+fn rows_are_written_under_the_files_columns_by_name() {
     let dir = tempfile::tempdir().unwrap();
     let mut logger = MetricsLogger::create(dir.path(), &metadata()).unwrap();
-    let mut first = MetricRow::new(1, 10);
-    first.set("a", 1.0).set("b", 2.0);
-    logger.log_at(&first, 0).unwrap();
-    let before = fs::read(dir.path().join(METRICS_CSV)).unwrap();
-
-    let mut extra = MetricRow::new(2, 20);
-    extra.set("a", 1.0).set("b", 2.0).set("c", 3.0);
-    let mut reordered = MetricRow::new(2, 20);
-    reordered.set("b", 2.0).set("a", 1.0);
-    for bad in [extra, reordered] {
-        let error = logger.log_at(&bad, 0).unwrap_err();
-        assert!(
-            matches!(error, MetricsError::KeyMismatch { iteration: 2, .. }),
-            "{error}"
-        );
-    }
-    let error = logger.log_at(&MetricRow::new(2, 20), 0).unwrap_err();
-    assert!(
-        error
-            .to_string()
-            .contains("differ from the first row's [\"a\", \"b\"]"),
-        "{error}"
+    logger.log_at(&row_with(1, &["a", "b", "c"]), 0).unwrap();
+    // Another order, and a key missing: the file's columns stay, the missing cell is empty.
+    logger.log_at(&row_with(2, &["c", "a", "b"]), 0).unwrap();
+    logger.log_at(&row_with(3, &["a", "c"]), 0).unwrap();
+    logger.log_at(&MetricRow::new(4, 40), 0).unwrap();
+    logger.finish().unwrap();
+    assert_eq!(
+        csv_text(dir.path()),
+        "iteration,global_step,a,b,c\n1,10,1.0,1.25,1.5\n2,20,2.25,2.5,2.0\n3,30,3.0,,3.25\n4,40,,,\n"
     );
-    assert_eq!(fs::read(dir.path().join(METRICS_CSV)).unwrap(), before);
-    assert_eq!(logger.rows(), 1);
+    let rows = read_metrics_csv(dir.path().join(METRICS_CSV)).unwrap();
+    assert_eq!(rows[2].get("b"), None);
+    assert_eq!(rows[2].get("c"), Some(3.25));
+}
+
+#[test]
+fn a_row_with_a_new_key_widens_the_file_in_place() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut logger = MetricsLogger::create(dir.path(), &metadata()).unwrap();
+    logger.log_at(&row_with(1, &["a", "c"]), time(1)).unwrap();
+    logger.log_at(&row_with(2, &["a", "c"]), time(2)).unwrap();
+    // `b` goes where the row has it, after `a`; `d` first, as the row's first key.
+    logger
+        .log_at(&row_with(3, &["d", "a", "b", "c"]), time(3))
+        .unwrap();
+    logger.log_at(&row_with(4, &["a", "c"]), time(4)).unwrap();
+    assert_eq!((logger.rows(), logger.last_iteration()), (4, Some(4)));
+    logger.finish().unwrap();
+    assert_eq!(
+        csv_text(dir.path()),
+        "iteration,global_step,d,a,b,c\n\
+         1,10,,1.0,,1.25\n\
+         2,20,,2.0,,2.25\n\
+         3,30,3.0,3.25,3.5,3.75\n\
+         4,40,,4.0,,4.25\n"
+    );
+    assert!(!dir.path().join("metrics.csv.tmp").exists());
+    assert!(!dir.path().join("metrics.mcap.tmp").exists());
+    assert_eq!(
+        fs::read_to_string(dir.path().join(TIMING_CSV))
+            .unwrap()
+            .lines()
+            .count(),
+        5
+    );
+    // The MCAP file was rebuilt with the new keys: one channel, every row once, at its own time.
+    let mcap = read_mcap(&dir.path().join(METRICS_MCAP));
+    assert_eq!(mcap.channels.len(), 1);
+    let messages: Vec<_> = mcap
+        .messages
+        .iter()
+        .map(|(topic, sequence, log_time, json)| (topic.as_str(), *sequence, *log_time, json))
+        .collect();
+    assert_eq!(messages.len(), 4);
+    assert_eq!(
+        messages.iter().map(|m| m.1).collect::<Vec<_>>(),
+        [0, 1, 2, 3]
+    );
+    assert_eq!(
+        messages.iter().map(|m| m.2).collect::<Vec<_>>(),
+        (1..=4).map(time).collect::<Vec<_>>()
+    );
+    assert_eq!(
+        *messages[2].3,
+        serde_json::json!({"iteration": 3, "global_step": 30, "d": 3.0, "a": 3.25, "b": 3.5, "c": 3.75})
+    );
+    assert_eq!(
+        *messages[0].3,
+        serde_json::json!({"iteration": 1, "global_step": 10, "a": 1.0, "c": 1.25})
+    );
+}
+
+/// A run logged iterations 1–6 with `old` keys and its last checkpoint is iteration 4's; it is resumed by a
+/// binary that logs `new` keys for iterations 5–8. Returns the run directory.
+fn resumed_with_other_keys(old: &[&str], new: &[&str]) -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    let mut logger = MetricsLogger::create(dir.path(), &metadata()).unwrap();
+    for iteration in 1..=6 {
+        logger
+            .log_at(&row_with(iteration, old), time(iteration))
+            .unwrap();
+    }
+    drop(logger);
+    let mut logger = MetricsLogger::resume(dir.path(), 4, &metadata()).unwrap();
+    for iteration in 5..=8 {
+        logger
+            .log_at(&row_with(iteration, new), time(iteration))
+            .unwrap();
+    }
+    logger.finish().unwrap();
+    dir
+}
+
+#[test]
+fn a_run_resumed_by_a_binary_that_logs_a_new_metric_gains_its_column() {
+    let dir = resumed_with_other_keys(&["a", "c"], &["a", "b", "c"]);
+    assert_eq!(
+        csv_text(dir.path()),
+        "iteration,global_step,a,b,c\n\
+         1,10,1.0,,1.25\n\
+         2,20,2.0,,2.25\n\
+         3,30,3.0,,3.25\n\
+         4,40,4.0,,4.25\n\
+         5,50,5.0,5.25,5.5\n\
+         6,60,6.0,6.25,6.5\n\
+         7,70,7.0,7.25,7.5\n\
+         8,80,8.0,8.25,8.5\n"
+    );
+    let rows = read_metrics_csv(dir.path().join(METRICS_CSV)).unwrap();
+    assert_eq!((rows[3].get("b"), rows[4].get("b")), (None, Some(5.25)));
+    let mcap = read_mcap(&dir.path().join(METRICS_MCAP));
+    assert_eq!(mcap.messages.len(), 8);
+    assert!(mcap.messages[3].3.get("b").is_none());
+    assert_eq!(mcap.messages[7].3["b"], serde_json::json!(8.25));
+    assert_eq!(mcap.messages[7].2, time(8));
+
+    // Resuming the widened file again keeps its rows and columns as they are.
+    let mut logger = MetricsLogger::resume(dir.path(), 8, &metadata()).unwrap();
+    assert_eq!(logger.rows(), 8);
+    logger.log_at(&row_with(9, &["a", "b", "c"]), 0).unwrap();
+    logger.finish().unwrap();
+    assert!(csv_text(dir.path()).ends_with("8,80,8.0,8.25,8.5\n9,90,9.0,9.25,9.5\n"));
+}
+
+#[test]
+fn a_run_resumed_by_a_binary_that_no_longer_logs_a_metric_leaves_its_cells_empty() {
+    let dir = resumed_with_other_keys(&["a", "b", "c"], &["a", "c"]);
+    assert_eq!(
+        csv_text(dir.path()),
+        "iteration,global_step,a,b,c\n\
+         1,10,1.0,1.25,1.5\n\
+         2,20,2.0,2.25,2.5\n\
+         3,30,3.0,3.25,3.5\n\
+         4,40,4.0,4.25,4.5\n\
+         5,50,5.0,,5.25\n\
+         6,60,6.0,,6.25\n\
+         7,70,7.0,,7.25\n\
+         8,80,8.0,,8.25\n"
+    );
+    let mcap = read_mcap(&dir.path().join(METRICS_MCAP));
+    assert_eq!(mcap.messages[3].3["b"], serde_json::json!(4.25));
+    assert!(mcap.messages[4].3.get("b").is_none());
+}
+
+#[test]
+fn a_run_resumed_with_standard_rows_and_one_more_metric_matches_a_fresh_runs_header() {
+    // The trainer's rows: the standard keys, then its own; a newer binary logs `kl_coef` among them.
+    let old = |iteration| {
+        let mut row = row(iteration);
+        row.set("updates", 40.0).set("gram_norm_l0", 0.5);
+        row
+    };
+    let new = |iteration| {
+        let mut row = row(iteration);
+        row.set("updates", 40.0)
+            .set("kl_coef", 0.2)
+            .set("gram_norm_l0", 0.5);
+        row
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let mut logger = MetricsLogger::create(dir.path(), &metadata()).unwrap();
+    logger.log_at(&old(1), time(1)).unwrap();
+    drop(logger);
+    let mut logger = MetricsLogger::resume(dir.path(), 1, &metadata()).unwrap();
+    logger.log_at(&new(2), time(2)).unwrap();
+    logger.finish().unwrap();
+
+    let fresh = tempfile::tempdir().unwrap();
+    let mut logger = MetricsLogger::create(fresh.path(), &metadata()).unwrap();
+    logger.log_at(&new(1), time(1)).unwrap();
+    logger.finish().unwrap();
+    let header = |dir: &Path| csv_text(dir).lines().next().unwrap().to_string();
+    assert_eq!(header(dir.path()), header(fresh.path()));
+    assert!(header(dir.path()).ends_with(",updates,kl_coef,gram_norm_l0"));
+    let rows = read_metrics_csv(dir.path().join(METRICS_CSV)).unwrap();
+    assert_eq!(
+        (rows[0].get("kl_coef"), rows[1].get("kl_coef")),
+        (None, Some(0.2))
+    );
+    assert_eq!(
+        rows[0].get(keys::POLICY_LOSS),
+        row(1).get(keys::POLICY_LOSS)
+    );
+}
+
+#[test]
+fn widened_keys_keep_the_columns_order_and_place_new_keys_after_their_predecessor() {
+    let columns: Vec<String> = ["a", "b", "c"].map(String::from).to_vec();
+    let widened = |keys: &[&str]| widened_keys(&columns, &row_with(1, keys));
+    assert_eq!(widened(&["a", "b", "c"]), columns);
+    assert_eq!(widened(&["c"]), columns);
+    assert_eq!(
+        widened(&["a", "x", "b", "c", "y"]),
+        ["a", "x", "b", "c", "y"]
+    );
+    assert_eq!(
+        widened(&["x", "c", "y", "a", "z"]),
+        ["x", "a", "z", "b", "c", "y"]
+    );
 }
 
 #[test]

@@ -520,7 +520,8 @@ impl<P: Policy> Trainer<P> {
                 episodes.iter().map(|e| e.1 as f64).sum::<f64>() / n,
             )
         };
-        // Columns only a run with these options has, so older runs resume with the columns they started with.
+        // Columns only a run with these options has: β moves only under the adaptive schedule (otherwise it is
+        // the config's `kl_coef` throughout), and only a separate critic has a gradient norm of its own.
         let mut diagnostics = Vec::new();
         if self.config.kl_schedule == KlSchedule::Adaptive {
             diagnostics.push(("kl_coef".to_string(), kl_coef));
