@@ -3,8 +3,8 @@
 use std::path::{Path, PathBuf};
 
 use coordigraph::envs::PAPER_ENVS;
-use coordigraph::experiment::TrainConfig;
 use coordigraph::ppo::config::PpoConfig;
+use coordigraph::run::TrainConfig;
 
 /// Folders of sweep files: the Table 1 sweeps and the paper's studies.
 const SWEEP_FOLDERS: [&str; 2] = ["sweeps", "studies"];
@@ -50,7 +50,7 @@ fn every_sweep_file_loads_and_validates() {
         );
     }
     for file in files {
-        let sweep = coordigraph::experiment::sweep::spec::SweepFile::load(&file)
+        let sweep = coordigraph::sweep::spec::SweepFile::load(&file)
             .unwrap_or_else(|e| panic!("{}: {e:#}", file.display()));
         for base in sweep.base_paths() {
             TrainConfig::from_file(&base, &[])
@@ -66,7 +66,7 @@ fn every_sweep_file_loads_and_validates() {
             .map(|(_, v)| v.len())
             .product();
         if points <= 1000 {
-            let plan = coordigraph::experiment::sweep::plan::SweepPlan::from_file(&sweep)
+            let plan = coordigraph::sweep::plan::SweepPlan::from_file(&sweep)
                 .unwrap_or_else(|e| panic!("{}: {e:#}", file.display()));
             assert!(!plan.runs.is_empty(), "{}", file.display());
         }

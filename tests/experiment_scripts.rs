@@ -11,8 +11,8 @@ use std::path::Path;
 use std::process::Command;
 
 use common::{repo_path, TINY_TRAINING};
-use coordigraph::experiment::overrides::apply_overrides;
-use coordigraph::experiment::sweep::{SweepFile, SweepPlan};
+use coordigraph::run::overrides::apply_overrides;
+use coordigraph::sweep::{SweepFile, SweepPlan};
 use serde_json::Value;
 
 /// Runs a script from `scripts/experiments` with the test's binary and `vars`.

@@ -5,7 +5,7 @@
 
 use std::collections::BTreeMap;
 
-use coordigraph::experiment::stats::{
+use coordigraph::report::stats::{
     iqm, mean_probability_of_improvement, median, performance_profile, pooled_iqm,
     probability_of_improvement, Bootstrap,
 };

@@ -2,9 +2,9 @@
 
 use std::process::Command;
 
-use coordigraph::experiment::stats::Bootstrap;
-use coordigraph::experiment::table::{render, table_of, TableFormat, TableOptions};
-use coordigraph::experiment::RunSummary;
+use coordigraph::report::stats::Bootstrap;
+use coordigraph::report::table::{render, table_of, TableFormat, TableOptions};
+use coordigraph::run::RunSummary;
 
 fn summary(env: &str, policy: &str, seed: u64, ret: f64) -> RunSummary {
     RunSummary {

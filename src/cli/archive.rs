@@ -5,9 +5,9 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use clap::Args;
 
-use crate::experiment::archive::{archive_run, Archived};
-use crate::experiment::sweep::expand_run_dirs;
-use crate::experiment::train::SUMMARY_JSON;
+use crate::report::archive::{archive_run, Archived};
+use crate::run::train::SUMMARY_JSON;
+use crate::sweep::expand_run_dirs;
 
 #[derive(Debug, Args)]
 pub struct ArchiveArgs {

@@ -51,10 +51,7 @@ fn gymnasium_id(env: &str) -> Option<&'static str> {
 }
 
 /// Checks that SB3 can run the config's setup, and gives its arguments (env, network, steps, threads, seed).
-fn sb3_arguments(
-    config: &crate::experiment::TrainConfig,
-    steps: u64,
-) -> anyhow::Result<Vec<String>> {
+fn sb3_arguments(config: &crate::run::TrainConfig, steps: u64) -> anyhow::Result<Vec<String>> {
     let env = gymnasium_id(&config.env.name).with_context(|| {
         format!(
             "--compare-sb3: env `{}` has no gymnasium twin (allowed: hopper, walker2d, half_cheetah, humanoid)",
@@ -88,7 +85,7 @@ fn sb3_arguments(
 }
 
 fn bench_train(args: TrainBenchArgs) -> anyhow::Result<()> {
-    let config = crate::experiment::TrainConfig::from_file(&args.config, &args.overrides)?;
+    let config = crate::run::TrainConfig::from_file(&args.config, &args.overrides)?;
     // Checked before the (long) timing of ours, so a setup error shows at once.
     let steps = args.iterations * config.ppo.batch_size() as u64;
     let sb3 = if args.compare_sb3 {
@@ -99,7 +96,7 @@ fn bench_train(args: TrainBenchArgs) -> anyhow::Result<()> {
     } else {
         None
     };
-    let speed = crate::experiment::train::time_training(&config, args.iterations)?;
+    let speed = crate::run::train::time_training(&config, args.iterations)?;
     println!(
         "{} {} ({} threads, {} envs × {} steps, {} iterations): env {:.0} steps/s (random actions), \
          training {:.0} steps/s = {:.3} of the env rate; {:.0}% of training time collecting rollouts",

@@ -6,11 +6,11 @@ use clap::Args;
 use serde_json::Value;
 
 use crate::envs::make_env;
-use crate::experiment::apply_overrides;
 use crate::graph::{
     EdgeKind, Morphology, NUM_GLOBAL_VECTORS, NUM_VECTOR_CHANNELS, SHAPE_DIM, SHAPE_FEATURES,
     VECTOR_CHANNELS,
 };
+use crate::run::apply_overrides;
 use crate::sim::{Model, ObjectKind};
 
 #[derive(Debug, Args)]

@@ -5,12 +5,12 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use crate::experiment::comparison::{model_runs, normalised_runs, profiles, MIN_RUNS};
-use crate::experiment::curves::{load_curve, panels, BandKind, RunCurve};
-use crate::experiment::plot::{draw_figure, draw_profile_figure, FigureFormat};
-use crate::experiment::stats::Bootstrap;
-use crate::experiment::sweep::expand_run_dirs;
-use crate::experiment::table::{load_summaries, variant_labels};
+use crate::report::comparison::{model_runs, normalised_runs, profiles, MIN_RUNS};
+use crate::report::curves::{load_curve, panels, BandKind, RunCurve};
+use crate::report::plot::{draw_figure, draw_profile_figure, FigureFormat};
+use crate::report::stats::Bootstrap;
+use crate::report::table::{load_summaries, variant_labels};
+use crate::sweep::expand_run_dirs;
 
 #[derive(Debug, Args)]
 pub struct PlotArgs {

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Args;
 
-use crate::experiment::regress::{regress, RegressOptions};
+use crate::regress::{regress, RegressOptions};
 
 #[derive(Debug, Args)]
 pub struct RegressArgs {

@@ -12,7 +12,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use super::replay::read_actions;
 use super::video::{FrameSink, Output};
 use crate::envs::{make_env, EnvSpec};
-use crate::experiment::{watch_run, EpisodeWatcher, InitialState, WatchedEpisode};
+use crate::run::{watch_run, EpisodeWatcher, InitialState, WatchedEpisode};
 use crate::sim::{CameraView, Data, RenderSettings, Renderer};
 
 #[derive(Debug, Args)]

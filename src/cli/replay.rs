@@ -2,7 +2,7 @@ use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 
 use crate::envs::make_env;
-use crate::experiment::InitialState;
+use crate::run::InitialState;
 use anyhow::{bail, Context};
 use clap::Args;
 

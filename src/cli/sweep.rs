@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context};
 use clap::{Args, Subcommand, ValueEnum};
 
-use crate::experiment::sweep::{
+use crate::sweep::{
     available_cores, best_settings, check_core_budget, collect_status, default_jobs, render_best,
     render_status, run_local, run_one, slurm, RunOutcome, SlurmView, SweepDir, SweepFile,
     SweepPlan, TaskStatus,
@@ -168,7 +168,7 @@ fn submit(sweep: &SweepDir, plan: &SweepPlan, exe: &Path, workdir: &Path) -> any
     let mut active = 0;
     let mut todo = Vec::new();
     for status in &statuses {
-        if status.state == crate::experiment::sweep::RunState::Finished {
+        if status.state == crate::sweep::RunState::Finished {
             continue;
         }
         if view.is_active(status.run.index) {
@@ -233,7 +233,7 @@ fn best(dir: &Path, json: bool) -> anyhow::Result<()> {
         println!(
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
-                "criterion": crate::experiment::sweep::CRITERION,
+                "criterion": crate::sweep::CRITERION,
                 "agents": agents,
             }))
             .expect("results serialise")

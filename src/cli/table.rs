@@ -4,9 +4,9 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use crate::experiment::stats::Bootstrap;
-use crate::experiment::sweep::expand_run_dirs;
-use crate::experiment::table::{table_of, TableFormat, TableOptions};
+use crate::report::stats::Bootstrap;
+use crate::report::table::{table_of, TableFormat, TableOptions};
+use crate::sweep::expand_run_dirs;
 
 #[derive(Debug, Args)]
 pub struct TableArgs {

@@ -2,7 +2,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 
-use crate::experiment::{
+use crate::run::{
     act_on_state, evaluate_run, evaluate_run_headings, train_new, train_resume, InitialState,
     RunLocation, RunSummary, TrainConfig,
 };

@@ -19,9 +19,9 @@ use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use super::spec::{SlurmSettings, SweepFile};
-use crate::experiment::atomic_file::write_atomic;
-use crate::experiment::config::TrainConfig;
-use crate::experiment::overrides::apply_override;
+use crate::run::atomic_file::write_atomic;
+use crate::run::config::TrainConfig;
+use crate::run::overrides::apply_override;
 
 /// The manifest's file name inside a sweep directory.
 pub const SWEEP_JSON: &str = "sweep.json";

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use csv::StringRecord;
 
 use super::MetricsError;
-use crate::experiment::atomic_file::write_atomic;
+use crate::run::atomic_file::write_atomic;
 
 pub(super) struct CsvSink {
     path: PathBuf,

@@ -16,9 +16,9 @@ use super::comparison::{render_markdown, stats_report};
 use super::paper::{
     env_rank, model_name, model_rank, paper_mean, PAPER_RUNS_PER_MEAN, TABLE2_MEANS,
 };
-use super::run_dir::CONFIG_JSON;
 use super::stats::{mean_std, Bootstrap};
-use super::train::{RunSummary, SUMMARY_JSON};
+use crate::run::run_dir::CONFIG_JSON;
+use crate::run::train::{load_summary, RunSummary};
 
 /// Output formats of [`render`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -52,23 +52,6 @@ impl TableOptions {
 /// Reads `summary.json` of each run directory.
 pub fn load_summaries(dirs: &[PathBuf]) -> anyhow::Result<Vec<RunSummary>> {
     dirs.iter().map(|dir| load_summary(dir)).collect()
-}
-
-/// Reads one run directory's `summary.json`.
-pub fn load_summary(dir: &std::path::Path) -> anyhow::Result<RunSummary> {
-    let path = dir.join(SUMMARY_JSON);
-    let text = std::fs::read_to_string(&path).with_context(|| {
-        format!(
-            "{} has no finished run ({} missing)",
-            dir.display(),
-            path.display()
-        )
-    })?;
-    let mut summary: RunSummary = serde_json::from_str(&text)
-        .with_context(|| format!("{} is not a run summary", path.display()))?;
-    // Where it was read from, not where it was trained: an archived record names its own directory.
-    summary.run_dir = dir.to_path_buf();
-    Ok(summary)
 }
 
 /// One agent's results for one model.

@@ -7,13 +7,13 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 
-use super::config::TrainConfig;
-use super::metrics::{keys, read_metrics_csv, METRICS_CSV};
 use super::paper::{env_rank, model_rank};
-use super::run_dir::CONFIG_JSON;
 use super::stats::mean_std;
-use super::table::{load_summary, variant_name};
-use super::train::SUMMARY_JSON;
+use super::table::variant_name;
+use crate::run::config::TrainConfig;
+use crate::run::metrics::{keys, read_metrics_csv, METRICS_CSV};
+use crate::run::run_dir::CONFIG_JSON;
+use crate::run::train::{load_summary, SUMMARY_JSON};
 
 /// One run's curve.
 #[derive(Debug, Clone, PartialEq)]

@@ -1,6 +1,9 @@
 //! Sweeps: many training runs from one sweep file (a grid or a random sample over config keys, times seeds),
 //! run locally in parallel within the core budget or as a Slurm job array, resumable, with per-run status and the
 //! best settings per agent. See `plan.rs` for the directory layout.
+//!
+//! This layer starts each run through `run` and ranks finished ones with `report`'s statistics (`sweep best`);
+//! neither knows of it. `regress` and the CLI use it.
 
 pub mod best;
 pub mod local;
@@ -24,8 +27,8 @@ pub use slurm::{JobRecord, SlurmView};
 pub use spec::{SlurmSettings, SweepFile, SweepSpec};
 pub use status::{collect_status, render_status, RunState, RunStatus};
 
-use crate::experiment::run_dir::CONFIG_JSON;
-use crate::experiment::train::SUMMARY_JSON;
+use crate::run::run_dir::CONFIG_JSON;
+use crate::run::train::SUMMARY_JSON;
 
 /// Run directories from command-line arguments: a run directory (it has `summary.json`) is one run; a sweep
 /// directory (it has `sweep.json`) stands for its finished runs; a directory of runs or records (such as

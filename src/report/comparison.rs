@@ -17,7 +17,7 @@ use super::stats::{
     probability_of_improvement, sample_std, Bootstrap, Interval, CONFIDENCE,
 };
 use super::table::{grid, variant_name};
-use super::train::RunSummary;
+use crate::run::train::RunSummary;
 
 /// Fewest runs in a cell for a spread, an interval or a comparison.
 pub const MIN_RUNS: usize = 2;

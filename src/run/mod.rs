@@ -1,25 +1,20 @@
-//! Training-run infrastructure: the training config, run directories, checkpoints, metrics and progress.
+//! One training run, from config to finished record: the training config and its `--set` overrides, the run
+//! directory and its lock, checkpoints, metrics (CSV + MCAP), progress, the training loop with resume and
+//! evaluation, `act` (one forward pass on a given state) and `watch` (a policy's episodes, for `render`).
+//! Files that mark a run's state are written through `atomic_file`.
 //!
-//! This layer sits above `ppo` and may use every layer below it; only the CLI uses it.
+//! This layer sits above `ppo` and may use every layer below it. It knows nothing of the layers that use it:
+//! `report` (tables and figures from finished runs), `sweep` (many runs), `regress` and the CLI.
 
 pub mod act;
-pub mod archive;
-mod atomic_file;
+pub(crate) mod atomic_file;
 pub mod checkpoint;
-pub mod comparison;
 pub mod config;
-pub mod curves;
 pub mod metrics;
 pub mod overrides;
-pub mod paper;
-pub mod plot;
 pub mod progress;
-pub mod regress;
 pub mod run_dir;
 pub mod run_lock;
-pub mod stats;
-pub mod sweep;
-pub mod table;
 pub mod train;
 pub mod watch;
 

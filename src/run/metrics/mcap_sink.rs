@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use serde_json::{json, Map, Value};
 
 use super::{MetricRow, MetricsError, RunMetadata, EVAL_PREFIX, LOSS_KEYS};
-use crate::experiment::atomic_file::tmp_path;
+use crate::run::atomic_file::tmp_path;
 
 pub const LOSSES_TOPIC: &str = "/train/losses";
 pub const CHARTS_TOPIC: &str = "/train/charts";

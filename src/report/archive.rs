@@ -9,10 +9,10 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use super::atomic_file::write_atomic;
-use super::metrics::{METRICS_CSV, TIMING_CSV};
-use super::run_dir::{BUILD_JSON, COMMAND_JSON, CONFIG_JSON, RESUMES_JSONL};
-use super::train::SUMMARY_JSON;
+use crate::run::atomic_file::write_atomic;
+use crate::run::metrics::{METRICS_CSV, TIMING_CSV};
+use crate::run::run_dir::{BUILD_JSON, COMMAND_JSON, CONFIG_JSON, RESUMES_JSONL};
+use crate::run::train::SUMMARY_JSON;
 
 /// The files of a record and whether every finished run has them, in the order they are written.
 const RECORD_FILES: [(&str, Presence); 7] = [

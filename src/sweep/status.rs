@@ -6,11 +6,10 @@ use std::fmt::Write as _;
 
 use super::plan::{PlannedRun, SweepDir, SweepPlan};
 use super::slurm::SlurmView;
-use crate::experiment::metrics::{read_metrics_csv, METRICS_CSV};
-use crate::experiment::run_dir::CONFIG_JSON;
-use crate::experiment::run_lock::is_locked;
-use crate::experiment::table::load_summary;
-use crate::experiment::train::SUMMARY_JSON;
+use crate::run::metrics::{read_metrics_csv, METRICS_CSV};
+use crate::run::run_dir::CONFIG_JSON;
+use crate::run::run_lock::is_locked;
+use crate::run::train::{load_summary, SUMMARY_JSON};
 
 /// Where a run stands, from its directory.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -5,6 +5,9 @@
 //!
 //! The runs go through the sweep machinery (`SweepPlan::from_configs`, the local backend), so they run in
 //! parallel within the core budget, each in its own process and run directory.
+//!
+//! The top of the library's layers: it uses `run` (the configs), `sweep` (to train the cells) and `report`
+//! (the spread's statistics); only the CLI uses it.
 
 pub mod expected;
 
@@ -16,8 +19,8 @@ use anyhow::{bail, Context};
 
 pub use expected::{diff, tolerance_rule, Expected, ExpectedCell, Spread};
 
-use super::config::TrainConfig;
-use super::sweep::{available_cores, default_jobs, run_local, SweepDir, SweepPlan, TaskStatus};
+use crate::run::config::TrainConfig;
+use crate::sweep::{available_cores, default_jobs, run_local, SweepDir, SweepPlan, TaskStatus};
 
 /// What `regress` runs against what.
 #[derive(Debug, Clone)]

@@ -8,10 +8,9 @@ use serde::Serialize;
 use serde_json::Value;
 
 use super::plan::{SweepDir, SweepPlan};
-use crate::experiment::paper::{env_rank, model_rank};
-use crate::experiment::stats::mean_std;
-use crate::experiment::table::load_summary;
-use crate::experiment::train::SUMMARY_JSON;
+use crate::report::paper::{env_rank, model_rank};
+use crate::report::stats::mean_std;
+use crate::run::train::{load_summary, SUMMARY_JSON};
 
 /// How settings are ranked.
 pub const CRITERION: &str = "highest mean over seeds of the final evaluation's average reward (summary.json \
@@ -172,9 +171,9 @@ pub fn render_best(agents: &[AgentBest]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::experiment::sweep::plan::{PlannedBase, PlannedRun};
-    use crate::experiment::sweep::SlurmSettings;
-    use crate::experiment::RunSummary;
+    use crate::run::RunSummary;
+    use crate::sweep::plan::{PlannedBase, PlannedRun};
+    use crate::sweep::SlurmSettings;
     use serde_json::json;
 
     /// A plan of hopper MLP runs over `lr` × seeds 0 and 1, with the given returns written as summaries

@@ -8,11 +8,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context};
 
 use super::plan::{SweepDir, SweepPlan};
-use crate::experiment::config::TrainConfig;
-use crate::experiment::run_dir::CONFIG_JSON;
-use crate::experiment::run_lock::{RunLock, RUN_LOCK};
-use crate::experiment::table::load_summary;
-use crate::experiment::train::{train_new_locked, train_resume_locked, RunSummary, SUMMARY_JSON};
+use crate::run::config::TrainConfig;
+use crate::run::run_dir::CONFIG_JSON;
+use crate::run::run_lock::{RunLock, RUN_LOCK};
+use crate::run::train::{
+    load_summary, train_new_locked, train_resume_locked, RunSummary, SUMMARY_JSON,
+};
 
 /// What `run_one` did.
 #[derive(Debug, Clone, PartialEq)]

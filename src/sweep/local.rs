@@ -13,8 +13,7 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 
 use super::plan::{SweepDir, SweepPlan};
-use crate::experiment::table::load_summary;
-use crate::experiment::train::SUMMARY_JSON;
+use crate::run::train::{load_summary, SUMMARY_JSON};
 
 /// How one run ended in this invocation.
 #[derive(Debug, Clone, PartialEq)]

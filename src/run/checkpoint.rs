@@ -302,7 +302,7 @@ impl<'a> Input<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::experiment::atomic_file::tmp_path;
+    use crate::run::atomic_file::tmp_path;
 
     fn sample() -> Checkpoint {
         let mut checkpoint = Checkpoint::new(40, 81_920, "0badc0de");

@@ -8,7 +8,7 @@ use std::path::Path;
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
 
-use crate::experiment::stats::sample_std;
+use crate::report::stats::sample_std;
 
 /// Tolerance = max([`SPREAD_MULTIPLE`] × the sample std over seeds, [`MIN_FRACTION`] × |reference|).
 ///
@@ -95,7 +95,7 @@ impl Expected {
             .with_context(|| format!("cannot read the regression reference {}", path.display()))?;
         let value: serde_json::Value = serde_json::from_str(&text)
             .with_context(|| format!("{}: not valid JSON", path.display()))?;
-        let expected: Expected = crate::experiment::sweep::spec::typed(value)
+        let expected: Expected = crate::sweep::spec::typed(value)
             .map_err(|message| anyhow::anyhow!("{}: {message}", path.display()))?;
         for (name, cell) in &expected.cells {
             if !(cell.tolerance.is_finite() && cell.tolerance >= 0.0 && cell.reference.is_finite())
@@ -116,7 +116,7 @@ impl Expected {
         }
         let text = serde_json::to_string_pretty(self).expect("the reference serialises") + "\n";
         // Atomic: an interrupted update leaves the old reference, never half a file.
-        crate::experiment::atomic_file::write_atomic(path, text.as_bytes())
+        crate::run::atomic_file::write_atomic(path, text.as_bytes())
             .with_context(|| format!("cannot write {}", path.display()))
     }
 }

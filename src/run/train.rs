@@ -41,6 +41,23 @@ pub struct RunSummary {
     pub steps_per_second: f64,
 }
 
+/// Reads one run directory's `summary.json` (a finished run's, or an archived record's).
+pub fn load_summary(dir: &Path) -> anyhow::Result<RunSummary> {
+    let path = dir.join(SUMMARY_JSON);
+    let text = std::fs::read_to_string(&path).with_context(|| {
+        format!(
+            "{} has no finished run ({} missing)",
+            dir.display(),
+            path.display()
+        )
+    })?;
+    let mut summary: RunSummary = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a run summary", path.display()))?;
+    // Where it was read from, not where it was trained: an archived record names its own directory.
+    summary.run_dir = dir.to_path_buf();
+    Ok(summary)
+}
+
 /// Starts a run in `location` from `config`. The run directory stays locked until training ends.
 pub fn train_new(config: TrainConfig, location: &RunLocation) -> anyhow::Result<RunSummary> {
     check_init_from(&config)?;

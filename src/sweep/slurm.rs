@@ -13,7 +13,7 @@ use anyhow::{bail, Context};
 use serde::{Deserialize, Serialize};
 
 use super::plan::{SweepDir, SweepPlan};
-use crate::experiment::atomic_file::write_atomic;
+use crate::run::atomic_file::write_atomic;
 
 const JOBS_JSONL: &str = "jobs.jsonl";
 
