@@ -80,6 +80,40 @@ fn curves_of_a_sweep_are_drawn_as_png_and_svg() {
         tmp.path().join("c.pdf").to_str().unwrap(),
     ]);
     assert!(fails(&bad).contains("must end in .svg or .png"));
+
+    // A training diagnostic, at every iteration, labelled by its column.
+    let kl = tmp.path().join("kl.svg");
+    let stdout = ok(&coordigraph(&[
+        "plot",
+        out.to_str().unwrap(),
+        "--out",
+        kl.to_str().unwrap(),
+        "--variant",
+        "ppo.lr",
+        "--metric",
+        "approx_kl",
+    ]));
+    assert!(
+        stdout.contains("1 panel(s), 2 curve(s) from 4 run(s)"),
+        "{stdout}"
+    );
+    let text = read(&kl);
+    assert!(text.contains("approx_kl") && !text.contains("evaluation return"));
+    let unknown = coordigraph(&[
+        "plot",
+        out.to_str().unwrap(),
+        "--out",
+        kl.to_str().unwrap(),
+        "--metric",
+        "aprox_kl",
+    ]);
+    let error = fails(&unknown);
+    assert!(
+        error.contains("--metric aprox_kl")
+            && error.contains("has no such column")
+            && error.contains("clip_fraction"),
+        "the error names the columns there are: {error}"
+    );
 }
 
 /// A finished run record with just its summary.json (all `plot --profile` reads).

@@ -105,7 +105,7 @@ fn paper_numbers_sit_beside_ours() {
     let options = TableOptions {
         format: TableFormat::Md,
         paper: true,
-        stats: None,
+        ..TableOptions::new(TableFormat::Md)
     };
     let md = render(&runs, &options).unwrap();
     let lines: Vec<&str> = md.lines().collect();
@@ -132,7 +132,7 @@ fn paper_numbers_sit_beside_ours() {
             &TableOptions {
                 format: TableFormat::Json,
                 paper: true,
-                stats: None,
+                ..TableOptions::new(TableFormat::Json)
             },
         )
         .unwrap(),
@@ -560,4 +560,88 @@ fn stats_of_single_runs_are_notes_not_failures() {
         "{md}"
     );
     assert!(!md.contains("### Across agents"), "{md}");
+}
+
+/// The mean of a column of a metrics.csv, read here without the crate's reader.
+fn column_mean(dir: &std::path::Path, column: &str) -> f64 {
+    let text = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let at = header.iter().position(|h| *h == column).unwrap();
+    let values: Vec<f64> = lines
+        .filter_map(|l| l.split(',').nth(at).filter(|v| !v.is_empty()))
+        .map(|v| v.parse().unwrap())
+        .collect();
+    values.iter().sum::<f64>() / values.len() as f64
+}
+
+#[test]
+fn diagnostics_rows_average_each_runs_training_kl_and_clip_fraction() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("results/evidence");
+    let runs: Vec<std::path::PathBuf> = [
+        "hopper-coordigraph-s0",
+        "hopper-coordigraph-s1",
+        "hopper-nervenet-s0",
+    ]
+    .iter()
+    .map(|name| root.join(name))
+    .collect();
+    let args: Vec<&str> = runs.iter().map(|r| r.to_str().unwrap()).collect();
+    let md = stdout_of(&table_cli(&[&args[..], &["--diagnostics"]].concat()));
+    let kl = (column_mean(&runs[0], "approx_kl") + column_mean(&runs[1], "approx_kl")) / 2.0;
+    let clip =
+        (column_mean(&runs[0], "clip_fraction") + column_mean(&runs[1], "clip_fraction")) / 2.0;
+    assert!(
+        md.contains(&format!("| CoordiGraph mean KL | {kl:.4} |")),
+        "{md}"
+    );
+    assert!(
+        md.contains(&format!("| CoordiGraph clip fraction | {clip:.3} |")),
+        "{md}"
+    );
+    let one = column_mean(&runs[2], "approx_kl");
+    assert!(
+        md.contains(&format!("| Traditional graph mean KL | {one:.4} |")),
+        "{md}"
+    );
+    let lines: Vec<&str> = md.lines().collect();
+    let mean_row = lines
+        .iter()
+        .position(|l| l.starts_with("| CoordiGraph mean ± std"))
+        .unwrap();
+    assert!(
+        lines[mean_row + 1].starts_with("| CoordiGraph mean KL"),
+        "{md}"
+    );
+
+    let json: serde_json::Value = serde_json::from_str(&stdout_of(&table_cli(
+        &[&args[..], &["--diagnostics", "--format", "json"]].concat(),
+    )))
+    .unwrap();
+    let cell = &json["coordigraph"]["hopper"];
+    assert!(
+        (cell["approx_kl"].as_f64().unwrap() - kl).abs() < 1e-12,
+        "{json}"
+    );
+    assert!(
+        (cell["clip_fraction"].as_f64().unwrap() - clip).abs() < 1e-12,
+        "{json}"
+    );
+    let plain: serde_json::Value = serde_json::from_str(&stdout_of(&table_cli(
+        &[&args[..], &["--format", "json"]].concat(),
+    )))
+    .unwrap();
+    assert!(
+        plain["coordigraph"]["hopper"].get("approx_kl").is_none(),
+        "only when asked"
+    );
+
+    // A record without its metrics.csv cannot give diagnostics, and says which file is missing.
+    let tmp = tempfile::tempdir().unwrap();
+    let bare = policy_run_dir(tmp.path(), "hopper", "mlp", 0, 1.0);
+    let error = stderr_of_failure(&table_cli(&[bare.to_str().unwrap(), "--diagnostics"]));
+    assert!(
+        error.contains("--diagnostics: cannot read") && error.contains("metrics.csv"),
+        "{error}"
+    );
 }

@@ -1,4 +1,4 @@
-//! `coordigraph plot RUNS... --out FILE.svg|png [--band min-max|std] [--variant KEY]...`, or with `--profile
+//! `coordigraph plot RUNS... --out FILE.svg|png [--metric NAME] [--band min-max|std] [--variant KEY]...`, or with `--profile
 //! [--bootstrap N] [--seed S]` the statistics figure: performance profiles and aggregate IQM intervals.
 
 use std::path::PathBuf;
@@ -10,6 +10,7 @@ use crate::report::curves::{load_curve, panels, BandKind, RunCurve};
 use crate::report::plot::{draw_figure, draw_profile_figure, FigureFormat};
 use crate::report::stats::Bootstrap;
 use crate::report::table::{load_summaries, variant_labels};
+use crate::run::metrics::keys;
 use crate::sweep::expand_run_dirs;
 
 #[derive(Debug, Args)]
@@ -28,6 +29,16 @@ pub struct PlotArgs {
         conflicts_with = "profile"
     )]
     band: BandKind,
+    /// The column of metrics.csv to draw against environment steps: `eval_return_mean` (evaluation return, the
+    /// last point a finished run's final evaluation) or a training diagnostic such as `approx_kl`,
+    /// `clip_fraction`, `grad_norm`, `explained_variance`, `value_loss`, `mean_log_std`, `gram_norm_l0`.
+    #[arg(
+        long,
+        value_name = "NAME",
+        default_value = keys::EVAL_RETURN_MEAN,
+        conflicts_with = "profile"
+    )]
+    metric: String,
     /// A config key whose value gets curves of its own, e.g. `--variant policy.subequivariant` (repeatable).
     #[arg(long = "variant", value_name = "KEY")]
     variants: Vec<String>,
@@ -60,12 +71,16 @@ pub fn run(args: PlotArgs) -> anyhow::Result<()> {
         .map(|(dir, variant)| {
             Ok(RunCurve {
                 variant,
-                ..load_curve(dir)?
+                ..load_curve(dir, &args.metric)?
             })
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
     let panels = panels(&curves, args.band)?;
-    draw_figure(&panels, args.band, &args.out)?;
+    let y_desc = match args.metric.as_str() {
+        keys::EVAL_RETURN_MEAN => "evaluation return",
+        other => other,
+    };
+    draw_figure(&panels, args.band, y_desc, &args.out)?;
     let models: usize = panels.iter().map(|p| p.bands.len()).sum();
     println!(
         "{}: {} panel(s), {models} curve(s) from {} run(s)",

@@ -1,4 +1,5 @@
-//! `coordigraph table RUNS... [--format md|csv|json] [--paper] [--stats [--bootstrap N] [--seed S]]`.
+//! `coordigraph table RUNS... [--format md|csv|json] [--paper] [--diagnostics] [--stats [--bootstrap N]
+//! [--seed S]]`.
 
 use std::path::PathBuf;
 
@@ -22,6 +23,10 @@ pub struct TableArgs {
     /// A config key whose value gets rows of its own, e.g. `--variant policy.subequivariant` (repeatable).
     #[arg(long = "variant", value_name = "KEY")]
     variants: Vec<String>,
+    /// Add each model's update-size diagnostics below its mean: the approximate KL and the clip fraction, each
+    /// averaged over a run's training iterations (its metrics.csv) and then over the cell's runs.
+    #[arg(long)]
+    diagnostics: bool,
     /// Add the statistics: per agent and model n, mean, std, median and the interquartile mean (IQM) with its
     /// 95% bootstrap interval; across agents, the IQM of scores normalised by the paper's traditional-graph mean;
     /// the probability of improvement P(A > B) for each pair of models (docs/statistics.md).
@@ -55,6 +60,7 @@ pub fn run(args: TableArgs) -> anyhow::Result<()> {
         format: args.format,
         paper: args.paper,
         stats,
+        diagnostics: args.diagnostics,
     };
     print!("{}", table_of(&dirs, &options, &args.variants)?);
     Ok(())

@@ -74,7 +74,7 @@ pub fn model_runs(
             bad.final_return_mean
         );
     }
-    let grid = grid(summaries, variants, false)?;
+    let grid = grid(summaries, variants, false, false)?;
     let models = grid
         .models
         .iter()

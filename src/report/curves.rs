@@ -1,6 +1,7 @@
 //! Learning curves from run directories: evaluation return against environment steps (`eval_return_mean` in
-//! `metrics.csv`, ending with the final evaluation from `summary.json` when the run finished), grouped by agent
-//! and model (and variant, see [`super::table::variant_labels`]), with the mean and a band over seeds.
+//! `metrics.csv`, ending with the final evaluation from `summary.json` when the run finished), or any other
+//! column of `metrics.csv` (a training diagnostic such as `approx_kl`), grouped by agent and model (and variant,
+//! see [`super::table::variant_labels`]), with the mean and a band over seeds.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -24,28 +25,46 @@ pub struct RunCurve {
     pub seed: u64,
     /// The run's variant label (`subequivariant=false`), empty when curves are not split by config keys.
     pub variant: String,
-    /// (environment steps, evaluation return), by step.
+    /// (environment steps, the metric's value), by step.
     pub points: Vec<(u64, f64)>,
 }
 
-/// Reads a run's curve; a finished run's last point is its final evaluation (the table's number).
-pub fn load_curve(dir: &Path) -> anyhow::Result<RunCurve> {
+/// Reads a run's curve of `metric`, a column of its `metrics.csv`. For [`keys::EVAL_RETURN_MEAN`] a finished
+/// run's last point is its final evaluation (the table's number); other metrics are drawn at every iteration that
+/// logged a finite value.
+pub fn load_curve(dir: &Path, metric: &str) -> anyhow::Result<RunCurve> {
     let config = TrainConfig::from_file(dir.join(CONFIG_JSON), &[])
         .with_context(|| format!("{} is not a run directory", dir.display()))?;
     let rows = read_metrics_csv(dir.join(METRICS_CSV))?;
+    if !rows.iter().any(|row| row.keys().any(|key| key == metric)) {
+        let mut columns: Vec<&str> = rows.iter().flat_map(|row| row.keys()).collect();
+        columns.sort_unstable();
+        columns.dedup();
+        bail!(
+            "--metric {metric}: {} has no such column (it has: {})",
+            dir.join(METRICS_CSV).display(),
+            columns.join(", ")
+        );
+    }
     let mut points: Vec<(u64, f64)> = rows
         .iter()
-        .filter_map(|row| Some((row.global_step, row.get(keys::EVAL_RETURN_MEAN)?)))
+        .filter_map(|row| Some((row.global_step, row.get(metric)?)))
+        .filter(|(_, value)| value.is_finite())
         .collect();
-    if dir.join(SUMMARY_JSON).is_file() {
+    if metric == keys::EVAL_RETURN_MEAN && dir.join(SUMMARY_JSON).is_file() {
         let summary = load_summary(dir)?;
         points.retain(|(step, _)| *step < summary.global_step);
         points.push((summary.global_step, summary.final_return_mean));
     }
     if points.is_empty() {
         bail!(
-            "{} has no evaluation yet (no eval_return_mean in {METRICS_CSV} and no {SUMMARY_JSON})",
-            dir.display()
+            "{} has no {metric} value yet (none in {METRICS_CSV}{})",
+            dir.display(),
+            if metric == keys::EVAL_RETURN_MEAN {
+                format!(" and no {SUMMARY_JSON}")
+            } else {
+                String::new()
+            }
         );
     }
     Ok(RunCurve {
@@ -142,7 +161,7 @@ fn band(group: &[&RunCurve], kind: BandKind) -> anyhow::Result<Band> {
     if steps.is_empty() {
         let dirs: Vec<String> = group.iter().map(|c| c.dir.display().to_string()).collect();
         bail!(
-            "the {} runs on {} share no evaluation step (different eval_every or num_envs × num_steps?): {}",
+            "the {} runs on {} share no logged step (different eval_every or num_envs × num_steps?): {}",
             variant_name(policy, variant),
             group[0].env,
             dirs.join(", ")
@@ -250,7 +269,7 @@ mod tests {
         ];
         let error = panels(&apart, BandKind::MinMax).unwrap_err().to_string();
         assert!(
-            error.contains("share no evaluation step") && error.contains("runs/hopper-mlp-1"),
+            error.contains("share no logged step") && error.contains("runs/hopper-mlp-1"),
             "{error}"
         );
         let twins = [

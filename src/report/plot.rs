@@ -16,6 +16,24 @@ use super::curves::{Band, BandKind, Panel};
 use super::paper::model_name;
 use super::table::variant_name;
 
+/// Decimals for axis labels over a span of `range`: none from 20 up, enough for two significant digits of a
+/// tenth of the span below.
+fn label_decimals(range: f64) -> usize {
+    if !(range.is_finite() && range > 0.0) || range >= 20.0 {
+        return 0;
+    }
+    (1.0 - (range / 10.0).log10()).floor().clamp(0.0, 8.0) as usize
+}
+
+/// `y`, or 0 when it prints as zero at `decimals` (so no label reads "-0.000").
+fn round_to_zero(y: f64, decimals: usize) -> f64 {
+    if y.abs() < 0.5 * 10f64.powi(-(decimals as i32)) {
+        0.0
+    } else {
+        y
+    }
+}
+
 /// Pixels per panel.
 const PANEL_SIZE: (u32, u32) = (520, 380);
 const MAX_COLUMNS: usize = 3;
@@ -47,8 +65,13 @@ impl FigureFormat {
     }
 }
 
-/// Draws `panels` into `path` (SVG or PNG by extension).
-pub fn draw_figure(panels: &[Panel], band: BandKind, path: &Path) -> anyhow::Result<()> {
+/// Draws `panels` into `path` (SVG or PNG by extension), `y_desc` naming what the curves show.
+pub fn draw_figure(
+    panels: &[Panel],
+    band: BandKind,
+    y_desc: &str,
+    path: &Path,
+) -> anyhow::Result<()> {
     if panels.is_empty() {
         bail!("nothing to plot");
     }
@@ -61,13 +84,13 @@ pub fn draw_figure(panels: &[Panel], band: BandKind, path: &Path) -> anyhow::Res
         FigureFormat::Svg => draw_on(
             SVGBackend::new(path, size).into_drawing_area(),
             panels,
-            band,
+            (band, y_desc),
             (rows, columns),
         ),
         FigureFormat::Png => draw_on(
             BitMapBackend::new(path, size).into_drawing_area(),
             panels,
-            band,
+            (band, y_desc),
             (rows, columns),
         ),
     };
@@ -77,7 +100,7 @@ pub fn draw_figure(panels: &[Panel], band: BandKind, path: &Path) -> anyhow::Res
 fn draw_on<DB: DrawingBackend>(
     root: DrawingArea<DB, Shift>,
     panels: &[Panel],
-    band: BandKind,
+    band: (BandKind, &str),
     grid: (usize, usize),
 ) -> anyhow::Result<()>
 where
@@ -96,7 +119,7 @@ where
 fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     panel: &Panel,
-    band: BandKind,
+    (band, y_desc): (BandKind, &str),
 ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
     let x_max = panel
         .bands
@@ -112,7 +135,14 @@ fn draw_panel<DB: DrawingBackend>(
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
             (lo.min(v), hi.max(v))
         });
-    let pad = ((y_max - y_min) * 0.05).max(1.0);
+    let range = y_max - y_min;
+    // Returns span hundreds, diagnostics such as the KL hundredths: pad and label at the data's scale.
+    let pad = if range > 0.0 {
+        range * 0.05
+    } else {
+        (y_max.abs() * 0.05).max(1e-3)
+    };
+    let decimals = label_decimals(range + 2.0 * pad);
     let band_name = match band {
         BandKind::MinMax => "min–max",
         BandKind::Std => "± std",
@@ -129,9 +159,9 @@ fn draw_panel<DB: DrawingBackend>(
     chart
         .configure_mesh()
         .x_desc("environment steps")
-        .y_desc("evaluation return")
+        .y_desc(y_desc)
         .x_label_formatter(&|x| steps_label(*x))
-        .y_label_formatter(&|y| format!("{y:.0}"))
+        .y_label_formatter(&|y| format!("{:.decimals$}", round_to_zero(*y, decimals)))
         .light_line_style(RGBColor(238, 238, 238))
         .label_style(("sans-serif", 12))
         .draw()?;
@@ -454,6 +484,19 @@ fn font_path() -> Result<PathBuf, String> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn axis_labels_have_the_decimals_of_their_span() {
+        use super::{label_decimals, round_to_zero};
+        assert_eq!(label_decimals(3000.0), 0, "returns");
+        assert_eq!(label_decimals(15.0), 0);
+        assert_eq!(label_decimals(5.0), 1);
+        assert_eq!(label_decimals(0.05), 3, "a KL of 0.012 reads as 0.012");
+        assert_eq!(label_decimals(0.0), 0);
+        assert_eq!(label_decimals(f64::NAN), 0);
+        assert_eq!(format!("{:.3}", round_to_zero(-0.0001, 3)), "0.000");
+        assert_eq!(format!("{:.3}", round_to_zero(-0.002, 3)), "-0.002");
+    }
+
     use super::*;
 
     #[test]

@@ -4,10 +4,12 @@
 //! `summary.json`). With `paper`, the paper's published means (and ours as a fraction of them) follow each model.
 //! With variant keys (e.g. `policy.subequivariant`), runs of one model that differ in those config keys get rows
 //! of their own, labelled `CoordiGraph (subequivariant=false)`: an ablation study reads as one table. With
-//! `stats`, the robust statistics of [`super::comparison`] follow the table (docs/statistics.md).
+//! `stats`, the robust statistics of [`super::comparison`] follow the table (docs/statistics.md). With
+//! `diagnostics`, each model's mean row is followed by its update-size diagnostics: the approximate KL and the
+//! clip fraction, each averaged over a run's training iterations (`metrics.csv`) and then over the cell's runs.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use serde::Serialize;
@@ -17,6 +19,7 @@ use super::paper::{
     env_rank, model_name, model_rank, paper_mean, PAPER_RUNS_PER_MEAN, TABLE2_MEANS,
 };
 use super::stats::{mean_std, Bootstrap};
+use crate::run::metrics::{keys, read_metrics_csv, METRICS_CSV};
 use crate::run::run_dir::CONFIG_JSON;
 use crate::run::train::{load_summary, RunSummary};
 
@@ -37,6 +40,8 @@ pub struct TableOptions {
     /// Add the statistics (IQM with bootstrap intervals, normalised aggregates, probability of improvement),
     /// their intervals made with these settings.
     pub stats: Option<Bootstrap>,
+    /// Add rows of the mean approximate KL and clip fraction over training (read from each run's metrics.csv).
+    pub diagnostics: bool,
 }
 
 impl TableOptions {
@@ -45,6 +50,7 @@ impl TableOptions {
             format,
             paper: false,
             stats: None,
+            diagnostics: false,
         }
     }
 }
@@ -66,6 +72,35 @@ pub(super) struct Cell {
     /// The paper's mean, when asked for and published.
     #[serde(skip_serializing_if = "Option::is_none")]
     paper: Option<f64>,
+    /// With diagnostics: the mean over the cell's runs of each run's mean approximate KL over training.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    approx_kl: Option<f64>,
+    /// With diagnostics: the same for the clip fraction.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    clip_fraction: Option<f64>,
+    /// With diagnostics: each run's (mean KL, mean clip fraction), in `seeds` order until sorted.
+    #[serde(skip)]
+    updates: Vec<(u64, (f64, f64))>,
+}
+
+/// A run's update-size diagnostics: the means over its training iterations of the approximate KL and the clip
+/// fraction (iterations that logged no value, such as a resumed run's first row, are left out).
+pub fn run_diagnostics(dir: &Path) -> anyhow::Result<(f64, f64)> {
+    let path = dir.join(METRICS_CSV);
+    let rows = read_metrics_csv(&path)
+        .with_context(|| format!("--diagnostics: cannot read {}", path.display()))?;
+    let mean_of = |key: &str| {
+        let values: Vec<f64> = rows
+            .iter()
+            .filter_map(|row| row.get(key))
+            .filter(|v| v.is_finite())
+            .collect();
+        match mean_std(&values) {
+            Some((mean, _)) => Ok(mean),
+            None => bail!("--diagnostics: {} has no {key} values", path.display()),
+        }
+    };
+    Ok((mean_of(keys::APPROX_KL)?, mean_of(keys::CLIP_FRACTION)?))
 }
 
 /// A row group: a policy kind and its variant label (empty without variant keys).
@@ -82,6 +117,7 @@ pub(super) fn grid(
     summaries: &[RunSummary],
     variants: &[String],
     paper: bool,
+    diagnostics: bool,
 ) -> anyhow::Result<Grid> {
     let mut by_model: BTreeMap<Model, BTreeMap<String, Cell>> = BTreeMap::new();
     let mut seen: BTreeMap<(&str, &str, &str, u64), &PathBuf> = BTreeMap::new();
@@ -98,13 +134,15 @@ pub(super) fn grid(
                 s.run_dir.display()
             );
         }
-        by_model
+        let cell = by_model
             .entry((s.policy.clone(), variant.clone()))
             .or_default()
             .entry(s.env.clone())
-            .or_default()
-            .seeds
-            .push((s.seed, s.final_return_mean));
+            .or_default();
+        cell.seeds.push((s.seed, s.final_return_mean));
+        if diagnostics {
+            cell.updates.push((s.seed, run_diagnostics(&s.run_dir)?));
+        }
     }
     let mut envs: Vec<String> = summaries.iter().map(|s| s.env.clone()).collect();
     envs.sort_by(|a, b| env_rank(a).cmp(&env_rank(b)));
@@ -124,6 +162,10 @@ pub(super) fn grid(
             if let Some((mean, std)) = mean_std(&returns) {
                 (cell.mean, cell.std) = (Some(mean), Some(std));
             }
+            let kls: Vec<f64> = cell.updates.iter().map(|(_, (kl, _))| *kl).collect();
+            let clips: Vec<f64> = cell.updates.iter().map(|(_, (_, c))| *c).collect();
+            cell.approx_kl = mean_std(&kls).map(|(mean, _)| mean);
+            cell.clip_fraction = mean_std(&clips).map(|(mean, _)| mean);
         }
         if paper {
             for env in &envs {
@@ -174,7 +216,7 @@ pub fn render_variants(
         Some(bootstrap) => Some(stats_report(summaries, variants, bootstrap)?),
         None => None,
     };
-    let Grid { envs, models } = grid(summaries, variants, options.paper)?;
+    let Grid { envs, models } = grid(summaries, variants, options.paper, options.diagnostics)?;
     if options.format == TableFormat::Json {
         let object: BTreeMap<String, &BTreeMap<String, Cell>> = models
             .iter()
@@ -215,6 +257,14 @@ pub fn render_variants(
             rows.push(row(format!("{name} mean ± std"), &|c| {
                 Some(format!("{:.1} ± {:.1}", c.mean?, c.std?))
             }));
+            if options.diagnostics {
+                rows.push(row(format!("{name} mean KL"), &|c| {
+                    Some(format!("{:.4}", c.approx_kl?))
+                }));
+                rows.push(row(format!("{name} clip fraction"), &|c| {
+                    Some(format!("{:.3}", c.clip_fraction?))
+                }));
+            }
         }
         if options.paper && cells.values().any(|c| c.paper.is_some()) {
             rows.push(row(
