@@ -6,6 +6,7 @@ use super::error::{NnError, NnResult};
 use super::io::{load_record, record_bytes, ByteReader, ByteWriter};
 use super::params::ParamBuf;
 use super::scalar::Scalar;
+use faer::traits::pulp::{self, Simd, WithSimd};
 
 const ADAM_MAGIC: &[u8; 8] = b"CGNNADAM";
 const ADAM_VERSION: u32 = 1;
@@ -30,6 +31,94 @@ impl Default for AdamConfig {
             beta1: 0.9,
             beta2: 0.999,
             eps: 1e-5,
+        }
+    }
+}
+
+/// The scalar factors of one Adam step ([`Adam::begin_step`]).
+#[derive(Clone, Copy, Debug)]
+pub struct AdamStep<T> {
+    step_size: T,
+    inv_bc2_sqrt: T,
+    b1: T,
+    b2: T,
+    c1: T,
+    c2: T,
+    eps: T,
+}
+
+impl<T: Scalar> AdamStep<T> {
+    /// The update of [`Adam::step`] on matching slices of parameters, gradients and moments; with
+    /// `grad_scale = Some(c)` each gradient is multiplied by `c` first (gradient clipping fused into the step:
+    /// the same rounding as scaling the gradients beforehand).
+    #[track_caller]
+    pub fn apply(&self, p: &mut [T], g: &[T], m: &mut [T], v: &mut [T], grad_scale: Option<T>) {
+        let n = p.len();
+        assert!(
+            g.len() == n && m.len() == n && v.len() == n,
+            "AdamStep::apply: slices of different lengths"
+        );
+        // Per element the same IEEE operations whatever the vector width (no contraction into FMAs), so the
+        // vectorised loop is bit-identical to the scalar one. The loop runs inside `with_simd` with the factors
+        // as locals and the slices zipped (a closure over captured factors and indexed slices compiled to scalar
+        // code that reloaded every factor per element).
+        pulp::Arch::new().dispatch(AdamLoop {
+            step: *self,
+            p,
+            g,
+            m,
+            v,
+            grad_scale,
+        });
+    }
+}
+
+struct AdamLoop<'a, T> {
+    step: AdamStep<T>,
+    p: &'a mut [T],
+    g: &'a [T],
+    m: &'a mut [T],
+    v: &'a mut [T],
+    grad_scale: Option<T>,
+}
+
+impl<T: Scalar> WithSimd for AdamLoop<'_, T> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, _simd: S) {
+        let AdamStep {
+            step_size,
+            inv_bc2_sqrt,
+            b1,
+            b2,
+            c1,
+            c2,
+            eps,
+        } = self.step;
+        let lanes = self
+            .p
+            .iter_mut()
+            .zip(self.g)
+            .zip(self.m.iter_mut())
+            .zip(self.v.iter_mut());
+        match self.grad_scale {
+            None => {
+                for (((p, &g), m), v) in lanes {
+                    *m = b1 * *m + c1 * g;
+                    *v = b2 * *v + c2 * g * g;
+                    let denom = (*v).sqrt() * inv_bc2_sqrt + eps;
+                    *p -= step_size * *m / denom;
+                }
+            }
+            Some(c) => {
+                for (((p, &g), m), v) in lanes {
+                    let g = g * c;
+                    *m = b1 * *m + c1 * g;
+                    *v = b2 * *v + c2 * g * g;
+                    let denom = (*v).sqrt() * inv_bc2_sqrt + eps;
+                    *p -= step_size * *m / denom;
+                }
+            }
         }
     }
 }
@@ -92,6 +181,20 @@ impl<T: Scalar> Adam<T> {
     pub fn step(&mut self, params: &mut ParamBuf<T>, grads: &ParamBuf<T>) {
         self.m.assert_same_layout(params);
         params.assert_same_layout(grads);
+        let step = self.begin_step();
+        step.apply(
+            params.as_mut_slice(),
+            grads.as_slice(),
+            self.m.as_mut_slice(),
+            self.v.as_mut_slice(),
+            None,
+        );
+    }
+
+    /// Counts one step and returns its scalar factors, for a caller that applies the update to the parameters
+    /// piece by piece ([`AdamStep::apply`] on matching slices of the parameters, gradients and
+    /// [`Adam::moments_mut`]), e.g. in parallel blocks. Every element must then be updated exactly once.
+    pub fn begin_step(&mut self) -> AdamStep<T> {
         self.step += 1;
         let AdamConfig {
             lr,
@@ -103,24 +206,21 @@ impl<T: Scalar> Adam<T> {
         let t = self.step as f64;
         let bc1 = 1.0 - beta1.powf(t);
         let bc2_sqrt = (1.0 - beta2.powf(t)).sqrt();
-        let step_size = T::from_f64(lr / bc1);
-        let inv_bc2_sqrt = T::from_f64(1.0 / bc2_sqrt);
-        let (b1, b2) = (T::from_f64(beta1), T::from_f64(beta2));
-        let (c1, c2) = (T::from_f64(1.0 - beta1), T::from_f64(1.0 - beta2));
-        let eps = T::from_f64(eps);
-        let p = params.as_mut_slice();
-        let g = grads.as_slice();
-        let m = self.m.as_mut_slice();
-        let v = self.v.as_mut_slice();
-        for k in 0..p.len() {
-            let gk = g[k];
-            m[k] = b1 * m[k] + c1 * gk;
-            v[k] = b2 * v[k] + c2 * gk * gk;
-            let denom = v[k].sqrt() * inv_bc2_sqrt + eps;
-            p[k] -= step_size * m[k] / denom;
+        AdamStep {
+            step_size: T::from_f64(lr / bc1),
+            inv_bc2_sqrt: T::from_f64(1.0 / bc2_sqrt),
+            b1: T::from_f64(beta1),
+            b2: T::from_f64(beta2),
+            c1: T::from_f64(1.0 - beta1),
+            c2: T::from_f64(1.0 - beta2),
+            eps: T::from_f64(eps),
         }
     }
 
+    /// Both moment buffers, mutably (flat, in the parameters' layout), for [`AdamStep::apply`].
+    pub fn moments_mut(&mut self) -> (&mut [T], &mut [T]) {
+        (self.m.as_mut_slice(), self.v.as_mut_slice())
+    }
     /// Appends the whole state as a checkpoint record.
     pub fn write_record(&self, w: &mut ByteWriter) {
         w.bytes(ADAM_MAGIC);

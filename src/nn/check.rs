@@ -34,3 +34,21 @@ pub fn check_params_and_grads<T: Scalar>(
     check_finite(params, "parameter")?;
     check_finite(grads, "gradient")
 }
+
+/// Whether every value of `xs` is finite, in one vectorised pass (no early exit: `v · 0` is 0 for finite `v`
+/// and NaN otherwise, summed in independent lanes).
+pub fn all_finite<T: Scalar>(xs: &[T]) -> bool {
+    const LANES: usize = 16;
+    super::fastmath::vectorize(|| {
+        let mut acc = [T::ZERO; LANES];
+        let chunks = xs.chunks_exact(LANES);
+        let tail = chunks.remainder();
+        for chunk in chunks {
+            for (a, &v) in acc.iter_mut().zip(chunk) {
+                *a += v * T::ZERO;
+            }
+        }
+        let tail = tail.iter().fold(T::ZERO, |s, &v| s + v * T::ZERO);
+        acc.iter().fold(tail, |s, &a| s + a) == T::ZERO
+    })
+}

@@ -82,7 +82,7 @@ pub mod scratch;
 pub mod subequivariant;
 
 pub use activation::Activation;
-pub use adam::{Adam, AdamConfig};
+pub use adam::{Adam, AdamConfig, AdamStep};
 pub use error::{NnError, NnResult};
 pub use gru::{Gru, GruWorkspace};
 pub use input_grad::InputGrad;

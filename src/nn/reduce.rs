@@ -46,10 +46,61 @@ pub fn sum_slice<T: Scalar>(xs: &[T]) -> T {
     })
 }
 
+/// `Σ xs[i]²` accumulated in f64, in [`LANES`] partial sums combined in a fixed order (a gradient norm's sum:
+/// f32 squares are exact in f64, and the lanes let the loop run at the vector width instead of one dependent
+/// add at a time).
+pub fn sum_squares<T: Scalar>(xs: &[T]) -> f64 {
+    fastmath::vectorize(|| {
+        let mut acc = [0.0f64; LANES];
+        let chunks = xs.chunks_exact(LANES);
+        let tail = chunks.remainder();
+        for chunk in chunks {
+            for (a, &v) in acc.iter_mut().zip(chunk) {
+                let v = v.to_f64();
+                *a += v * v;
+            }
+        }
+        let mut width = LANES;
+        while width > 1 {
+            width /= 2;
+            for l in 0..width {
+                acc[l] += acc[l + width];
+            }
+        }
+        tail.iter().fold(acc[0], |s, &v| {
+            let v = v.to_f64();
+            s + v * v
+        })
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use faer::Mat;
+
+    #[test]
+    fn sum_squares_matches_a_plain_loop_and_sees_non_finite_values() {
+        for n in [0, 1, 15, 16, 17, 100, 1000] {
+            let xs: Vec<f32> = (0..n).map(|i| ((i as f32) * 0.71).sin() * 3.0).collect();
+            let plain: f64 = xs.iter().map(|&v| (v as f64) * (v as f64)).sum();
+            assert!(
+                (sum_squares(&xs) - plain).abs() <= 1e-12 * plain.max(1.0),
+                "n {n}"
+            );
+            assert!(crate::nn::check::all_finite(&xs));
+            if n > 0 {
+                for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+                    let mut ys = xs.clone();
+                    ys[n - 1] = bad;
+                    assert!(!sum_squares(&ys).is_finite(), "n {n} {bad}");
+                    assert!(!crate::nn::check::all_finite(&ys), "n {n} {bad}");
+                }
+            }
+        }
+        // The largest f32 squared does not overflow the f64 sum.
+        assert!(sum_squares(&[f32::MAX; 40]).is_finite());
+    }
 
     #[test]
     fn column_sums_match_a_plain_loop_for_every_length_and_layout() {

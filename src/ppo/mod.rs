@@ -8,6 +8,7 @@ pub mod normalize;
 pub mod rollout;
 pub mod schedule;
 pub mod trainer;
+pub mod update_step;
 
 pub use error::{PpoError, PpoResult};
 pub use loss::{

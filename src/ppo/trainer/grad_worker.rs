@@ -22,6 +22,8 @@ pub(super) struct GradWorker<P: Policy> {
     pub(super) old_values: Vec<f32>,
     pub(super) stats: PpoLossStats,
     pub(super) rows: usize,
+    /// The chunk's share of the minibatch: the trainer sums `weight · grads` over the chunks.
+    pub(super) weight: f32,
 }
 
 impl<P: Policy> GradWorker<P> {
@@ -40,6 +42,7 @@ impl<P: Policy> GradWorker<P> {
             old_values: vec![0.0; max_rows],
             stats: PpoLossStats::default(),
             rows: 0,
+            weight: 0.0,
         }
     }
 
@@ -62,7 +65,8 @@ impl<P: Policy> GradWorker<P> {
         }
     }
 
-    /// Loss and gradients of the gathered rows, scaled by `weight` (their share of the minibatch).
+    /// Loss and gradients of the gathered rows; `weight` (their share of the minibatch) is kept for the
+    /// trainer, which scales while summing the chunks.
     pub(super) fn compute(
         &mut self,
         policy: &P,
@@ -93,6 +97,6 @@ impl<P: Policy> GradWorker<P> {
             self.loss_ws.grads(),
             Par::Seq,
         );
-        self.grads.scale(weight);
+        self.weight = weight;
     }
 }

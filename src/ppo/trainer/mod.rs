@@ -16,7 +16,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::envs::{env_rng, thread_pool, EnvMaker, EnvRng, VecEnv};
-use crate::nn::{check, clip, Adam, AdamConfig, ParamBuf};
+use crate::nn::{check, Adam, AdamConfig, ParamBuf};
 use crate::policy::Policy;
 use crate::ppo::config::{KlSchedule, PpoConfig};
 use crate::ppo::error::{PpoError, PpoResult};
@@ -25,6 +25,7 @@ use crate::ppo::loss::{normalize_advantages, PpoLossConfig, PpoLossStats};
 use crate::ppo::normalize::{ObsNormalizer, RewardScaler};
 use crate::ppo::rollout::Rollout;
 use crate::ppo::schedule::{self, LrState};
+use crate::ppo::update_step as optimizer;
 
 mod evaluate;
 mod grad_worker;
@@ -113,6 +114,10 @@ pub struct Trainer<P: Policy> {
     scratch_done: Vec<bool>,
     minibatch_advantages: Vec<f64>,
     permutation: Vec<usize>,
+    /// Per parameter block: the summed gradient's squared norms (outside, inside the critic) and, after Adam,
+    /// whether the block's parameters are finite (`ppo::update_step`).
+    block_norms: Vec<[f64; 2]>,
+    block_finite: Vec<bool>,
 }
 
 impl<P: Policy> Trainer<P> {
@@ -188,6 +193,8 @@ impl<P: Policy> Trainer<P> {
             scratch_done: vec![false; n],
             minibatch_advantages: vec![0.0; config.minibatch_size()],
             permutation: (0..config.batch_size()).collect(),
+            block_norms: vec![[0.0; 2]; optimizer::num_blocks(params.len())],
+            block_finite: vec![true; optimizer::num_blocks(params.len())],
             grads: params.zeros_like(),
             params,
             adam,
@@ -341,8 +348,9 @@ impl<P: Policy> Trainer<P> {
         Ok(())
     }
 
-    /// Runs the gradient chunks of one minibatch (on the pool if there is one) and sums them into `grads`.
-    fn minibatch_gradient(&mut self, positions: Range<usize>) -> PpoLossStats {
+    /// Runs the gradient chunks of one minibatch (on the pool if there is one) and sums them into `grads`;
+    /// returns the loss statistics and the summed gradient's norms outside and inside a separate critic.
+    fn minibatch_gradient(&mut self, positions: Range<usize>) -> (PpoLossStats, (f64, f64)) {
         let indices = &self.permutation[positions];
         let advantages = &mut self.minibatch_advantages[..indices.len()];
         for (adv, &i) in advantages.iter_mut().zip(indices) {
@@ -369,21 +377,29 @@ impl<P: Policy> Trainer<P> {
                     &loss,
                     (end - start) as f32 / total,
                 );
-            } else {
-                worker.grads.fill_zero();
             }
         };
         match &self.pool {
             None => self.workers.iter_mut().enumerate().for_each(work),
             Some(pool) => pool.install(|| self.workers.par_iter_mut().enumerate().for_each(work)),
         }
-        self.grads.fill_zero();
         let mut stats = PpoLossStats::default();
+        let mut chunks = [(&[][..], 0.0f32); GRAD_CHUNKS];
+        let mut used = 0;
         for worker in self.workers.iter().filter(|w| w.rows > 0) {
-            self.grads.add_assign(&worker.grads);
+            chunks[used] = (worker.grads.as_slice(), worker.weight);
+            used += 1;
             stats.add_scaled(&worker.stats, worker.rows as f64 / indices.len() as f64);
         }
-        stats
+        let critic = self.policy.critic_params();
+        let norms = optimizer::sum_chunks(
+            self.grads.as_mut_slice(),
+            &chunks[..used],
+            &critic,
+            &mut self.block_norms,
+            self.pool.is_some(),
+        );
+        (stats, norms)
     }
 
     /// Several epochs of minibatch updates on the collected rollout.
@@ -402,7 +418,7 @@ impl<P: Policy> Trainer<P> {
             epoch_kl = 0.0;
             let mut epoch_count = 0;
             for start in (0..batch - batch % mb_size).step_by(mb_size) {
-                let stats = self.minibatch_gradient(start..start + mb_size);
+                let (stats, (norm, critic_norm)) = self.minibatch_gradient(start..start + mb_size);
                 if !stats.loss.is_finite() {
                     return Err(PpoError::NonFinite {
                         iteration: self.state.iteration,
@@ -412,32 +428,45 @@ impl<P: Policy> Trainer<P> {
                         ),
                     });
                 }
-                check::check_finite(&self.grads, "gradient").map_err(|e| PpoError::NonFinite {
-                    iteration: self.state.iteration,
-                    what: e.to_string(),
-                })?;
-                match self.policy.critic_params() {
-                    None => {
-                        grad_norm_sum +=
-                            clip::clip_grad_norm(&mut self.grads, self.config.max_grad_norm);
-                    }
-                    Some(critic) => {
-                        let (actor, critic) = clip::clip_grad_norm_split(
-                            &mut self.grads,
-                            critic,
-                            self.config.max_grad_norm,
-                        );
-                        grad_norm_sum += actor;
-                        critic_norm_sum += critic;
-                    }
+                // A norm is finite exactly when every gradient is; the full scan runs only to name the culprit.
+                if !(norm.is_finite() && critic_norm.is_finite()) {
+                    check::check_finite(&self.grads, "gradient").map_err(|e| {
+                        PpoError::NonFinite {
+                            iteration: self.state.iteration,
+                            what: e.to_string(),
+                        }
+                    })?;
                 }
-                self.adam.step(&mut self.params, &self.grads);
-                check::check_finite(&self.params, "parameter").map_err(|e| {
-                    PpoError::NonFinite {
-                        iteration: self.state.iteration,
-                        what: e.to_string(),
-                    }
-                })?;
+                // Clipping as `nn::clip` does it (PyTorch's factor, applied only below 1), fused into Adam.
+                let max_norm = self.config.max_grad_norm;
+                let factor = |n: f64| {
+                    let coef = max_norm / (n + 1e-6);
+                    (n.is_finite() && coef < 1.0).then_some(coef as f32)
+                };
+                let critic = self.policy.critic_params();
+                grad_norm_sum += norm;
+                if critic.is_some() {
+                    critic_norm_sum += critic_norm;
+                }
+                let step = self.adam.begin_step();
+                let finite = optimizer::adam_blocks(
+                    &step,
+                    self.params.as_mut_slice(),
+                    self.grads.as_slice(),
+                    self.adam.moments_mut(),
+                    (factor(norm), factor(critic_norm)),
+                    &critic,
+                    &mut self.block_finite,
+                    self.pool.is_some(),
+                );
+                if !finite {
+                    check::check_finite(&self.params, "parameter").map_err(|e| {
+                        PpoError::NonFinite {
+                            iteration: self.state.iteration,
+                            what: e.to_string(),
+                        }
+                    })?;
+                }
                 sum.add_scaled(&stats, 1.0);
                 count += 1;
                 epoch_kl += stats.approx_kl;
