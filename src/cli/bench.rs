@@ -3,6 +3,8 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use clap::{Args, Subcommand};
 
+mod flops;
+
 use super::python_bench::PythonArgs;
 use super::rollout::{simple_actions, SimplePolicy};
 use crate::envs::{env_rng, EnvMaker, VecEnv};
@@ -18,6 +20,9 @@ pub enum BenchCommand {
     /// One training step (forward, backward, Adam) of our NerveNet and CoordiGraph against the same NerveNet in
     /// PyTorch, in one run.
     Policy(super::bench_policy::PolicyBenchArgs),
+    /// The FLOP account of one CoordiGraph training step: time per part beside its operations and the GEMM
+    /// rate at its shape, and the sgemm ceiling, in one run.
+    Flops(flops::FlopsBenchArgs),
 }
 
 #[derive(Debug, Args)]
@@ -207,6 +212,7 @@ pub fn run(command: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Env(args) => args,
         BenchCommand::Train(args) => return bench_train(args),
         BenchCommand::Policy(args) => return super::bench_policy::run(args),
+        BenchCommand::Flops(args) => return flops::run(args),
     };
     println!(
         "{:<15} {:>11} {:>11} {:>7} {:>12} {:>12} {:>7}",

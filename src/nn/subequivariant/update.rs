@@ -120,7 +120,7 @@ impl EquivariantUpdate {
         z_prime: MatRef<'_, T>,
         z: MatRef<'_, T>,
         scale: Option<&[T]>,
-        mut z_out: MatMut<'_, T>,
+        z_out: MatMut<'_, T>,
         par: Par,
     ) {
         let (k, m) = (self.mixed, self.channels);
@@ -133,13 +133,55 @@ impl EquivariantUpdate {
             "EquivariantUpdate: z_prime shape"
         );
         assert_eq!(z_out.shape(), z.shape(), "EquivariantUpdate: z_out shape");
-        ws.coefficients.resize(rows, k * m);
+        self.coefficients_forward(params, ws, h, scale, par);
+        self.apply(ws, z_prime, z, z_out);
+    }
+
+    /// The first half of [`EquivariantUpdate::forward_scaled`]: the coefficients `C = s · reshape(h W + b)` of
+    /// every row into `ws` (`h` is `rows × hidden`).
+    #[track_caller]
+    pub fn coefficients_forward<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        ws: &mut EquivariantUpdateWorkspace<T>,
+        h: MatRef<'_, T>,
+        scale: Option<&[T]>,
+        par: Par,
+    ) {
+        let rows = h.nrows();
+        ws.coefficients.resize(rows, self.mixed * self.channels);
         self.coefficients
             .forward(params, h, ws.coefficients.view_mut(), par);
         if let Some(scale) = scale {
             assert_eq!(scale.len(), rows, "EquivariantUpdate: scale length");
             scale_rows(ws.coefficients.as_mut_slice(), rows, scale);
         }
+    }
+
+    /// The second half of [`EquivariantUpdate::forward_scaled`]: `z_out = z + Z'·C` with the coefficients in
+    /// `ws`.
+    #[track_caller]
+    pub fn apply<T: Scalar>(
+        &self,
+        ws: &EquivariantUpdateWorkspace<T>,
+        z_prime: MatRef<'_, T>,
+        z: MatRef<'_, T>,
+        mut z_out: MatMut<'_, T>,
+    ) {
+        let (k, m) = (self.mixed, self.channels);
+        let rows = stack_rows(z.nrows(), "EquivariantUpdate z");
+        assert_eq!(z.ncols(), m, "EquivariantUpdate: z width");
+        assert_eq!(
+            z_prime.shape(),
+            (3 * rows, k),
+            "EquivariantUpdate: z_prime shape"
+        );
+        assert_eq!(z_out.shape(), z.shape(), "EquivariantUpdate: z_out shape");
+        assert_eq!(
+            (ws.coefficients.nrows(), ws.coefficients.ncols()),
+            (rows, k * m),
+            "EquivariantUpdate: coefficients of another batch"
+        );
         z_out.copy_from(z);
         let coefficients = ws.coefficients.view();
         fastmath::vectorize(|| {
@@ -214,6 +256,29 @@ impl EquivariantUpdate {
             rows,
             "EquivariantUpdate: backward rows differ from the forward pass"
         );
+        self.backward_vectors(ws, z_prime, dz_out, scale, dz_prime, dz);
+        self.backward_coefficients(params, grads, ws, h, dh, par);
+    }
+
+    /// The first half of [`EquivariantUpdate::backward_scaled`] (the adjoint of [`EquivariantUpdate::apply`]):
+    /// dL/dC into `ws`, dL/dz_prime and dL/dz, and with `scale` dL/ds.
+    #[track_caller]
+    pub fn backward_vectors<T: Scalar>(
+        &self,
+        ws: &mut EquivariantUpdateWorkspace<T>,
+        z_prime: MatRef<'_, T>,
+        dz_out: MatRef<'_, T>,
+        scale: Option<(&[T], &mut [T])>,
+        dz_prime: InputGrad<'_, T>,
+        dz: InputGrad<'_, T>,
+    ) {
+        let (k, m) = (self.mixed, self.channels);
+        let rows = stack_rows(dz_out.nrows(), "EquivariantUpdate dz_out");
+        assert_eq!(
+            ws.coefficients.nrows(),
+            rows,
+            "EquivariantUpdate: backward rows differ from the forward pass"
+        );
         ws.dcoefficients.resize(rows, k * m);
         let mut dcoefficients = ws.dcoefficients.view_mut();
         fastmath::vectorize(|| {
@@ -278,6 +343,20 @@ impl EquivariantUpdate {
             });
             scale_rows(dc, rows, scale);
         }
+    }
+
+    /// The second half of [`EquivariantUpdate::backward_scaled`]: the coefficient map's gradients and dL/dh
+    /// from the dL/dC that [`EquivariantUpdate::backward_vectors`] left in `ws`.
+    #[track_caller]
+    pub fn backward_coefficients<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        grads: &mut ParamBuf<T>,
+        ws: &EquivariantUpdateWorkspace<T>,
+        h: MatRef<'_, T>,
+        dh: InputGrad<'_, T>,
+        par: Par,
+    ) {
         self.coefficients
             .backward(params, grads, h, ws.dcoefficients.view(), dh, par);
     }

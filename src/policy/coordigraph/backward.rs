@@ -2,6 +2,7 @@
 
 use faer::{Accum, MatMut, MatRef, Par};
 
+use super::profile::{self, Part, Pass, StepProfile};
 use super::workspace::{CoordigraphWorkspace, TorqueCache};
 use super::{CoordigraphPolicy, Torque};
 use crate::graph::{JOINT_AXIS_CHANNEL, NUM_VECTOR_CHANNELS, SHAPE_DIM};
@@ -58,8 +59,11 @@ impl CoordigraphPolicy {
             dz_prime,
             daggregated,
             dinvariants,
+            profile,
             ..
         } = ws;
+        profile::start(profile);
+        let lap = |p: &mut Option<StepProfile>, part: Part| profile::lap(p, part, Pass::Backward);
         if let Some(log_std) = &self.log_std {
             log_std.backward(grads, dout.log_std);
         }
@@ -79,6 +83,7 @@ impl CoordigraphPolicy {
             dz_prime.view_mut().fill(T::ZERO);
         }
         dinvariant_input.resize(rows, q + h + SHAPE_DIM);
+        lap(profile, Part::Other);
 
         // Value and torque heads: dL/dh^τ into dh_next (and dL/dQ, dL/dZ' of the last layer).
         match (&self.value, value.as_mut()) {
@@ -93,6 +98,7 @@ impl CoordigraphPolicy {
             // The actor of a separate critic: only the torque heads reach its trunk.
             _ => dh_next.view_mut().fill(T::ZERO),
         }
+        lap(profile, Part::ValueHead);
         let last = states[tau].view();
         let mut head_dq_pending = false;
         match (&self.torque, torque) {
@@ -161,6 +167,7 @@ impl CoordigraphPolicy {
             (Torque::Absent, TorqueCache::Absent) => {}
             _ => unreachable!("the workspace was built for this policy's torque head"),
         }
+        lap(profile, Part::TorqueHead);
 
         // Layers in reverse: dh_next = dL/dh^{l+1}, dz_next = dL/dZ^{l+1} on entry.
         let raw_gram = self.config.gram_norm == GramNorm::Output;
@@ -176,6 +183,7 @@ impl CoordigraphPolicy {
                 } else {
                     self.gram.forward(cache.z_prime.view(), vech, gram);
                 }
+                lap(profile, Part::Gram);
             }
             x.as_mut().subcols_mut(q, h).copy_from(states[l].view());
             x.subcols_mut(q + h, SHAPE_DIM).copy_from(shape.view());
@@ -183,14 +191,12 @@ impl CoordigraphPolicy {
                 dgram_scale.resize(rows, 1);
                 dgram_scale.as_mut_slice().fill(T::ZERO);
             }
+            lap(profile, Part::Invariant);
 
             let mut dz_cur_written = false;
             if let (Some(update), Some(uws)) = (&layer.update, cache.update.as_mut()) {
-                update.backward_scaled(
-                    params,
-                    grads,
+                update.backward_vectors(
                     uws,
-                    states[l + 1].view(),
                     cache.z_prime.view(),
                     dz_next.view(),
                     if raw_gram {
@@ -198,15 +204,23 @@ impl CoordigraphPolicy {
                     } else {
                         None
                     },
-                    InputGrad::Add(dh_next.view_mut()),
                     InputGrad::Add(dz_prime.view_mut()),
                     if l > 0 {
                         InputGrad::Write(dz_cur.view_mut())
                     } else {
                         InputGrad::Skip
                     },
+                );
+                lap(profile, Part::VectorUpdate);
+                update.backward_coefficients(
+                    params,
+                    grads,
+                    uws,
+                    states[l + 1].view(),
+                    InputGrad::Add(dh_next.view_mut()),
                     par,
                 );
+                lap(profile, Part::MixingHead);
                 dz_cur_written = true;
             }
 
@@ -265,6 +279,7 @@ impl CoordigraphPolicy {
                     }
                 });
             }
+            lap(profile, Part::ScalarUpdate);
 
             dinvariants.resize(rows, self.config.node_hidden);
             layer.messages.backward(
@@ -278,6 +293,7 @@ impl CoordigraphPolicy {
                 InputGrad::Write(dinvariants.view_mut()),
                 par,
             );
+            lap(profile, Part::Messages);
             self.act
                 .backward_in_place(cache.invariants.view(), dinvariants.view_mut());
 
@@ -296,6 +312,7 @@ impl CoordigraphPolicy {
             );
             let dx = dinvariant_input.view();
             add_into(dh_cur.view_mut(), dx.subcols(q, h));
+            lap(profile, Part::Invariant);
 
             if let Some(mix) = &layer.mix {
                 if raw_gram {
@@ -316,6 +333,7 @@ impl CoordigraphPolicy {
                         InputGrad::Add(dz_prime.view_mut()),
                     );
                 }
+                lap(profile, Part::Gram);
                 let dz = match (l > 0, dz_cur_written) {
                     (false, _) => InputGrad::Skip,
                     (true, true) => InputGrad::Add(dz_cur.view_mut()),
@@ -323,6 +341,7 @@ impl CoordigraphPolicy {
                 };
                 mix.backward(params, grads, vectors[l].view(), dz_prime.view(), dz, par);
                 dz_prime.view_mut().fill(T::ZERO);
+                lap(profile, Part::ChannelMix);
             }
             core::mem::swap(&mut dh_next, &mut dh_cur);
             core::mem::swap(&mut dz_next, &mut dz_cur);
@@ -346,5 +365,6 @@ impl CoordigraphPolicy {
                 par,
             );
         }
+        lap(profile, Part::InputNets);
     }
 }

@@ -5,6 +5,7 @@ use std::sync::Arc;
 use faer::{MatRef, Par};
 use rand::Rng;
 
+use super::profile::{self, Part, Pass, StepProfile};
 use super::workspace::{CoordigraphWorkspace, TorqueCache};
 use super::{CoordigraphPolicy, Torque, COORDIGRAPH_KIND};
 use crate::graph::{JOINT_AXIS_CHANNEL, NUM_VECTOR_CHANNELS, SHAPE_DIM};
@@ -73,6 +74,7 @@ impl Policy for CoordigraphPolicy {
             value,
             log_std,
             critic,
+            profile,
             ..
         } = ws;
         let value = match (&self.critic, critic) {
@@ -86,13 +88,15 @@ impl Policy for CoordigraphPolicy {
                     .as_ref()
                     .expect("a trunk without a critic has a value head");
                 let last = states[self.config.propagation_steps].view();
-                head.forward(
+                let out = head.forward(
                     params,
                     value.as_mut().expect("value workspace"),
                     last,
                     *batch,
                     par,
-                )
+                );
+                profile::lap(profile, Part::ValueHead, Pass::Forward);
+                out
             }
         };
         let torque: &'a TorqueCache<T> = torque;
@@ -174,8 +178,11 @@ impl CoordigraphPolicy {
             message,
             torque,
             log_std,
+            profile,
             ..
         } = ws;
+        profile::start(profile);
+        let lap = |p: &mut Option<StepProfile>, part: Part| profile::lap(p, part, Pass::Forward);
         let raw_gram = self.config.gram_norm == GramNorm::Output;
         *batch = b;
         for s in states.iter_mut() {
@@ -192,6 +199,7 @@ impl CoordigraphPolicy {
             }
             self.inputs.vectors(input, vectors[0].view_mut());
         }
+        lap(profile, Part::Other);
 
         // h⁰ = act(W_in,t [x, s] + b_in,t) per node type.
         let groups = &self.index.groups;
@@ -209,6 +217,7 @@ impl CoordigraphPolicy {
                 .subrows_mut(r.start, r.len())
                 .copy_from(y);
         }
+        lap(profile, Part::InputNets);
 
         invariant_input.resize(rows, q + h + SHAPE_DIM);
         for (l, (layer, cache)) in self.layers.iter().zip(layers.iter_mut()).enumerate() {
@@ -224,6 +233,7 @@ impl CoordigraphPolicy {
                     cache.z_prime.view_mut(),
                     par,
                 );
+                lap(profile, Part::ChannelMix);
                 let vech = x.as_mut().subcols_mut(0, q);
                 if raw_gram {
                     self.gram.forward_raw(cache.z_prime.view(), vech, gram);
@@ -231,6 +241,7 @@ impl CoordigraphPolicy {
                     self.gram.forward(cache.z_prime.view(), vech, gram);
                 }
                 gram_norm_means[l] = gram.mean_norm();
+                lap(profile, Part::Gram);
             }
             x.as_mut().subcols_mut(q, h).copy_from(state);
             x.as_mut()
@@ -245,6 +256,7 @@ impl CoordigraphPolicy {
                 par,
             );
             self.act.forward_in_place(cache.invariants.view_mut());
+            lap(profile, Part::Invariant);
 
             cache.aggregated.resize(rows, h);
             layer.messages.forward(
@@ -256,6 +268,7 @@ impl CoordigraphPolicy {
                 cache.aggregated.view_mut(),
                 par,
             );
+            lap(profile, Part::Messages);
             let new_state =
                 layer
                     .gru
@@ -278,19 +291,20 @@ impl CoordigraphPolicy {
                 });
                 norm.forward_in_place(params, nws, next[0].view_mut());
             }
+            lap(profile, Part::ScalarUpdate);
 
             if let (Some(update), Some(uws)) = (&layer.update, cache.update.as_mut()) {
                 let (zl, zn) = vectors.split_at_mut(l + 1);
-                update.forward_scaled(
+                update.coefficients_forward(
                     params,
                     uws,
                     next[0].view(),
-                    cache.z_prime.view(),
-                    zl[l].view(),
                     raw_gram.then(|| gram.scales()),
-                    zn[0].view_mut(),
                     par,
                 );
+                lap(profile, Part::MixingHead);
+                update.apply(uws, cache.z_prime.view(), zl[l].view(), zn[0].view_mut());
+                lap(profile, Part::VectorUpdate);
             }
         }
 
@@ -342,10 +356,12 @@ impl CoordigraphPolicy {
             (Torque::Absent, TorqueCache::Absent) => {}
             _ => unreachable!("the workspace was built for this policy's torque head"),
         }
+        lap(profile, Part::TorqueHead);
         if let Some(net) = &self.log_std {
             log_std.resize(1, self.morphology.action_dim);
             net.expand(params, log_std.view_mut());
         }
+        lap(profile, Part::Other);
     }
 
     /// The value head on the last node states of this trunk's last forward pass.
@@ -361,6 +377,8 @@ impl CoordigraphPolicy {
             .expect("the critic trunk has a value head");
         let last = ws.states[self.config.propagation_steps].view();
         let value = ws.value.as_mut().expect("value workspace");
-        head.forward(params, value, last, ws.batch, par)
+        let out = head.forward(params, value, last, ws.batch, par);
+        profile::lap(&mut ws.profile, Part::ValueHead, Pass::Forward);
+        out
     }
 }

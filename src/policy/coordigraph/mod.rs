@@ -45,6 +45,7 @@ mod backward;
 mod forward;
 mod inputs;
 mod messages;
+pub mod profile;
 mod workspace;
 
 use std::ops::Range;

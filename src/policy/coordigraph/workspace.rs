@@ -6,6 +6,7 @@ use crate::nn::subequivariant::{EquivariantUpdateWorkspace, GramWorkspace};
 use crate::nn::{GruWorkspace, LayerNormWorkspace, MlpWorkspace, Scalar, Scratch};
 
 use super::messages::MessageScratch;
+use super::profile::StepProfile;
 use super::{CoordigraphPolicy, Torque};
 
 /// What one propagation layer keeps for the backward pass.
@@ -84,6 +85,8 @@ pub struct CoordigraphWorkspace<T> {
     pub(super) dz_prime: Scratch<T>,
     pub(super) daggregated: Scratch<T>,
     pub(super) dinvariants: Scratch<T>,
+    /// Time per part of the passes, when profiling (`enable_profile`).
+    pub(super) profile: Option<StepProfile>,
 }
 
 impl<T: Scalar> CoordigraphWorkspace<T> {
@@ -176,7 +179,26 @@ impl<T: Scalar> CoordigraphWorkspace<T> {
             dz_prime: Scratch::new(k_rows, k),
             daggregated: Scratch::new(rows, h),
             dinvariants: Scratch::new(rows, nh),
+            profile: None,
         }
+    }
+
+    /// Starts (or restarts from zero) timing every later pass part by part ([`Part`](super::profile::Part)).
+    pub fn enable_profile(&mut self) {
+        self.profile = Some(StepProfile::default());
+        if let Some(critic) = self.critic.as_mut() {
+            critic.enable_profile();
+        }
+    }
+
+    /// Time per part of the passes since [`CoordigraphWorkspace::enable_profile`] (a separate critic's trunk
+    /// included); `None` when not profiling.
+    pub fn profile(&self) -> Option<StepProfile> {
+        let mut total = self.profile.clone()?;
+        if let Some(critic) = self.critic.as_ref().and_then(|c| c.profile()) {
+            total.add(&critic);
+        }
+        Some(total)
     }
 
     /// Samples in the last forward pass.
