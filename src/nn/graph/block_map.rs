@@ -3,6 +3,7 @@
 
 use faer::{Accum, MatMut, MatRef};
 
+use crate::nn::fastmath;
 use crate::nn::scalar::Scalar;
 
 /// One term `dst[to] += weight · src[from]`.
@@ -197,13 +198,16 @@ fn run<T: Scalar>(
         match (s.try_as_col_major(), d.try_as_col_major_mut()) {
             (Some(s), Some(d)) => {
                 let (s, d) = (s.as_slice(), d.as_slice_mut());
-                for (from, to, w) in terms.clone() {
-                    let w = T::from_f64(w);
-                    let (s, d) = (&s[from * batch..][..batch], &mut d[to * batch..][..batch]);
-                    for (d, &s) in d.iter_mut().zip(s) {
-                        *d += w * s;
+                // At the vector width of the CPU (the blocks are a few dozen rows, so the width matters).
+                fastmath::vectorize(|| {
+                    for (from, to, w) in terms.clone() {
+                        let w = T::from_f64(w);
+                        let (s, d) = (&s[from * batch..][..batch], &mut d[to * batch..][..batch]);
+                        for (d, &s) in d.iter_mut().zip(s) {
+                            *d += w * s;
+                        }
                     }
-                }
+                });
             }
             _ => {
                 let mut d = dst.as_mut().col_mut(j);

@@ -4,7 +4,7 @@
 
 use faer::{MatMut, MatRef};
 
-use super::{col, col_mut, stack_rows, xyz};
+use super::{blocked, col, col_mut, stack_rows, xyz};
 use crate::nn::fastmath;
 use crate::nn::input_grad::InputGrad;
 use crate::nn::scalar::Scalar;
@@ -135,6 +135,29 @@ impl NormalizedGram {
         let norms = ws.norms.as_mut_slice();
         norms.fill(T::ZERO);
         let two = T::from_f64(2.0);
+        if k <= blocked::MAX_CHANNELS {
+            blocked::products(z_prime, k, rows, q.as_mut(), norms);
+        } else {
+            self.products_plain(z_prime, q.as_mut(), norms, two);
+        }
+        let scales = ws.scales.as_mut_slice();
+        for (n, s) in norms.iter_mut().zip(scales.iter_mut()) {
+            *n = n.sqrt();
+            *s = T::ONE / (*n + T::ONE);
+        }
+        rows
+    }
+
+    /// The plain loop of [`NormalizedGram::products`] (k above the blocked kernels' limit).
+    fn products_plain<T: Scalar>(
+        &self,
+        z_prime: MatRef<'_, T>,
+        mut q: MatMut<'_, T>,
+        norms: &mut [T],
+        two: T,
+    ) {
+        let k = self.channels;
+        let rows = norms.len();
         fastmath::vectorize(|| {
             // ‖P_r‖²: off-diagonal entries count twice.
             for j in 0..k {
@@ -151,12 +174,6 @@ impl NormalizedGram {
                 }
             }
         });
-        let scales = ws.scales.as_mut_slice();
-        for (n, s) in norms.iter_mut().zip(scales.iter_mut()) {
-            *n = n.sqrt();
-            *s = T::ONE / (*n + T::ONE);
-        }
-        rows
     }
 
     /// Backward pass for the last forward on `ws`: `dz_prime (=|+=) dL/dZ'` from `dq = dL/dq`. `z_prime` and `q`
@@ -220,6 +237,15 @@ impl NormalizedGram {
         }
         let (coef, scales) = (ws.dots.as_slice(), ws.scales.as_slice());
         let two = T::from_f64(2.0);
+        if k <= blocked::MAX_CHANNELS {
+            // s_ij = a·(dq − b·c·q)/(n + 1): (a, b) = (2, 1) on the diagonal, (1, 2) off it.
+            let s = move |diag: bool, q: T, dq: T, c: T, scale: T| {
+                let (a, b) = if diag { (two, T::ONE) } else { (T::ONE, two) };
+                a * scale * (dq - b * c * q)
+            };
+            blocked::accumulate(z_prime, q, dq, coef, scales, k, rows, dz, s);
+            return;
+        }
         fastmath::vectorize(|| {
             for i in 0..k {
                 let out = col_mut(dz.as_mut(), i);
@@ -301,6 +327,16 @@ impl NormalizedGram {
         }
         let coef = ws.dots.as_slice();
         let two = T::from_f64(2.0);
+        if k <= blocked::MAX_CHANNELS {
+            // s_ij = a·(dp + b·c·p): (a, b) = (2, 1) on the diagonal, (1, 2) off it.
+            let s = move |diag: bool, p: T, dp: T, c: T, _scale: T| {
+                let (a, b) = if diag { (two, T::ONE) } else { (T::ONE, two) };
+                a * (dp + b * c * p)
+            };
+            let scales = ws.scales.as_slice();
+            blocked::accumulate(z_prime, p, dp, coef, scales, k, rows, dz, s);
+            return;
+        }
         fastmath::vectorize(|| {
             for i in 0..k {
                 let out = col_mut(dz.as_mut(), i);

@@ -14,6 +14,7 @@
 //! global vectors (gravity, task direction) has `batch` rows and is broadcast to every node by [`ChannelMix`].
 
 pub mod axis_torque;
+mod blocked;
 pub mod gram;
 pub mod mix;
 pub mod update;
