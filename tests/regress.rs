@@ -7,24 +7,65 @@ use std::path::Path;
 
 use sweep_common::*;
 
-#[test]
-fn the_regression_configs_meet_the_reference() {
+/// The cells `./test.sh` trains: each model and six of the seven agents, chosen among the 16 cells that a broken
+/// learner fails (tests/regression/expected.json's notes) and the cheapest of those, about 285 s of one-thread
+/// training, 2.5 min on 2 cores. The full 21 cells (about 8 min) are [`all_regression_configs_meet_the_reference`].
+const CI_CELLS: [&str; 8] = [
+    "hopper/mlp",
+    "hopper/nervenet",
+    "walker2d/mlp",
+    "half_cheetah/nervenet",
+    "humanoid/nervenet",
+    "humanoid/coordigraph",
+    "centipede_six/coordigraph",
+    "centipede_ten/coordigraph",
+];
+
+/// Runs `coordigraph regress` (with `extra`) and checks that it passes and shows each of `cells`.
+fn regression_passes(extra: &[&str], cells: &[String]) {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("runs");
-    let output = coordigraph(&["regress", "--out", out.to_str().unwrap()]);
+    let mut args = vec!["regress", "--out", out.to_str().unwrap()];
+    args.extend(extra);
+    let output = coordigraph(&args);
     let stdout = String::from_utf8_lossy(&output.stdout);
     // Ours beside the reference, whatever the verdict: CI's log shows the table.
     println!("{stdout}");
     let stdout = ok(&output);
     assert!(stdout.contains("regression passed"), "{stdout}");
-    let expected: serde_json::Value =
-        serde_json::from_str(&read(&repo("tests/regression/expected.json"))).unwrap();
-    for cell in expected["cells"].as_object().unwrap().keys() {
+    for cell in cells {
         assert!(
             stdout.contains(cell.as_str()),
             "{cell} missing from\n{stdout}"
         );
     }
+}
+
+fn expected_cells() -> Vec<String> {
+    let expected: serde_json::Value =
+        serde_json::from_str(&read(&repo("tests/regression/expected.json"))).unwrap();
+    expected["cells"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .cloned()
+        .collect()
+}
+
+#[test]
+fn the_ci_cells_meet_their_reference() {
+    let all = expected_cells();
+    for cell in CI_CELLS {
+        assert!(all.iter().any(|c| c == cell), "{cell} has no reference");
+    }
+    let cells: Vec<String> = CI_CELLS.iter().map(|c| c.to_string()).collect();
+    regression_passes(&["--cells", &CI_CELLS.join(",")], &cells);
+}
+
+#[test]
+#[ignore = "the full 21-cell regression, about 8 min on 2 cores: cargo test --release --test regress -- --ignored"]
+fn all_regression_configs_meet_the_reference() {
+    regression_passes(&[], &expected_cells());
 }
 
 /// A one-cell regression folder: Walker2d's MLP at a tiny budget (16,384 steps), where its seeds agree closely

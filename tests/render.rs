@@ -481,3 +481,49 @@ fn a_trained_runs_episodes_render_with_evals_returns() {
         "{error}"
     );
 }
+
+#[test]
+fn a_graph_policy_renders_zero_shot_on_a_larger_centipede_as_eval_scores_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("four");
+    common::train_config(
+        "configs/nervenet/centipede_four.json",
+        &run,
+        &TINY_TRAINING,
+        &[],
+    );
+    let episodes = |command: &str, extra: &[&str]| {
+        let mut args = vec![
+            command,
+            "--run",
+            s(&run),
+            "--env",
+            "centipede_six",
+            "--episodes",
+            "1",
+        ];
+        args.extend(extra);
+        episode_lines(&cli_ok(&args).stdout)
+    };
+    let want = episodes("eval", &["--deterministic"]);
+    let frames = dir.path().join("six");
+    let got = episodes(
+        "render",
+        &[
+            "--frames",
+            s(&frames),
+            "--width",
+            "64",
+            "--height",
+            "48",
+            "--plain",
+        ],
+    );
+    assert_eq!(want.len(), 1);
+    assert_eq!(got, want, "the zero-shot episode is eval's");
+    let length: usize = want[0].2.parse().unwrap();
+    let frames = read_frames(&frames);
+    assert_eq!(frames.len(), length + 1);
+    // The six-legged body is drawn: the first frame is not one flat colour.
+    assert!(colours(&frames[0].2) > 2, "the body shows in the frame");
+}

@@ -6,7 +6,7 @@ mod common;
 
 use std::path::Path;
 
-use common::{cli_fails, cli_ok, repo_path, train_config, TINY_TRAINING};
+use common::{cli_fails, cli_ok, train_args, train_config, TINY_TRAINING};
 
 fn train(config: &str, out: &Path, extra: &[&str]) {
     train_config(config, out, &TINY_TRAINING, extra);
@@ -66,7 +66,6 @@ fn policies_that_do_not_fit_are_refused_with_the_reason() {
     let eval = cli_fails(&["eval", "--run", mlp.to_str().unwrap(), "--env", "walker2d"]);
     assert!(eval.stderr.contains("on walker2d"), "{}", eval.stderr);
 
-    let config = repo_path("configs/coordigraph/centipede_six.json");
     let out = tmp.path().join("refused");
     let missing = tmp.path().join("no-such-run");
     for (source, expect) in [
@@ -74,17 +73,13 @@ fn policies_that_do_not_fit_are_refused_with_the_reason() {
         (mlp.as_path(), "does not fit"),
     ] {
         let init = format!("run.init_from={}", source.display());
-        let mut args = vec![
-            "train",
-            "--config",
-            config.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--set",
-            &init,
-        ];
-        args.extend(TINY_TRAINING);
-        let run = cli_fails(&args);
+        let args = train_args(
+            "configs/coordigraph/centipede_six.json",
+            &out,
+            &TINY_TRAINING,
+            &["--set", &init],
+        );
+        let run = cli_fails(&args.iter().map(String::as_str).collect::<Vec<_>>());
         assert!(run.stderr.contains(expect), "{}", run.stderr);
         // A source that does not exist is a config error: no run directory is made.
         if expect == "run.init_from" {

@@ -75,13 +75,16 @@ pub fn act_on_state(
         let maker = EnvMaker::new(&env.name).with_overrides(env.settings.clone());
         Ok(maker.build()?.spec().obs_dim)
     };
-    let (before, after) = (inputs(&trained)?, inputs(&policy.config.env)?);
-    if before != after {
-        bail!(
+    // Without overrides the environment is the trained one: no need to build it twice more.
+    if !overrides.is_empty() {
+        let (before, after) = (inputs(&trained)?, inputs(&policy.config.env)?);
+        if before != after {
+            bail!(
             "{}: the observation changes from the {before} inputs the policy was trained on to {after}; act \
              takes settings that keep the policy's inputs (e.g. heading_deg)",
-            overrides.join(" ")
-        );
+                overrides.join(" ")
+            );
+        }
     }
     with_trainer(
         &policy.config,

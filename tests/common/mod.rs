@@ -32,20 +32,29 @@ pub const TINY_TRAINING: [&str; 16] = [
     "env.settings.max_episode_steps=50",
 ];
 
-/// `coordigraph train --config CONFIG --out OUT` with the `size` overrides (e.g. [`TINY_TRAINING`]) and then
-/// `extra`; `config` is relative to the repository. Panics with the output if training fails.
-pub fn train_config(config: &str, out: &std::path::Path, size: &[&str], extra: &[&str]) -> CliRun {
-    let config = repo_path(config);
-    let mut args = vec![
-        "train",
-        "--config",
-        config.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
+/// The arguments of `coordigraph train --config CONFIG --out OUT` with the `size` overrides (e.g.
+/// [`TINY_TRAINING`]) and then `extra`; `config` is relative to the repository.
+pub fn train_args(
+    config: &str,
+    out: &std::path::Path,
+    size: &[&str],
+    extra: &[&str],
+) -> Vec<String> {
+    let mut args: Vec<String> = vec![
+        "train".into(),
+        "--config".into(),
+        repo_path(config).to_str().unwrap().into(),
+        "--out".into(),
+        out.to_str().unwrap().into(),
     ];
-    args.extend(size);
-    args.extend(extra);
-    cli_ok(&args)
+    args.extend(size.iter().chain(extra).map(|a| a.to_string()));
+    args
+}
+
+/// Trains [`train_args`]; panics with the output if training fails.
+pub fn train_config(config: &str, out: &std::path::Path, size: &[&str], extra: &[&str]) -> CliRun {
+    let args = train_args(config, out, size, extra);
+    cli_ok(&args.iter().map(String::as_str).collect::<Vec<_>>())
 }
 
 pub fn repo_path(relative: &str) -> PathBuf {
