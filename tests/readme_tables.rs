@@ -110,20 +110,23 @@ fn tables_are_what_their_commands_print_from_the_records() {
     }
 }
 
-/// A command from its first line on, continued over lines that end in `\`.
+/// A command from its first line on, continued over lines that end in `\\`.
 fn joined(lines: &[&str]) -> String {
     let mut command = String::new();
     for line in lines {
-        match line.trim_end().strip_suffix('\\') {
-            Some(head) => command.push_str(head.trim_end()),
+        let line = line.trim();
+        match line.strip_suffix('\\') {
+            Some(head) => {
+                command.push_str(head.trim_end());
+                command.push(' ');
+            }
             None => {
-                command.push_str(line.trim());
+                command.push_str(line);
                 break;
             }
         }
-        command.push(' ');
     }
-    command.split_whitespace().collect::<Vec<_>>().join(" ")
+    command
 }
 
 /// Runs a claim's command from the repository root and compares the table it prints with the file's.

@@ -79,7 +79,7 @@ fn policies_that_do_not_fit_are_refused_with_the_reason() {
             &TINY_TRAINING,
             &["--set", &init],
         );
-        let run = cli_fails(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        let run = cli_fails(&args);
         assert!(run.stderr.contains(expect), "{}", run.stderr);
         // A source that does not exist is a config error: no run directory is made.
         if expect == "run.init_from" {

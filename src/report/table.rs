@@ -18,7 +18,7 @@ use super::comparison::{render_markdown, stats_report};
 use super::paper::{
     env_rank, model_name, model_rank, paper_mean, PAPER_RUNS_PER_MEAN, TABLE2_MEANS,
 };
-use super::stats::{mean_std, Bootstrap};
+use super::stats::{mean, mean_std, Bootstrap};
 use crate::run::metrics::{keys, read_metrics_csv, METRICS_CSV};
 use crate::run::run_dir::CONFIG_JSON;
 use crate::run::train::{load_summary, RunSummary};
@@ -78,7 +78,7 @@ pub(super) struct Cell {
     /// With diagnostics: the same for the clip fraction.
     #[serde(skip_serializing_if = "Option::is_none")]
     clip_fraction: Option<f64>,
-    /// With diagnostics: each run's (mean KL, mean clip fraction), in `seeds` order until sorted.
+    /// With diagnostics: (seed, (mean KL, mean clip fraction)) of each run, sorted by seed as `seeds` is.
     #[serde(skip)]
     updates: Vec<(u64, (f64, f64))>,
 }
@@ -95,10 +95,8 @@ pub fn run_diagnostics(dir: &Path) -> anyhow::Result<(f64, f64)> {
             .filter_map(|row| row.get(key))
             .filter(|v| v.is_finite())
             .collect();
-        match mean_std(&values) {
-            Some((mean, _)) => Ok(mean),
-            None => bail!("--diagnostics: {} has no {key} values", path.display()),
-        }
+        mean(&values)
+            .with_context(|| format!("--diagnostics: {} has no {key} values", path.display()))
     };
     Ok((mean_of(keys::APPROX_KL)?, mean_of(keys::CLIP_FRACTION)?))
 }
@@ -158,14 +156,15 @@ pub(super) fn grid(
     for ((policy, _), cells) in &mut by_model {
         for cell in cells.values_mut() {
             cell.seeds.sort_by_key(|(seed, _)| *seed);
+            cell.updates.sort_by_key(|(seed, _)| *seed);
             let returns: Vec<f64> = cell.seeds.iter().map(|(_, r)| *r).collect();
             if let Some((mean, std)) = mean_std(&returns) {
                 (cell.mean, cell.std) = (Some(mean), Some(std));
             }
             let kls: Vec<f64> = cell.updates.iter().map(|(_, (kl, _))| *kl).collect();
             let clips: Vec<f64> = cell.updates.iter().map(|(_, (_, c))| *c).collect();
-            cell.approx_kl = mean_std(&kls).map(|(mean, _)| mean);
-            cell.clip_fraction = mean_std(&clips).map(|(mean, _)| mean);
+            cell.approx_kl = mean(&kls);
+            cell.clip_fraction = mean(&clips);
         }
         if paper {
             for env in &envs {

@@ -53,8 +53,7 @@ pub fn train_args(
 
 /// Trains [`train_args`]; panics with the output if training fails.
 pub fn train_config(config: &str, out: &std::path::Path, size: &[&str], extra: &[&str]) -> CliRun {
-    let args = train_args(config, out, size, extra);
-    cli_ok(&args.iter().map(String::as_str).collect::<Vec<_>>())
+    cli_ok(&train_args(config, out, size, extra))
 }
 
 pub fn repo_path(relative: &str) -> PathBuf {
@@ -200,8 +199,8 @@ pub struct CliRun {
     pub stderr: String,
 }
 
-/// Runs the `coordigraph` binary with `args` in a fresh scratch working directory.
-pub fn coordigraph(args: &[&str]) -> CliRun {
+/// Runs the `coordigraph` binary with `args` (`&str`s or `String`s) in a fresh scratch working directory.
+pub fn coordigraph<S: AsRef<std::ffi::OsStr> + std::fmt::Debug>(args: &[S]) -> CliRun {
     let cwd = tempfile::tempdir().unwrap();
     let output = std::process::Command::new(env!("CARGO_BIN_EXE_coordigraph"))
         .args(args)
@@ -216,7 +215,7 @@ pub fn coordigraph(args: &[&str]) -> CliRun {
 }
 
 /// Runs a command that must succeed.
-pub fn cli_ok(args: &[&str]) -> CliRun {
+pub fn cli_ok<S: AsRef<std::ffi::OsStr> + std::fmt::Debug>(args: &[S]) -> CliRun {
     let run = coordigraph(args);
     assert!(
         run.success,
@@ -227,7 +226,7 @@ pub fn cli_ok(args: &[&str]) -> CliRun {
 }
 
 /// Runs a command that must fail with an error message, not a panic.
-pub fn cli_fails(args: &[&str]) -> CliRun {
+pub fn cli_fails<S: AsRef<std::ffi::OsStr> + std::fmt::Debug>(args: &[S]) -> CliRun {
     let run = coordigraph(args);
     assert!(
         !run.success,

@@ -63,17 +63,7 @@ fn gemm_gflops(m: usize, k: usize, n: usize, rng: &mut impl Rng) -> f64 {
     let mut c = Mat::<f32>::zeros(m, n);
     let flops = 2.0 * (m * k * n) as f64;
     let calls = ((5e9 / flops).ceil() as usize).clamp(30, 100_000);
-    matmul(
-        c.as_mut(),
-        Accum::Replace,
-        a.as_ref(),
-        b.as_ref(),
-        1.0,
-        Par::Seq,
-    );
-    let mut best = f64::INFINITY;
-    for _ in 0..calls {
-        let start = Instant::now();
+    let mut product = || {
         matmul(
             c.as_mut(),
             Accum::Replace,
@@ -81,7 +71,13 @@ fn gemm_gflops(m: usize, k: usize, n: usize, rng: &mut impl Rng) -> f64 {
             b.as_ref(),
             1.0,
             Par::Seq,
-        );
+        )
+    };
+    product(); // warm-up
+    let mut best = f64::INFINITY;
+    for _ in 0..calls {
+        let start = Instant::now();
+        product();
         best = best.min(start.elapsed().as_secs_f64());
     }
     std::hint::black_box(&c);
