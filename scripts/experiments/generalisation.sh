@@ -4,7 +4,7 @@
 # the same budget. The MLP reads a flat observation whose size grows with the legs, so it cannot transfer: its rows
 # give the MLP trained from scratch on CentipedeSix and CentipedeTen for the same budget, the baseline to beat.
 # Sources: the finished CentipedeFour graph runs of Table 2 / the learning evidence (300k steps, benchmark size), i.e.
-#   scripts/experiments/graph_evidence.sh   (or table2.sh; both write runs/evidence)
+#   scripts/experiments/graph_evidence.sh   (ENVS=all for all seven agents; it writes runs/evidence)
 # Usage: scripts/experiments/generalisation.sh [--table] [EVIDENCE_DIR] [OUT_DIR]
 #   (defaults runs/evidence, runs/generalisation; FT_STEPS=100000; JOBS=2 runs at a time; COORDIGRAPH_BIN;
 #   ARCHIVE=DIR archives each finished fine-tune/scratch run's record into DIR, and the zero-shot values too).

@@ -6,7 +6,7 @@
 # hidden 32), not the paper's, so they fit this 2-core machine.
 # Usage: scripts/experiments/graph_evidence.sh [OUT_DIR]   (default runs/evidence; STEPS=… sets the budget,
 # default 300000; an interrupted run resumes from its latest checkpoint; MODELS="mlp nervenet" and ENVS=hopper run
-# a subset, ENVS=all the seven agents (scripts/experiments/table2.sh); JOBS=1 runs one at a time; TABLE_ARGS=--paper
+# a subset, ENVS=all the seven agents (the earlier Table 2); JOBS=1 runs one at a time; TABLE_ARGS=--paper
 # adds the paper's numbers; SET="--set KEY=VALUE ..." adds overrides to every new run, after the script's own;
 # ARCHIVE=DIR archives each finished run's record into DIR, e.g. ARCHIVE=results/evidence).
 # Skips runs that already have a summary; prints the table at the end.

@@ -1,10 +1,30 @@
 #!/usr/bin/env bash
-# Our Table 2 at the budget this machine affords: MLP, NerveNet and CoordiGraph on all seven agents, 3 seeds,
-# 300k steps (STEPS=… for another), the graph policies at the benchmark size — graph_evidence.sh with ENVS=all,
-# into the same folder, so the Hopper and CentipedeFour runs of the learning evidence are reused, and the
-# complexity study (the Centipede columns) and the ablations (configs/studies/) compare against these runs.
-# Usage: scripts/experiments/table2.sh [OUT_DIR]   (default runs/evidence; resumable; prints the table with the
-# paper's means beside ours).
+# Table 2 (issues 19 and 24): MLP, NerveNet and CoordiGraph on the seven agents, seeds 0-4, 300k steps. Each run
+# trains configs/MODEL/ENV.json, whose ppo section is the agent's one section for all three models (chosen on the
+# tuning seeds 100-102; docs/results.md), the graph policies at the benchmark size that run_jobs.sh sets (hidden 64,
+# network [64, 64], 4 propagation steps, node hidden 32; CoordiGraph k = 16, NerveNet type embedding 32). The jobs
+# go seed by seed, so a campaign stopped part way has whole seeds; each run resumes from its checkpoint if it was
+# interrupted and is skipped once it has a summary. Prints the table with the paper's means, the statistics and
+# the diagnostics at the end.
+# Usage: scripts/experiments/table2.sh [OUT_DIR]   (default runs/table2)
+# Environment: SEEDS (default "0 1 2 3 4"), ENVS (default all seven agents), MODELS (default "mlp nervenet
+# coordigraph"), STEPS (default 300000), JOBS (default 2 at a time), ARCHIVE=DIR (each finished run's record
+# archived into DIR, e.g. ARCHIVE=results/table2), COORDIGRAPH_BIN (default target/release/coordigraph, built).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-ENVS=all TABLE_ARGS=--paper exec scripts/experiments/graph_evidence.sh "${1:-runs/evidence}"
+out=${1:-runs/table2}
+bin=${COORDIGRAPH_BIN:-${CARGO_TARGET_DIR:-target}/release/coordigraph}
+[ -n "${COORDIGRAPH_BIN:-}" ] || cargo build --release --locked -q
+export COORDIGRAPH_BIN=$bin
+envs=${ENVS:-$("$bin" envs | awk 'NR > 1 { print $1 }')}
+jobs=$(mktemp)
+trap 'rm -f "$jobs"' EXIT
+for seed in ${SEEDS:-0 1 2 3 4}; do
+    for env in $envs; do
+        for model in ${MODELS:-coordigraph nervenet mlp}; do
+            echo "$env-$model-s$seed $model $env $seed" >> "$jobs"
+        done
+    done
+done
+scripts/experiments/run_jobs.sh "$jobs" "$out"
+"$bin" table "$out"/*/ --paper --stats --diagnostics

@@ -1,14 +1,15 @@
 #!/usr/bin/env bash
-# Tuning runs for the fidelity study: each line of a job file is `NAME MODEL ENV SEED [--set KEY=VALUE ...]`;
-# the run trains `configs/MODEL/ENV.json` at the benchmark graph size (hidden 64, network [64,64], 4 propagation
-# steps; CoordiGraph with matrix embedding 16 so no vector channel is lost, NerveNet with the same sizes) with the
-# line's overrides after the script's, at STEPS (default 300000) steps, one thread each, JOBS (default 2) at a time.
+# Runs a job file (the fidelity study's tuning runs; Table 2's, written by table2.sh): each line of a job file is
+# `NAME MODEL ENV SEED [--set KEY=VALUE ...]`; the run trains `configs/MODEL/ENV.json` at the benchmark graph size
+# (hidden 64, network [64,64], 4 propagation steps; CoordiGraph with matrix embedding 16 so no vector channel is
+# lost, NerveNet with the same sizes) with the line's overrides after the script's, at STEPS (default 300000)
+# steps, one thread each, JOBS (default 2) at a time.
 # Runs go to OUT/NAME (resumed from their checkpoint if interrupted, skipped if finished); with ARCHIVE=DIR each
 # finished run's record is archived into DIR. Lines starting with # are skipped.
-# Usage: scripts/experiments/tuning.sh JOBFILE [OUT_DIR]   (default OUT_DIR runs/tuning)
+# Usage: scripts/experiments/run_jobs.sh JOBFILE [OUT_DIR]   (default OUT_DIR runs/tuning)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-jobfile=${1:?usage: tuning.sh JOBFILE [OUT_DIR]}
+jobfile=${1:?usage: run_jobs.sh JOBFILE [OUT_DIR]}
 out=${2:-runs/tuning}
 steps=${STEPS:-300000}
 bin=${COORDIGRAPH_BIN:-${CARGO_TARGET_DIR:-target}/release/coordigraph}
@@ -21,7 +22,7 @@ settings() { # model
         mlp) echo "" ;;
         nervenet) echo "$graph --set policy.type_embedding=32 --set policy.node_hidden=32" ;;
         coordigraph) echo "$graph --set policy.matrix_embedding=16 --set policy.node_hidden=32" ;;
-        *) echo "tuning.sh: unknown model '$1'" >&2; return 2 ;;
+        *) echo "run_jobs.sh: unknown model '$1'" >&2; return 2 ;;
     esac
 }
 # shellcheck source=scripts/experiments/lib.sh
