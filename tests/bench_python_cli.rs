@@ -8,8 +8,8 @@ use std::process::{Command, Output};
 use std::sync::Arc;
 
 use coordigraph::graph::Morphology;
-use coordigraph::policy::config::NervenetConfig;
-use coordigraph::policy::{NervenetPolicy, Policy};
+use coordigraph::policy::config::{CoordigraphConfig, NervenetConfig};
+use coordigraph::policy::{CoordigraphPolicy, NervenetPolicy, Policy};
 
 const BIN: &str = env!("CARGO_BIN_EXE_coordigraph");
 
@@ -232,6 +232,7 @@ fn stand_in_pytorch(dir: &Path, params: usize, diff: f64) -> Vec<String> {
         ),
     )
     .unwrap();
+    stand_in_coordigraph(dir, default_coordigraph_params(), "0.0");
     vec![
         "--python".into(),
         "/bin/sh".into(),
@@ -297,7 +298,7 @@ fn bench_policy_sends_our_graph_and_network_and_prints_the_ratio() {
     let ratio: f64 = stdout
         .split("PyTorch / ours (NerveNet, median) = ")
         .nth(1)
-        .and_then(|rest| rest.trim().parse().ok())
+        .and_then(|rest| rest.lines().next()?.trim().parse().ok())
         .unwrap_or_else(|| panic!("no ratio in:\n{stdout}"));
     // Ours is printed to 0.01 ms and the ratio to 0.01: compare loosely.
     assert!(
@@ -380,4 +381,366 @@ fn bench_policy_rejects_an_unknown_env() {
     let stderr = text(&output.stderr);
     assert!(stderr.contains("no_such_agent"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+/// Parameters of our CoordiGraph for `config` on `env`.
+fn coordigraph_params(env: &str, config: &CoordigraphConfig) -> usize {
+    let morphology = Morphology::for_env(env, &serde_json::Value::Null).unwrap();
+    CoordigraphPolicy::new(config, Arc::new(morphology), 0.0)
+        .unwrap()
+        .num_params()
+}
+
+/// Parameters of our CoordiGraph as `bench policy` builds it above without a config (one step, defaults).
+fn default_coordigraph_params() -> usize {
+    let config = CoordigraphConfig {
+        propagation_steps: 1,
+        ..CoordigraphConfig::default()
+    };
+    coordigraph_params("centipede_six", &config)
+}
+
+/// Writes `coordigraph_bench.py` into `dir`: it saves its stdin and timing arguments (`coordigraph-graph.json`,
+/// `coordigraph-args.txt`), reports `params`, and answers the twin check with the fields of `check` (JSON
+/// members, e.g. `"max_abs_mean_diff": 0.0, "max_abs_value_diff": 0.0`; a bare number is the mean's difference).
+fn stand_in_coordigraph(dir: &Path, params: usize, check: &str) {
+    let check = if check.contains(':') {
+        check.to_string()
+    } else {
+        format!("\"max_abs_mean_diff\": {check}, \"max_abs_value_diff\": 0.0")
+    };
+    std::fs::write(
+        dir.join("coordigraph_bench.py"),
+        format!(
+            "cat > '{graph}'\n\
+             case \"$*\" in *--check*) echo '{{{check}}}'; exit 0;; esac\n\
+             echo \"$@\" > '{args}'\n\
+             echo '{{\"implementation\": \"stand-in torch\", \"params\": {params}, \"median_ms\": 200.0, \
+             \"min_ms\": 180.0}}'\n",
+            graph = dir.join("coordigraph-graph.json").display(),
+            args = dir.join("coordigraph-args.txt").display(),
+        ),
+    )
+    .unwrap();
+}
+
+/// A training config file in `dir` with this CoordiGraph `policy` section (JSON members after `kind`) on `env`.
+fn coordigraph_config_file(dir: &Path, name: &str, env: &str, policy: &str) -> std::path::PathBuf {
+    let path = dir.join(name);
+    std::fs::write(
+        &path,
+        format!(r#"{{"env": {{"name": "{env}"}}, "policy": {{"kind": "coordigraph"{policy}}}}}"#),
+    )
+    .unwrap();
+    path
+}
+
+/// The config `coordigraph_config_file` writes, as ours reads it.
+fn read_coordigraph_config(path: &Path) -> CoordigraphConfig {
+    let value: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let mut policy = value["policy"].clone();
+    policy.as_object_mut().unwrap().remove("kind");
+    serde_json::from_value(policy).unwrap()
+}
+
+/// A CoordiGraph unlike the defaults in every key the twin takes.
+const COORDIGRAPH_POLICY: &str = r#", "hidden": 24, "node_hidden": 16, "network": [32, 16],
+    "output": "separate", "root_skip": false, "propagation_steps": 2, "matrix_embedding": 11,
+    "directionality": false, "torque": "axis", "gram_norm": "output", "critic": "separate",
+    "activation": "elu""#;
+
+#[test]
+fn bench_policy_sends_the_coordigraph_config_and_prints_its_ratio() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = coordigraph_config_file(dir.path(), "cg.json", "hopper", COORDIGRAPH_POLICY);
+    let ours = CoordigraphConfig {
+        propagation_steps: 1, // bench_policy's --propagation-steps overrides the config's
+        ..read_coordigraph_config(&config)
+    };
+    // The NerveNet stand-in needs our NerveNet's count on the same env (hopper, from the config).
+    let morphology = Morphology::for_env("hopper", &serde_json::Value::Null).unwrap();
+    let mut extra = stand_in_pytorch(dir.path(), nervenet_params(&morphology), 0.0);
+    stand_in_coordigraph(dir.path(), coordigraph_params("hopper", &ours), "0.0");
+    extra.extend([
+        "--coordigraph-config".to_string(),
+        config.to_str().unwrap().to_string(),
+    ]);
+    let output = bench_policy(&extra.iter().map(String::as_str).collect::<Vec<_>>());
+    let stdout = text(&output.stdout);
+    assert!(
+        output.status.success(),
+        "failed:\n{stdout}\n{}",
+        text(&output.stderr)
+    );
+    assert!(stdout.starts_with("hopper graph"), "{stdout}");
+
+    let sent: Morphology = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("coordigraph-graph.json")).unwrap(),
+    )
+    .expect("the script gets the morphology as JSON on stdin");
+    assert_eq!(sent, morphology);
+    let passed = std::fs::read_to_string(dir.path().join("coordigraph-args.txt")).unwrap();
+    for expected in [
+        "--graph -",
+        "--batch 16",
+        "--hidden 24",
+        "--node-hidden 16",
+        "--network 32,16",
+        "--output separate",
+        "--no-root-skip",
+        "--propagation-steps 1",
+        "--matrix-embedding 11",
+        "--no-directionality",
+        "--subequivariant",
+        "--torque axis",
+        "--gram-norm output",
+        "--critic separate",
+        "--activation elu",
+        "--threads 1",
+        "--warmup 0",
+        "--iterations 3",
+    ] {
+        assert!(
+            passed.contains(expected),
+            "script got `{passed}`, missing `{expected}`"
+        );
+    }
+    assert!(
+        stdout.contains("coordigraph (6 edges): hidden 24, node hidden 16, k 11"),
+        "{stdout}"
+    );
+
+    let median_of = |label: &str| -> f64 {
+        let line = stdout
+            .lines()
+            .find(|l| l.starts_with(label))
+            .unwrap_or_else(|| panic!("no `{label}` row in:\n{stdout}"));
+        line.split_whitespace()
+            .rev()
+            .nth(1)
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let ours_ms = median_of("coordigraph (ours)");
+    assert_eq!(median_of("coordigraph (stand-in torch)"), 200.0);
+    assert!(
+        stdout.contains("PyTorch / ours (NerveNet, median) = "),
+        "{stdout}"
+    );
+    let ratio: f64 = stdout
+        .split("PyTorch / ours (CoordiGraph, median) = ")
+        .nth(1)
+        .and_then(|rest| rest.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no CoordiGraph ratio in:\n{stdout}"));
+    assert!(
+        (ratio - 200.0 / ours_ms).abs() <= 0.01 + 0.02 * ratio,
+        "ratio {ratio}, ours {ours_ms} ms:\n{stdout}"
+    );
+}
+
+#[test]
+fn bench_policy_refuses_a_coordigraph_twin_with_other_parameters() {
+    let dir = tempfile::tempdir().unwrap();
+    let extra = stand_in_pytorch(dir.path(), nervenet_params_c6(), 0.0);
+    stand_in_coordigraph(dir.path(), default_coordigraph_params() + 1, "0.0");
+    let output = bench_policy(&extra.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(!output.status.success());
+    let stderr = text(&output.stderr);
+    assert!(
+        stderr.contains("the PyTorch CoordiGraph has")
+            && stderr.contains("the two networks differ"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn bench_policy_refuses_a_coordigraph_twin_that_computes_other_outputs() {
+    // 5e-10 passed NerveNet's old 1e-9 but not CoordiGraph's 1e-10; the log σ difference counts as well.
+    for check in [
+        "5e-10",
+        r#""max_abs_mean_diff": 0.0, "max_abs_value_diff": 1e-3"#,
+        r#""max_abs_mean_diff": 0.0, "max_abs_value_diff": 0.0, "max_abs_log_std_diff": 1e-6"#,
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let extra = stand_in_pytorch(dir.path(), nervenet_params_c6(), 0.0);
+        stand_in_coordigraph(dir.path(), default_coordigraph_params(), check);
+        let output = bench_policy(&extra.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(!output.status.success(), "{check}");
+        let stderr = text(&output.stderr);
+        assert!(
+            stderr.contains("the PyTorch CoordiGraph computes other outputs than ours"),
+            "{check}: {stderr}"
+        );
+        assert!(
+            !dir.path().join("coordigraph-args.txt").exists(),
+            "{check}: timed although the check failed"
+        );
+    }
+}
+
+fn nervenet_params_c6() -> usize {
+    nervenet_params(&Morphology::for_env("centipede_six", &serde_json::Value::Null).unwrap())
+}
+
+#[test]
+fn bench_policy_runs_at_the_shipped_configs_sizes() {
+    let output = bench_policy(&[
+        "--nervenet-config",
+        "configs/nervenet/centipede_six.json",
+        "--coordigraph-config",
+        "configs/coordigraph/centipede_six.json",
+        "--skip-pytorch",
+    ]);
+    let stdout = text(&output.stdout);
+    assert!(output.status.success(), "{}", text(&output.stderr));
+    assert!(
+        stdout.starts_with("centipede_six graph")
+            && stdout.contains(
+                "nervenet (48 edges): hidden 256, type embedding 32, node hidden 64, network [512, 512], \
+                 output separate, root skip off, 1 propagation steps"
+            )
+            && stdout.contains(
+                "coordigraph (72 edges): hidden 128, node hidden 64, k 32, network [256, 256], \
+                 output separate, root skip on, 1 propagation steps"
+            ),
+        "{stdout}"
+    );
+}
+
+#[test]
+fn bench_policy_rejects_bad_configs_with_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let hopper = coordigraph_config_file(dir.path(), "hopper.json", "hopper", "");
+    let walker = coordigraph_config_file(dir.path(), "walker.json", "walker2d", "");
+    let nervenet = dir.path().join("nervenet.json");
+    std::fs::write(
+        &nervenet,
+        r#"{"env": {"name": "walker2d"}, "policy": {"kind": "nervenet", "critic": "separate"}}"#,
+    )
+    .unwrap();
+    let missing = dir.path().join("missing.json");
+    let path = |p: &Path| p.to_str().unwrap().to_string();
+    for (args, expected) in [
+        (
+            vec!["--coordigraph-config".into(), path(&missing)],
+            "missing.json".to_string(),
+        ),
+        (
+            vec!["--nervenet-config".into(), path(&hopper)],
+            "its policy.kind is `coordigraph`, not `nervenet`".into(),
+        ),
+        (
+            vec![
+                "--coordigraph-config".into(),
+                path(&hopper),
+                "--nervenet-config".into(),
+                path(&nervenet),
+            ],
+            "the configs name different envs".into(),
+        ),
+        (
+            vec!["--matrix-embedding".into(), "4".into()],
+            "policy.matrix_embedding".into(),
+        ),
+        (
+            vec!["--node-hidden".into(), "0".into()],
+            "policy.node_hidden".into(),
+        ),
+        (
+            // NerveNet's twin has a shared critic only: refused before anything is timed.
+            vec![
+                "--nervenet-config".into(),
+                path(&nervenet),
+                "--coordigraph-config".into(),
+                path(&walker),
+            ],
+            "has a shared critic only".into(),
+        ),
+    ] {
+        let output = bench_policy(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        let stderr = text(&output.stderr);
+        assert!(!output.status.success(), "{args:?} succeeded");
+        assert!(
+            stderr.contains(&expected) && !stderr.contains("panicked"),
+            "{args:?}: expected `{expected}` in {stderr}"
+        );
+        assert!(text(&output.stdout).is_empty(), "{args:?}: timed anyway");
+    }
+}
+
+/// The real PyTorch CoordiGraph (target/bench-venv) against ours, through the benchmark's own check at 1e-10,
+/// in configurations that between them switch every option the twin implements.
+#[test]
+#[ignore = "needs the Python venv: scripts/bench/setup-python.sh"]
+fn pytorch_twin_computes_our_coordigraph() {
+    let dir = tempfile::tempdir().unwrap();
+    let small = r#", "hidden": 24, "node_hidden": 16, "network": [32], "propagation_steps": 3,
+        "matrix_embedding": 10"#;
+    let configs = [
+        ("centipede_six", ""), // the defaults: gram_norm input, shared output and critic, root skip, invariant
+        ("centipede_six", r#", "gram_norm": "output""#),
+        (
+            "centipede_six",
+            r#", "gram_norm": "output", "output": "separate", "critic": "separate", "root_skip": false,
+            "torque": "axis""#,
+        ),
+        (
+            "centipede_six",
+            r#", "output": "separate", "critic": "separate", "torque": "axis", "directionality": false"#,
+        ),
+        (
+            "centipede_six",
+            r#", "gram_norm": "output", "directionality": false, "matrix_embedding": 9, "activation": "relu""#,
+        ),
+        (
+            "centipede_six",
+            r#", "output": "separate", "root_skip": false, "activation": "elu""#,
+        ),
+        (
+            "centipede_six",
+            r#", "subequivariant": false, "output": "separate", "critic": "separate""#,
+        ),
+        (
+            "hopper",
+            r#", "gram_norm": "output", "torque": "axis", "critic": "separate""#,
+        ),
+    ];
+    for (i, (env, policy)) in configs.iter().enumerate() {
+        let config = coordigraph_config_file(
+            dir.path(),
+            &format!("cg{i}.json"),
+            env,
+            &format!("{small}{policy}"),
+        );
+        let run = Command::new(BIN)
+            .args(["bench", "policy", "--batch", "8", "--warmup", "0"])
+            .args([
+                "--iterations",
+                "1",
+                "--threads",
+                "1",
+                "--coordigraph-config",
+            ])
+            .arg(&config)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .expect("run coordigraph");
+        let stdout = text(&run.stdout);
+        assert!(
+            run.status.success(),
+            "{env} {policy}:\n{stdout}\n{}",
+            text(&run.stderr)
+        );
+        let diff: f64 = stdout
+            .split("the PyTorch CoordiGraph's action means and values equal ours to ")
+            .nth(1)
+            .and_then(|rest| rest.split(' ').next())
+            .and_then(|d| d.parse().ok())
+            .unwrap_or_else(|| panic!("{env} {policy}: no check line in\n{stdout}"));
+        assert!(diff <= 1e-10, "{env} {policy}: {diff}");
+        println!("{env} {policy}: largest difference {diff:.1e}");
+    }
 }

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Builds (once) the Python venv that the same-run comparisons against the Python reference implementations use:
 #   coordigraph bench train --compare-sb3     (Stable-Baselines3 PPO on gymnasium's Hopper-v4)
-#   coordigraph bench policy                  (our NerveNet written in PyTorch)
+#   coordigraph bench policy                  (our NerveNet and CoordiGraph written in PyTorch)
 # The venv is target/bench-venv. It pins PyTorch, Stable-Baselines3, gymnasium and MuJoCo's Python bindings, and
 # points the bindings at Debian's libmujoco.so.2.2.2 — the library our binary links — so both sides of the
 # comparison step the same simulator build. See scripts/bench/python/README.md.

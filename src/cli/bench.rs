@@ -17,8 +17,8 @@ pub enum BenchCommand {
     Env(EnvBenchArgs),
     /// PPO training throughput against the raw environment step rate of the same setup, in one run.
     Train(TrainBenchArgs),
-    /// One training step (forward, backward, Adam) of our NerveNet and CoordiGraph against the same NerveNet in
-    /// PyTorch, in one run.
+    /// One training step (forward, backward, Adam) of our NerveNet and CoordiGraph against the same two networks
+    /// in PyTorch, in one run.
     Policy(super::bench_policy::PolicyBenchArgs),
     /// The FLOP account of one CoordiGraph training step: time per part beside its operations and the GEMM
     /// rate at its shape, and the sgemm ceiling, in one run.

@@ -5,7 +5,7 @@ The network is docs/graph-policies.md's NerveNet (the same definition src/policy
   messages per edge kind k: M_k(h) = W2 act(W1 h + b1) + b2 on the sender's state, mean over a receiver's edges
   update   per node type t: h_v <- GRUCell_t(m_v, h_v), T times
   outputs  action mean of each actuated node: MLP_out(h_v) (one shared network, or one per node type)
-  value    MLP_value(mean over nodes of h_n); log sigma: one parameter per action
+  value    MLP_value(mean over nodes of h_n); log sigma: one parameter per joint node type
 Rows are batched like ours: the (sample x node) rows of all nodes of one type form one matrix, so every per-type
 network is one GEMM, and messages are computed once per sending node and gathered per edge.
 
@@ -53,7 +53,7 @@ def parse_args():
         "--check",
         metavar="FILE",
         help="instead of timing: load our parameters and features from FILE (JSON: params by our names, features, "
-        "mean, value), run the forward pass in float64 and print the largest differences from our mean and value",
+        "mean, log_std, value), run the forward pass in float64 and print the largest differences from ours",
     )
     args = parser.parse_args()
     try:
@@ -315,18 +315,17 @@ def check_against_ours(args, graph, path):
     if features.shape[1] != feature_dim:
         sys.exit(f"nervenet_bench: features have {features.shape[1]} columns, the graph's rows {feature_dim}")
     with torch.no_grad():
-        mean, _, value = policy(features)
-    print(
-        json.dumps(
-            {
-                "check": "nervenet",
-                "rows": features.shape[0],
-                "max_abs_mean_diff": (mean - torch.tensor(reference["mean"])).abs().max().item(),
-                "max_abs_value_diff": (value - torch.tensor(reference["value"])).abs().max().item(),
-                "max_abs_mean": mean.abs().max().item(),
-            }
-        )
-    )
+        mean, log_std, value = policy(features)
+    result = {
+        "check": "nervenet",
+        "rows": features.shape[0],
+        "max_abs_mean_diff": (mean - torch.tensor(reference["mean"])).abs().max().item(),
+        "max_abs_value_diff": (value - torch.tensor(reference["value"])).abs().max().item(),
+        "max_abs_mean": mean.abs().max().item(),
+    }
+    if "log_std" in reference:  # log sigma per action, as our forward pass expands it
+        result["max_abs_log_std_diff"] = (log_std - torch.tensor(reference["log_std"])).abs().max().item()
+    print(json.dumps(result))
 
 
 def main():
