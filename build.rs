@@ -12,8 +12,18 @@ fn main() {
         .map(|out| String::from_utf8_lossy(&out.stdout).trim().to_string())
         .unwrap_or_else(|| "unknown".into());
     println!("cargo:rustc-env=COORDIGRAPH_GIT_COMMIT={commit}");
-    println!("cargo:rerun-if-changed=.git/HEAD");
-    println!("cargo:rerun-if-changed=.git/index");
+    // Asked of git, as in a `git worktree` checkout `.git` is a file and these live elsewhere: a path that does
+    // not exist would make cargo rerun this script, and so rebuild the crate, on every build.
+    for file in ["HEAD", "index"] {
+        let path = Command::new("git")
+            .args(["rev-parse", "--git-path", file])
+            .output()
+            .ok()
+            .filter(|out| out.status.success())
+            .map(|out| String::from_utf8_lossy(&out.stdout).trim().to_string())
+            .unwrap_or_else(|| format!(".git/{file}"));
+        println!("cargo:rerun-if-changed={path}");
+    }
 
     let version = std::env::var("DEP_MUJOCO_VERSION").unwrap_or_else(|_| "unknown".into());
     let lib_dir = std::env::var("DEP_MUJOCO_LIB_DIR").unwrap_or_default();
