@@ -4,6 +4,7 @@
 //! Counted with dhat's heap-testing mode as this test binary's global allocator; a single #[test] so no other
 //! test thread allocates during the measurement.
 
+#[path = "suite/common/mod.rs"]
 mod common;
 
 use common::mlp_trainer;

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Regenerates tests/fixtures/rliable/scores.json: the numbers of Python's rliable (Agarwal et al., NeurIPS 2021) on
-# a fixed small score matrix, which tests/stats_rliable.rs matches with our statistics (docs/statistics.md).
+# a fixed small score matrix, which tests/suite/stats_rliable.rs matches with our statistics (docs/statistics.md).
 # Runs scripts/bench/rliable_fixture.py in the bench venv (target/bench-venv, made by scripts/bench/setup-python.sh),
 # installing rliable==1.2.0 into it first if it is missing.
 #

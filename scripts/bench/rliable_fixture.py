@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Writes tests/fixtures/rliable/scores.json: rliable's numbers on a fixed small score matrix, which
-tests/stats_rliable.rs matches with the Rust statistics of `coordigraph table --stats` (docs/statistics.md).
+tests/suite/stats_rliable.rs matches with the Rust statistics of `coordigraph table --stats` (docs/statistics.md).
 
 Run it with scripts/bench/rliable-fixture.sh (the bench venv of scripts/bench/setup-python.sh, plus rliable).
 

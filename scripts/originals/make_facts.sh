@@ -2,7 +2,7 @@
 # Regenerates tests/fixtures/originals/ from the original MJCF models (docs/sources.md §9):
 #   SHA256SUMS     the sha256 of each original file
 #   <model>.json   what MuJoCo compiles of it, and a CRC-32 of its state after each step of a fixed run
-# tests/models.rs compares our models/*.xml against these facts, so the tests need no originals.
+# tests/suite/models.rs compares our models/*.xml against these facts, so the tests need no originals.
 #
 # Usage: scripts/originals/make_facts.sh DIR
 #        scripts/originals/make_facts.sh --gymnasium DIR
@@ -69,5 +69,5 @@ fi
 echo "== wrote $OUT/SHA256SUMS"
 
 cd "$REPO_ROOT"
-COORDIGRAPH_ORIGINALS="$STAGE" cargo test --test models -- --ignored --exact write_original_facts
+COORDIGRAPH_ORIGINALS="$STAGE" cargo test --test suite -- --ignored --exact models::write_original_facts
 echo "== done; compare with 'git diff --stat tests/fixtures/originals'"

@@ -31,9 +31,9 @@
 //! - `sigmoid(x) = (x ≥ 0 ? 1 : e) / (1 + e)` with `e = e^{-|x|} ≤ 1`, so nothing overflows and both tails keep
 //!   relative accuracy.
 //!
-//! Measured accuracy (`tests/nn_fastmath.rs`, against f64 libm): see [`tanh`], [`exp`], [`exp_m1`],
+//! Measured accuracy (`tests/suite/nn_fastmath.rs`, against f64 libm): see [`tanh`], [`exp`], [`exp_m1`],
 //! [`sigmoid`]. On a 64×64 batch (AMD EPYC Zen 1, 2 GHz, AVX2) tanh costs 1.7 ns per element instead of 10 ns
-//! (glibc's `tanhf`: 20 ns); `tests/nn_fastmath_bench.rs` measures it.
+//! (glibc's `tanhf`: 20 ns); `tests/suite/nn_fastmath_bench.rs` measures it.
 
 use faer::traits::pulp::{self, Simd, WithSimd};
 

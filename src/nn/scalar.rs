@@ -181,7 +181,7 @@ mod tests {
         (a.to_bits() as i64 - b.to_bits() as i64).unsigned_abs() as u32
     }
 
-    /// The f32 functions are `fastmath`'s approximations (≤ 2 ulp; `tests/nn_fastmath.rs` checks them densely,
+    /// The f32 functions are `fastmath`'s approximations (≤ 2 ulp; `tests/suite/nn_fastmath.rs` checks them densely,
     /// with absolute and relative bounds); this pins the contract down through the trait.
     #[test]
     fn fast_f32_functions_are_accurate() {

@@ -1,6 +1,6 @@
 //! `coordigraph archive`: finished runs' records, without checkpoints, read by `table` and `plot` as the runs are.
 
-mod sweep_common;
+use crate::sweep_common;
 
 use serde_json::json;
 use sweep_common::*;

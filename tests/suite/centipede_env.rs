@@ -1,7 +1,7 @@
 //! CentipedeN-v1: parity with the reference trajectories, hand-built healthy and unhealthy states, the reward at
 //! rest, the observation layout, action errors, resets and config checks.
 
-mod common;
+use crate::common;
 
 use common::{assert_close, parity_fixture, replay_fixture, repo_path};
 use coordigraph::envs::centipede::{CentipedeConfig, CentipedeEnv};
@@ -99,7 +99,7 @@ fn ten_matches_the_reference() {
 }
 
 /// A model given by path (the `model` setting) replays the reference too. The file is ours, copied under
-/// NerveNet's name; `tests/models.rs` shows that it compiles to NerveNet's own file.
+/// NerveNet's name; `tests/suite/models.rs` shows that it compiles to NerveNet's own file.
 #[test]
 fn a_model_file_given_by_path_matches_the_reference_too() {
     let dir = tempfile::tempdir().unwrap();

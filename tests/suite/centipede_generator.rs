@@ -2,7 +2,7 @@
 //! structure, and rejects leg counts it cannot build.
 //!
 //! After a deliberate change to the generator, rewrite the committed files with
-//! `COORDIGRAPH_REGENERATE_MODELS=1 cargo test --test centipede_generator` (or `coordigraph gen centipede`).
+//! `COORDIGRAPH_REGENERATE_MODELS=1 cargo test --test suite centipede_generator::` (or `coordigraph gen centipede`).
 
 use std::path::PathBuf;
 
@@ -35,7 +35,7 @@ fn committed_models_are_the_generator_output() {
                 .position(|(a, b)| a != b);
             panic!(
                 "{relative} differs from centipede_xml({legs}) (first differing line: {}); regenerate it with \
-                 COORDIGRAPH_REGENERATE_MODELS=1 cargo test --test centipede_generator",
+                 COORDIGRAPH_REGENERATE_MODELS=1 cargo test --test suite centipede_generator::",
                 line.map_or("past the shorter file's end".to_string(), |l| (l + 1).to_string())
             );
         }

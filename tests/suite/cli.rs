@@ -2,7 +2,7 @@
 //! the exit status and stderr text of bad invocations. Every run uses a scratch working directory, so the binary
 //! must find its models without the repository around it.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -1,7 +1,7 @@
 //! `coordigraph graph`: the table, DOT and JSON views of a morphology graph, env settings through `--set`, and the
-//! errors of bad invocations. Runs the binary in a scratch working directory, as tests/cli.rs does.
+//! errors of bad invocations. Runs the binary in a scratch working directory, as tests/suite/cli.rs does.
 
-mod common;
+use crate::common;
 
 use coordigraph::graph::Morphology;
 use serde_json::Value;

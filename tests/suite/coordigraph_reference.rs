@@ -6,9 +6,9 @@
 //!
 //! Regenerate the fixture only from a build whose computation is the reference:
 //! `COORDIGRAPH_WRITE_REFERENCE=tests/fixtures/coordigraph_reference.json cargo test --release --test
-//! coordigraph_reference`.
+//! suite coordigraph_reference::`.
 
-mod synthetic_graphs;
+use crate::synthetic_graphs;
 
 use std::sync::Arc;
 

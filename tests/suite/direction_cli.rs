@@ -2,7 +2,7 @@
 //! every policy, CoordiGraph's unchanged output on a turned state with a turned heading, the MLP's d input, and
 //! clear errors for bad input.
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 
@@ -67,7 +67,7 @@ fn eval_headings(run: &Path, headings: &str) -> Vec<(f64, f64, f64)> {
 }
 
 /// A CentipedeFour state after a few steps, lifted off the floor (so that turning it is exact, see
-/// tests/direction_symmetry.rs), written as `act` and `replay` read it.
+/// tests/suite/direction_symmetry.rs), written as `act` and `replay` read it.
 fn state_file(dir: &Path, name: &str, turn: f64) -> PathBuf {
     let mut env = make_env("centipede_four", &Value::Null).unwrap();
     let mut obs = env.reset_with_seed(2).unwrap();

@@ -3,10 +3,10 @@
 //! means and value unchanged, while NerveNet's and the MLP's change. Likewise for reflections through a vertical
 //! plane.
 //!
-//! What reflections promise (tests/graph_symmetry.rs, tests/nn_subequivariant.rs): CoordiGraph's outputs are
-//! invariant when every vector input (and g, d) is reflected and every node keeps its identity and scalars. That
-//! input is the observation of the mirror-image robot (left legs where the right ones were, under the same
-//! names), not a state of the same model: mirroring a CentipedeFour state within its own model swaps left and
+//! What reflections promise (tests/suite/graph_symmetry.rs, tests/suite/nn_subequivariant.rs): CoordiGraph's
+//! outputs are invariant when every vector input (and g, d) is reflected and every node keeps its identity and
+//! scalars. That input is the observation of the mirror-image robot (left legs where the right ones were, under
+//! the same names), not a state of the same model: mirroring a CentipedeFour state within its own model swaps left and
 //! right legs, negates the hip and torso-yaw angles, flips the ankle axes and turns angular velocities (pseudo-
 //! vectors) the other way, so which action maps to which — and with what sign — is a property of the model, and
 //! CoordiGraph is not claimed to respect it. The reflection checks below therefore use the reflected features

@@ -5,7 +5,7 @@
 //! `lib.sh`'s `train_run`, which all of them use, trains, skips, resumes and reports a failed run by its log;
 //! the ablation studies' sweep files resolve to the evidence runs' configs with only their flag changed.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::Command;

@@ -3,7 +3,7 @@
 //! normalisation groups, and the observation plumbing (`ObservedEnv`, `EnvMaker::with_observer`, `VecEnv`, PPO's
 //! grouped normaliser and its checkpoint sections).
 
-mod common;
+use crate::common;
 
 use std::f64::consts::FRAC_PI_2;
 use std::sync::Arc;

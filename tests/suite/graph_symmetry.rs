@@ -14,7 +14,7 @@
 //!
 //! The maps act on every vector channel alike, as the network reads them.
 
-mod synthetic_graphs;
+use crate::synthetic_graphs;
 
 use std::sync::Arc;
 

@@ -1,7 +1,7 @@
 //! Both graph policies train through PPO from their shipped configs on all seven agents, and their checkpoints
 //! evaluate: one tiny iteration each (the policies keep their configured sizes; only the PPO batch shrinks).
 
-mod common;
+use crate::common;
 
 use std::process::Command;
 

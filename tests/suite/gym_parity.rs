@@ -1,6 +1,6 @@
 //! The four gym agents replay gymnasium v4's reference trajectories (same states and actions) to 1e-6.
 
-mod common;
+use crate::common;
 
 use common::{parity_fixture, replay_fixture};
 use coordigraph::envs::make_env;

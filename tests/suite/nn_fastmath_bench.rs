@@ -3,7 +3,7 @@
 //! Ignored by default (timings mean nothing in a debug or loaded run). Run in release:
 //!
 //! ```text
-//! cargo test --release --test nn_fastmath_bench -- --ignored --nocapture --test-threads 1
+//! cargo test --release --test suite nn_fastmath_bench:: -- --ignored --nocapture --test-threads 1
 //! ```
 //!
 //! `reference_*` are the f32 functions `src/nn/scalar.rs` used before the vectorisable ones (one f64 libm `exp`

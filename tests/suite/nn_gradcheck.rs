@@ -1,7 +1,7 @@
 //! Finite-difference checks (f64) of every hand-written backward pass, w.r.t. inputs and parameters, with the
 //! random linear loss L = Σ c ⊙ y (so dL/dy = c).
 
-mod nn_common;
+use crate::nn_common;
 
 use std::sync::Arc;
 

@@ -1,7 +1,7 @@
 //! nn::graph blocks: slot order, feature gathering, block maps (values, adjoints), and f64 finite-difference
 //! checks of every backward pass (GroupedMlp, GroupedGru, BlockMap, NodeHeads, PooledHead).
 
-mod nn_common;
+use crate::nn_common;
 
 use std::sync::Arc;
 

@@ -2,7 +2,7 @@
 //! layer against a naive per-row computation, and the symmetry each one promises (rotations and reflections of
 //! the coordinates).
 
-mod nn_common;
+use crate::nn_common;
 
 use std::sync::Arc;
 

@@ -1,6 +1,6 @@
 //! `coordigraph plot`: learning curves of real (tiny) runs as PNG and SVG.
 
-mod sweep_common;
+use crate::sweep_common;
 
 use serde_json::json;
 use sweep_common::*;

@@ -2,9 +2,9 @@
 //! changes the graph of computation, parameter names and shapes, the axis torque head by hand, one parameter
 //! set for every Centipede (synthetic and the real agents), workspace reuse, thread-count determinism,
 //! checkpoints and rejected inputs. Timing (ignored): forward + backward + Adam on a CentipedeSix-sized batch.
-//! The symmetry claims are tested in tests/graph_symmetry.rs.
+//! The symmetry claims are tested in tests/suite/graph_symmetry.rs.
 
-mod synthetic_graphs;
+use crate::synthetic_graphs;
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -155,7 +155,7 @@ fn backward_matches_finite_differences_for_every_option() {
         p.backward(&params, &mut grads, &mut ws, x.as_ref(), dout, Par::Seq);
         // Central differences of this deep a network carry ~1e-10 absolute rounding error (ε·|L|/h, reduced by
         // a larger h), so entries below 1e-4 are judged by absolute error (1e-9); a wrong term is off by O(1)
-        // relative. The layers' own checks (tests/nn_subequivariant.rs, tests/nn_graph_ops.rs) are tighter.
+        // relative. The layers' own checks (tests/suite/nn_subequivariant.rs, tests/suite/nn_graph_ops.rs) are tighter.
         let opts = GradCheck {
             h: 3e-5,
             tol: 1e-5,
@@ -783,7 +783,7 @@ fn invalid_configs_and_morphologies_are_rejected() {
 
 /// Forward + backward + Adam, f32, CentipedeSix-sized graph (17 nodes), hidden 64, 4 steps, k = 32, batch 512.
 ///
-/// `cargo test --release --test policy_coordigraph -- --ignored --nocapture --test-threads 1`
+/// `cargo test --release --test suite policy_coordigraph::bench -- --ignored --nocapture --test-threads 1`
 #[test]
 #[ignore]
 fn bench_centipede_six_batch_512() {

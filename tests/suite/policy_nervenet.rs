@@ -3,7 +3,7 @@
 //! thread-count determinism, checkpoints, rejected inputs, and the expected failure of rotation invariance.
 //! Timing (ignored): forward + backward + Adam on a CentipedeSix-sized batch of 512.
 
-mod synthetic_graphs;
+use crate::synthetic_graphs;
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -335,7 +335,7 @@ fn permuting_nodes_permutes_outputs() {
 }
 
 /// NerveNet reads vectors as raw world-frame numbers: rotating the world about gravity changes its outputs
-/// (CoordiGraph's invariance is tested in tests/graph_symmetry.rs).
+/// (CoordiGraph's invariance is tested in tests/suite/graph_symmetry.rs).
 #[test]
 fn rotation_about_gravity_changes_outputs() {
     let m = centipede(6);
@@ -527,7 +527,7 @@ fn bench_centipede_six_batch_512(par: Par, threads: &str) {
     }
 }
 
-/// `cargo test --release --test policy_nervenet bench -- --ignored --nocapture --test-threads 1`
+/// `cargo test --release --test suite policy_nervenet::bench -- --ignored --nocapture --test-threads 1`
 #[test]
 #[ignore]
 fn bench_one_thread() {

@@ -3,7 +3,7 @@
 //! value) through `MlpPolicy`, NerveNet and CoordiGraph (shared and separate critics) with respect to every
 //! parameter, with their f32 and f64 forward passes compared.
 
-mod synthetic_graphs;
+use crate::synthetic_graphs;
 
 use std::sync::Arc;
 

@@ -1,7 +1,7 @@
 //! The PPO loop end to end at small scale: it learns, it is deterministic across thread counts, and a run
 //! resumed from saved state continues exactly as the uninterrupted run.
 
-mod common;
+use crate::common;
 
 use common::mlp_trainer;
 use coordigraph::envs::EnvMaker;

@@ -5,7 +5,7 @@
 //! block's value (the block may lay it out differently). So a table cannot drift from the records it names (an
 //! edited cell, a record added or removed). A command may go on over lines ending in `\`.
 
-mod sweep_common;
+use crate::sweep_common;
 
 use std::process::Command;
 

@@ -1,7 +1,7 @@
 //! Reward regression: the shipped configs meet the shipped reference (CI runs this), and the check fails, naming
 //! the cell, when learning is broken on purpose against a reference the working config meets.
 
-mod sweep_common;
+use crate::sweep_common;
 
 use std::path::Path;
 
@@ -63,7 +63,7 @@ fn the_ci_cells_meet_their_reference() {
 }
 
 #[test]
-#[ignore = "the full 21-cell regression, about 8 min on 2 cores: cargo test --release --test regress -- --ignored"]
+#[ignore = "the full 21-cell regression, about 8 min on 2 cores: cargo test --release --test suite regress:: -- --ignored"]
 fn all_regression_configs_meet_the_reference() {
     regression_passes(&[], &expected_cells());
 }

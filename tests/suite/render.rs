@@ -3,7 +3,7 @@
 //! episodes with `eval`'s returns, and clear errors for bad input. Needs libosmesa6 and ffmpeg, which
 //! scripts/install-deps.sh installs (CI runs it first).
 
-mod common;
+use crate::common;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -2,7 +2,7 @@
 //! size checks, moving state between threads, warnings and MuJoCo's auto-reset, `mj_rnePostConstraint`, names and
 //! joint layout, and the raw timing loop.
 
-mod common;
+use crate::common;
 
 use std::sync::Arc;
 use std::time::Duration;

@@ -1,7 +1,7 @@
 //! `coordigraph sweep` on the local backend, end to end at tiny scale: planning, parallel runs within the core
 //! budget, status, best settings, the table of a sweep, and resuming a killed sweep.
 
-mod sweep_common;
+use crate::sweep_common;
 
 use std::os::unix::process::CommandExt;
 use std::path::Path;

@@ -4,7 +4,7 @@
 //! afterwards, also when the test fails. Needs root (it installs and starts the daemons); without it the test
 //! fails with start-local.sh's message.
 
-mod sweep_common;
+use crate::sweep_common;
 
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};

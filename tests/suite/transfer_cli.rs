@@ -2,7 +2,7 @@
 //! CentipedeSix and CentipedeTen (`eval --env`), and fine-tuned there (`run.init_from`), with clear errors
 //! for a policy that does not fit.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

@@ -22,7 +22,7 @@
 //! | [`NodeHeads`] | per-group scalar heads → `B × action_dim` in action order | parameter grads, dL/dx |
 //! | [`PooledHead`] ([`mean_pool`]) | MLP on the mean over all slots (the value) | parameter grads, dL/dx ([`mean_pool_backward`]) |
 //!
-//! Every op with a backward pass is checked against f64 finite differences in `tests/nn_graph_ops.rs`.
+//! Every op with a backward pass is checked against f64 finite differences in `tests/suite/nn_graph_ops.rs`.
 //!
 //! # Workspaces and threads
 //!
