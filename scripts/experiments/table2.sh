@@ -9,7 +9,8 @@
 # Usage: scripts/experiments/table2.sh [OUT_DIR]   (default runs/table2)
 # Environment: SEEDS (default "0 1 2 3 4"), ENVS (default all seven agents), MODELS (default "mlp nervenet
 # coordigraph"), STEPS (default 300000), JOBS (default 2 at a time), ARCHIVE=DIR (each finished run's record
-# archived into DIR, e.g. ARCHIVE=results/table2), COORDIGRAPH_BIN (default target/release/coordigraph, built).
+# archived into DIR, e.g. ARCHIVE=results/table2), SET="--set KEY=VALUE ..." (overrides after the configs and the
+# sizes, on every run), COORDIGRAPH_BIN (default target/release/coordigraph, built).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 out=${1:-runs/table2}
@@ -22,7 +23,7 @@ trap 'rm -f "$jobs"' EXIT
 for seed in ${SEEDS:-0 1 2 3 4}; do
     for env in $envs; do
         for model in ${MODELS:-coordigraph nervenet mlp}; do
-            echo "$env-$model-s$seed $model $env $seed" >> "$jobs"
+            echo "$env-$model-s$seed $model $env $seed ${SET:-}" >> "$jobs"
         done
     done
 done

@@ -3,9 +3,10 @@
 //! transfer table from those runs (zero-shot, fine-tuned and from-scratch columns; the MLP only from scratch),
 //! keeps its zero-shot evaluations, and `--table` reprints that table from the runs' records alone;
 //! `lib.sh`'s `train_run`, which all of them use, trains, skips, resumes and reports a failed run by its log;
-//! the ablation studies' sweep files resolve to the evidence runs' configs with only their flag changed.
+//! the ablation studies' sweep files resolve to the evidence runs' configs with only their flag changed;
+//! `table2.sh` trains every model and seed at the benchmark size, archives them and prints the statistics.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::process::Command;
@@ -314,4 +315,49 @@ fn the_study_sweeps_are_the_evidence_runs_with_only_their_flag_flipped() {
             "{study}: the study's {name} differs from the evidence run in more than policy.{flag}"
         );
     }
+}
+
+#[test]
+fn table2_trains_every_model_and_seed_at_the_benchmark_size_and_prints_the_statistics() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("table2");
+    let records = tmp.path().join("records");
+    // TINY_TRAINING's overrides, except the step budget, which the script sets from STEPS.
+    let set = TINY_TRAINING[2..].join(" ");
+    let vars = [
+        ("ENVS", "hopper"),
+        ("SEEDS", "0 1"),
+        ("STEPS", "32"),
+        ("SET", set.as_str()),
+        ("ARCHIVE", records.to_str().unwrap()),
+    ];
+    let table = script("table2.sh", &[&out], &vars);
+    for model in ["mlp", "nervenet", "coordigraph"] {
+        for seed in 0..2 {
+            let run = out.join(format!("hopper-{model}-s{seed}"));
+            let config: Value =
+                serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap())
+                    .unwrap();
+            assert_eq!(config["run"]["seed"], seed, "{}", run.display());
+            assert_eq!(config["ppo"]["num_steps"], 16, "SET did not reach the run");
+            if model != "mlp" {
+                // The benchmark size the job runner sets for both graph policies.
+                assert_eq!(config["policy"]["hidden"], 64, "{}", run.display());
+                assert_eq!(config["policy"]["node_hidden"], 32, "{}", run.display());
+            }
+            let shown = format!("{:.1} (s{seed})", final_return(&run));
+            assert!(table.contains(&shown), "{shown} missing from:\n{table}");
+            let record = records.join(format!("hopper-{model}-s{seed}"));
+            assert_eq!(final_return(&record), final_return(&run));
+        }
+    }
+    // --stats and --diagnostics: the per-cell statistics and the update-size rows.
+    assert!(table.contains("| agent | model | n | mean |"), "{table}");
+    assert!(table.contains("CoordiGraph mean KL"), "{table}");
+    assert!(table.contains("paper"), "{table}");
+    // A rerun trains nothing.
+    let log = out.join("hopper-coordigraph-s1.log");
+    let before = std::fs::read_to_string(&log).unwrap();
+    script("table2.sh", &[&out], &vars);
+    assert_eq!(std::fs::read_to_string(&log).unwrap(), before);
 }
