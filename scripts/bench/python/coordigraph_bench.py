@@ -32,9 +32,15 @@ import argparse
 import json
 import statistics
 import sys
-import time
 
-from nervenet_bench import GLOBAL_VECTORS, VECTOR_CHANNELS, ACTIVATIONS, load_graph, message_edges
+from nervenet_bench import (
+    GLOBAL_VECTORS,
+    VECTOR_CHANNELS,
+    ACTIVATIONS,
+    load_graph,
+    message_edges,
+    time_training_step,
+)
 
 SHAPE_DIM = 9  # SHAPE_DIM in src/graph/layout.rs: the static shape features of a node's body
 JOINT_AXIS_CHANNEL = 3  # JOINT_AXIS_CHANNEL in src/graph/layout.rs: the joint's world axis among the vectors
@@ -418,30 +424,8 @@ def main():
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     policy, feature_dim = build(args, graph)
-    optimizer = torch.optim.Adam(policy.parameters(), lr=3e-4, eps=1e-5)
-
-    batch, action_dim = args.batch, graph["action_dim"]
-    features = torch.randn(batch, feature_dim)
-    actions = torch.randn(batch, action_dim)
-    advantages = torch.randn(batch)
-    returns = torch.randn(batch)
-
-    def train_step():
-        optimizer.zero_grad(set_to_none=False)
-        mean, log_std, value = policy(features)
-        log_prob = torch.distributions.Normal(mean, log_std.exp()).log_prob(actions).sum(1)
-        loss = -(log_prob * advantages).mean() + 0.5 * ((value - returns) ** 2).mean()
-        loss.backward()
-        optimizer.step()
-        return loss
-
-    for _ in range(args.warmup):
-        train_step()
-    times_ms = []
-    for _ in range(args.iterations):
-        start = time.perf_counter()
-        train_step()
-        times_ms.append(1e3 * (time.perf_counter() - start))
+    times_ms = time_training_step(policy, feature_dim, graph["action_dim"], args)
+    batch = args.batch
     print(
         json.dumps(
             {

@@ -328,21 +328,15 @@ def check_against_ours(args, graph, path):
     print(json.dumps(result))
 
 
-def main():
-    args = parse_args()
-    graph, source = load_graph(args)
-    if args.check:
-        check_against_ours(args, graph, args.check)
-        return
-
+def time_training_step(policy, feature_dim, action_dim, args):
+    """The timed step of both twins: `args.warmup` untimed, then `args.iterations` timed steps of zeroing the
+    gradients, the forward pass on fixed random feature rows, the loss, backward and one Adam step. Returns the
+    milliseconds of each timed step."""
     import torch
 
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(args.seed)
-    policy, feature_dim = build(args, graph)
     optimizer = torch.optim.Adam(policy.parameters(), lr=3e-4, eps=1e-5)
 
-    batch, action_dim = args.batch, graph["action_dim"]
+    batch = args.batch
     features = torch.randn(batch, feature_dim)
     actions = torch.randn(batch, action_dim)
     advantages = torch.randn(batch)
@@ -364,6 +358,23 @@ def main():
         start = time.perf_counter()
         train_step()
         times_ms.append(1e3 * (time.perf_counter() - start))
+    return times_ms
+
+
+def main():
+    args = parse_args()
+    graph, source = load_graph(args)
+    if args.check:
+        check_against_ours(args, graph, args.check)
+        return
+
+    import torch
+
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    policy, feature_dim = build(args, graph)
+    times_ms = time_training_step(policy, feature_dim, graph["action_dim"], args)
+    batch = args.batch
     print(
         json.dumps(
             {
