@@ -1,10 +1,11 @@
 //! `coordigraph table RUNS... [--format md|csv|json] [--paper] [--diagnostics] [--stats [--bootstrap N]
-//! [--seed S]]`.
+//! [--seed S]]`, and `coordigraph table RUNS... --headings [--variant KEY]`.
 
 use std::path::PathBuf;
 
 use clap::Args;
 
+use crate::report::headings::headings_table;
 use crate::report::stats::Bootstrap;
 use crate::report::table::{table_of, TableFormat, TableOptions};
 use crate::sweep::expand_run_dirs;
@@ -38,6 +39,10 @@ pub struct TableArgs {
     /// Seed of the bootstrap resampling: the same seed prints the same intervals (with --stats).
     #[arg(long, value_name = "S", default_value_t = Bootstrap::DEFAULT_SEED, requires = "stats")]
     seed: u64,
+    /// Instead of Table 2: each model's return at each target heading, read from the runs' headings.json
+    /// (written by `eval --headings ... --save`), and its worst heading's return over its best.
+    #[arg(long, conflicts_with_all = ["paper", "diagnostics", "stats"])]
+    headings: bool,
 }
 
 pub fn run(args: TableArgs) -> anyhow::Result<()> {
@@ -55,6 +60,13 @@ pub fn run(args: TableArgs) -> anyhow::Result<()> {
     }
     if dirs.is_empty() {
         anyhow::bail!("no finished runs among {} argument(s)", args.runs.len());
+    }
+    if args.headings {
+        if args.format != TableFormat::Md {
+            anyhow::bail!("--headings prints Markdown only; leave out --format");
+        }
+        print!("{}", headings_table(&dirs, &args.variants)?);
+        return Ok(());
     }
     let options = TableOptions {
         format: args.format,

@@ -3,8 +3,8 @@ use std::path::PathBuf;
 use clap::Args;
 
 use crate::run::{
-    act_on_state, evaluate_run, evaluate_run_headings, train_new, train_resume, InitialState,
-    RunLocation, RunSummary, TrainConfig,
+    act_on_state, evaluate_run, evaluate_run_headings, train_new, train_resume, HeadingsRecord,
+    InitialState, RunLocation, RunSummary, TrainConfig,
 };
 
 #[derive(Debug, Args)]
@@ -47,6 +47,10 @@ pub struct EvalArgs {
         value_name = "DEG,..."
     )]
     headings: Option<Vec<f64>>,
+    /// With --headings: also write the returns per heading to the run's headings.json (replacing an earlier one),
+    /// which `archive` keeps in the record and `table --headings` reads.
+    #[arg(long, requires = "headings")]
+    save: bool,
 }
 
 #[derive(Debug, Args)]
@@ -113,15 +117,28 @@ pub fn eval(args: EvalArgs) -> anyhow::Result<()> {
             args.env.as_deref(),
             headings,
         )?;
-        let on = args.env.map(|e| format!(" on {e}")).unwrap_or_default();
+        let on = args
+            .env
+            .as_ref()
+            .map(|e| format!(" on {e}"))
+            .unwrap_or_default();
         println!("{}{on}: return per heading", args.run.display());
-        for (heading, result) in results {
+        for (heading, result) in &results {
             println!(
                 "heading {heading:>7.2}°  return {:.3} ± {:.3} over {} {kind} episodes",
                 result.mean(),
                 result.std(),
                 result.returns.len()
             );
+        }
+        if args.save {
+            let record = HeadingsRecord::new(
+                args.env.as_deref(),
+                args.deterministic,
+                args.episodes,
+                &results,
+            );
+            println!("saved {}", record.save(&args.run)?.display());
         }
         return Ok(());
     }

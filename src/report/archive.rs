@@ -10,18 +10,20 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use crate::run::atomic_file::write_atomic;
+use crate::run::headings::HEADINGS_JSON;
 use crate::run::metrics::{METRICS_CSV, TIMING_CSV};
 use crate::run::run_dir::{BUILD_JSON, COMMAND_JSON, CONFIG_JSON, RESUMES_JSONL};
 use crate::run::train::SUMMARY_JSON;
 
 /// The files of a record and whether every finished run has them, in the order they are written.
-const RECORD_FILES: [(&str, Presence); 7] = [
+const RECORD_FILES: [(&str, Presence); 8] = [
     (CONFIG_JSON, Presence::Required),
     (COMMAND_JSON, Presence::Required),
     (BUILD_JSON, Presence::Required),
     (RESUMES_JSONL, Presence::IfResumed),
     (METRICS_CSV, Presence::Required),
     (TIMING_CSV, Presence::Required),
+    (HEADINGS_JSON, Presence::IfEvaluated),
     (SUMMARY_JSON, Presence::Required),
 ];
 
@@ -30,6 +32,9 @@ enum Presence {
     Required,
     /// Only a run that was resumed at least once has it.
     IfResumed,
+    /// Only a run evaluated with `eval --headings --save` has it; archiving again after that evaluation adds it
+    /// to an earlier record.
+    IfEvaluated,
 }
 
 /// What archiving one run did.
@@ -90,7 +95,7 @@ pub fn archive_run(run: &Path, into: &Path) -> Result<Archived, ArchiveError> {
                         missing: file,
                     })
                 }
-                Presence::IfResumed => continue,
+                Presence::IfResumed | Presence::IfEvaluated => continue,
             },
             Err(e) => return Err(io_error("read", &source)(e)),
         };
@@ -217,6 +222,31 @@ mod tests {
             fs::read_to_string(into.join("run").join(SUMMARY_JSON)).unwrap(),
             "summary.json of a"
         );
+    }
+
+    #[test]
+    fn adds_a_heading_evaluation_made_after_the_first_archive() {
+        let tmp = tempfile::tempdir().unwrap();
+        let run = fake_run(tmp.path(), "run", "a");
+        let into = tmp.path().join("results");
+        archive_run(&run, &into).unwrap();
+        let record = into.join("run");
+        assert!(!record.join(HEADINGS_JSON).exists());
+        fs::write(run.join(HEADINGS_JSON), "headings of a").unwrap();
+        assert_eq!(
+            archive_run(&run, &into).unwrap(),
+            Archived::Written(record.clone())
+        );
+        assert_eq!(
+            fs::read_to_string(record.join(HEADINGS_JSON)).unwrap(),
+            "headings of a"
+        );
+        // A later evaluation with other results is a different record.
+        fs::write(run.join(HEADINGS_JSON), "headings of b").unwrap();
+        assert!(matches!(
+            archive_run(&run, &into),
+            Err(ArchiveError::Differs { .. })
+        ));
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! One training run, from config to finished record: the training config and its `--set` overrides, the run
 //! directory and its lock, checkpoints, metrics (CSV + MCAP), progress, the training loop with resume and
-//! evaluation, `act` (one forward pass on a given state) and `watch` (a policy's episodes, for `render`).
+//! evaluation, a run's returns per target heading (`headings.json`), `act` (one forward pass on a given state) and `watch` (a policy's episodes, for `render`).
 //! Files that mark a run's state are written through `atomic_file`.
 //!
 //! This layer sits above `ppo` and may use every layer below it. It knows nothing of the layers that use it:
@@ -10,6 +10,7 @@ pub mod act;
 pub(crate) mod atomic_file;
 pub mod checkpoint;
 pub mod config;
+pub mod headings;
 pub mod metrics;
 pub mod overrides;
 pub mod progress;
@@ -21,6 +22,7 @@ pub mod watch;
 pub use act::{act_on_state, ActOutput, InitialState};
 pub use checkpoint::{Checkpoint, CheckpointError, CheckpointHeader, FormatError};
 pub use config::{ConfigError, EnvSection, RunSettings, TrainConfig};
+pub use headings::{HeadingReturns, HeadingsRecord, HEADINGS_JSON};
 pub use metrics::{MetricRow, MetricsError, MetricsLogger, RunMetadata};
 pub use overrides::{apply_override, apply_overrides, OverrideError};
 pub use progress::{Progress, ProgressUpdate};

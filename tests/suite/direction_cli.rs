@@ -1,6 +1,6 @@
 //! `coordigraph eval --headings` and `coordigraph act` on tiny trained runs (2048 steps): per-heading returns for
-//! every policy, CoordiGraph's unchanged output on a turned state with a turned heading, the MLP's d input, and
-//! clear errors for bad input.
+//! every policy, saved (`--save`), archived and tabulated from the records (`table --headings`), CoordiGraph's
+//! unchanged output on a turned state with a turned heading, the MLP's d input, and clear errors for bad input.
 
 use crate::common;
 
@@ -52,8 +52,8 @@ fn heading_returns(stdout: &str) -> Vec<(f64, f64, f64)> {
         .collect()
 }
 
-fn eval_headings(run: &Path, headings: &str) -> Vec<(f64, f64, f64)> {
-    let out = cli_ok(&[
+fn eval_headings(run: &Path, headings: &str, extra: &[&str]) -> Vec<(f64, f64, f64)> {
+    let mut args = vec![
         "eval",
         "--run",
         run.to_str().unwrap(),
@@ -62,8 +62,9 @@ fn eval_headings(run: &Path, headings: &str) -> Vec<(f64, f64, f64)> {
         "--deterministic",
         "--headings",
         headings,
-    ]);
-    heading_returns(&out.stdout)
+    ];
+    args.extend(extra);
+    heading_returns(&cli_ok(&args).stdout)
 }
 
 /// A CentipedeFour state after a few steps, lifted off the floor (so that turning it is exact, see
@@ -138,11 +139,12 @@ fn eval_headings_and_act_work_for_every_policy() {
     let angle = 1.1f64;
     let turned = state_file(tmp.path(), "turned.json", angle);
     let turned_heading = format!("env.settings.heading_deg={}", angle.to_degrees());
+    let mut headings_by_kind = Vec::new();
     for (kind, extra) in runs {
         let run = tmp.path().join(kind);
         train(kind, "centipede_four", &run, &extra);
 
-        let per_heading = eval_headings(&run, "0,90,180,270");
+        let per_heading = eval_headings(&run, "0,90,180,270", &["--save"]);
         assert_eq!(
             per_heading.iter().map(|r| r.0).collect::<Vec<_>>(),
             [0.0, 90.0, 180.0, 270.0],
@@ -190,6 +192,45 @@ fn eval_headings_and_act_work_for_every_policy() {
             let (mean90, _, _) = act(&run, &state, &["--set", "env.settings.heading_deg=90"]);
             assert!(max_diff(&mean, &mean90) > 1e-5, "the MLP ignores d");
         }
+        headings_by_kind.push((kind, per_heading));
+    }
+
+    // --save kept each evaluation in headings.json, the record keeps it, and `table --headings` prints it from
+    // the records (one seed per row: std 0), the runs trained with random directions labelled by --variant.
+    let records = tmp.path().join("records");
+    let mut archive = vec!["archive"];
+    let run_args: Vec<String> = ["coordigraph", "nervenet", "mlp"]
+        .iter()
+        .map(|kind| tmp.path().join(kind).display().to_string())
+        .collect();
+    archive.extend(run_args.iter().map(String::as_str));
+    archive.extend(["--into", records.to_str().unwrap()]);
+    cli_ok(&archive);
+    let table = cli_ok(&[
+        "table",
+        records.to_str().unwrap(),
+        "--headings",
+        "--variant",
+        "env.settings.direction",
+    ])
+    .stdout;
+    assert!(
+        table.contains("| agent | model | seeds | 0° | 90° | 180° | 270° | worst / best |"),
+        "{table}"
+    );
+    assert!(table.contains("over 2 deterministic episodes"), "{table}");
+    for (kind, per_heading) in &headings_by_kind {
+        let name = match *kind {
+            "coordigraph" => "CoordiGraph",
+            "nervenet" => "Traditional graph (direction=random)",
+            _ => "MLP (direction=random)",
+        };
+        let cells: String = per_heading
+            .iter()
+            .map(|(_, mean, _)| format!(" {mean:.1} ± 0.0 |"))
+            .collect();
+        let row = format!("| centipede_four | {name} | s0 |{cells}");
+        assert!(table.contains(&row), "{row} missing from:\n{table}");
     }
 
     // At heading 0 a run trained on the default task evaluates exactly as plain `eval` does.
@@ -202,7 +243,7 @@ fn eval_headings_and_act_work_for_every_policy() {
         "2",
         "--deterministic",
     ]);
-    let zero = eval_headings(&run, "0");
+    let zero = eval_headings(&run, "0", &[]);
     let summary = plain.stdout.lines().last().unwrap();
     assert!(
         summary.contains(&format!("return {:.3} ± {:.3}", zero[0].1, zero[0].2)),
@@ -334,4 +375,39 @@ fn act_and_eval_headings_reject_bad_input_clearly() {
     );
     let out = cli_fails(&["eval", "--run", run_arg, "--headings", "0,north"]);
     assert!(out.stderr.contains("north"), "{}", out.stderr);
+
+    // --save belongs to --headings; `table --headings` needs every run's headings.json and names the one without.
+    let out = cli_fails(&["eval", "--run", run_arg, "--save"]);
+    assert!(out.stderr.contains("--headings"), "{}", out.stderr);
+    let out = cli_fails(&["table", run_arg, "--headings"]);
+    assert!(
+        out.stderr.contains("has no headings.json") && out.stderr.contains(run_arg),
+        "{}",
+        out.stderr
+    );
+    let out = cli_fails(&["table", run_arg, "--headings", "--paper"]);
+    assert!(out.stderr.contains("--paper"), "{}", out.stderr);
+    // Runs evaluated differently are not put in one table.
+    cli_ok(&["eval", "--run", run_arg, "--headings", "0,90", "--save"]);
+    let other = tmp.path().join("other");
+    train(
+        "mlp",
+        "centipede_four",
+        &other,
+        &["--set", "ppo.total_steps=1024", "--set", "run.seed=1"],
+    );
+    cli_ok(&[
+        "eval",
+        "--run",
+        other.to_str().unwrap(),
+        "--headings",
+        "0,180",
+        "--save",
+    ]);
+    let out = cli_fails(&["table", run_arg, other.to_str().unwrap(), "--headings"]);
+    assert!(
+        out.stderr.contains("evaluated differently") && out.stderr.contains("180"),
+        "{}",
+        out.stderr
+    );
 }

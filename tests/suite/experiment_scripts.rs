@@ -3,7 +3,7 @@
 //! transfer table from those runs (zero-shot, fine-tuned and from-scratch columns; the MLP only from scratch),
 //! keeps its zero-shot evaluations, and `--table` reprints that table from the runs' records alone;
 //! `lib.sh`'s `train_run`, which all of them use, trains, skips, resumes and reports a failed run by its log;
-//! the ablation studies' sweep files resolve to the evidence runs' configs with only their flag changed;
+//! the ablation studies' sweep files resolve to Table 2's run configs with only their flag changed;
 //! `table2.sh` trains every model and seed at the benchmark size, archives them and prints the statistics.
 
 use crate::common;
@@ -46,6 +46,34 @@ fn final_return(run: &Path) -> f64 {
     summary["final_return_mean"].as_f64().unwrap()
 }
 
+/// Checks the runs `<env>-<model>-s<seed>` that a campaign script trained into `out` with `SET` giving
+/// `ppo.num_steps` 16 and `ARCHIVE` = `records`: each run has its seed and the override, its final return is in
+/// the printed `table`, and its record is archived without checkpoints; `check` sees each run's resolved config.
+fn check_trained_runs(
+    out: &Path,
+    records: &Path,
+    table: &str,
+    env: &str,
+    seeds: std::ops::Range<u64>,
+    check: impl Fn(&str, &Value),
+) {
+    for model in ["mlp", "nervenet", "coordigraph"] {
+        for seed in seeds.clone() {
+            let run = out.join(format!("{env}-{model}-s{seed}"));
+            let config = std::fs::read_to_string(run.join("config.json")).unwrap();
+            let config: Value = serde_json::from_str(&config).unwrap();
+            assert_eq!(config["run"]["seed"], seed, "{}", run.display());
+            assert_eq!(config["ppo"]["num_steps"], 16, "SET did not reach the run");
+            check(model, &config);
+            let shown = format!("{:.1} (s{seed})", final_return(&run));
+            assert!(table.contains(&shown), "{shown} missing from:\n{table}");
+            let record = records.join(format!("{env}-{model}-s{seed}"));
+            assert_eq!(final_return(&record), final_return(&run));
+            assert!(!record.join("checkpoints").exists());
+        }
+    }
+}
+
 /// The Markdown row of `table` whose first cells are `model` and `seed`, split into cells.
 fn row<'a>(table: &'a str, model: &str, seed: &str) -> Vec<&'a str> {
     table
@@ -74,21 +102,14 @@ fn evidence_then_generalisation_at_tiny_scale() {
         ("ARCHIVE", records.to_str().unwrap()),
     ];
     let table = script("graph_evidence.sh", &[&evidence], &vars);
-    for model in ["mlp", "nervenet", "coordigraph"] {
-        for seed in 0..3 {
-            let run = evidence.join(format!("centipede_four-{model}-s{seed}"));
-            let config = std::fs::read_to_string(run.join("config.json")).unwrap();
-            let config: Value = serde_json::from_str(&config).unwrap();
-            assert_eq!(config["run"]["seed"], seed, "{}", run.display());
-            assert_eq!(config["ppo"]["num_steps"], 16, "SET did not reach the run");
-            let shown = format!("{:.1} (s{seed})", final_return(&run));
-            assert!(table.contains(&shown), "{shown} missing from:\n{table}");
-            // ARCHIVE: each run's record, without its checkpoints.
-            let record = records.join(format!("centipede_four-{model}-s{seed}"));
-            assert_eq!(final_return(&record), final_return(&run));
-            assert!(!record.join("checkpoints").exists());
-        }
-    }
+    check_trained_runs(
+        &evidence,
+        &records,
+        &table,
+        "centipede_four",
+        0..3,
+        |_, _| {},
+    );
     // A rerun trains nothing: every run has its summary, so no log grows.
     let log = evidence.join("centipede_four-nervenet-s1.log");
     let before = std::fs::read_to_string(&log).unwrap();
@@ -264,10 +285,10 @@ fn train_run_trains_skips_resumes_and_names_the_log_of_a_failed_run() {
 }
 
 /// The ablation studies set their rows beside Table 2's CoordiGraph runs (`table --variant`), so a study run must
-/// be the evidence run of its agent and seed with only the study's flag flipped: anything else would confound
-/// the comparison. Both sides get the same tiny overrides, so only one tiny evidence run is trained per study.
+/// be the Table 2 run of its agent and seed with only the study's flag flipped: anything else would confound
+/// the comparison. Both sides get the same tiny overrides, so only one tiny Table 2 run is trained per study.
 #[test]
-fn the_study_sweeps_are_the_evidence_runs_with_only_their_flag_flipped() {
+fn the_study_sweeps_are_the_table2_runs_with_only_their_flag_flipped() {
     let tiny: Vec<String> = TINY_TRAINING
         .chunks(2)
         .map(|pair| pair[1].to_string())
@@ -278,17 +299,18 @@ fn the_study_sweeps_are_the_evidence_runs_with_only_their_flag_flipped() {
     ] {
         let tmp = tempfile::tempdir().unwrap();
         let set = TINY_TRAINING.join(" ");
+        // Seed 1, a seed the plan must carry through; Table 2's run directories and sweep runs share the name
+        // `<env>-<model>-s<seed>`. SET comes after the job runner's own overrides, so its step budget wins.
         let vars = [
             ("ENVS", env),
             ("MODELS", "coordigraph"),
+            ("SEEDS", "1"),
             ("SET", set.as_str()),
         ];
-        // The script trains seeds 0-2; seed 1 is compared (a seed the plan must carry through). Evidence run
-        // directories and sweep runs share the name `<env>-<model>-s<seed>`.
-        script("graph_evidence.sh", &[tmp.path()], &vars);
+        script("table2.sh", &[tmp.path()], &vars);
         let name = format!("{env}-coordigraph-s1");
         let text = std::fs::read_to_string(tmp.path().join(&name).join("config.json")).unwrap();
-        let evidence: Value = serde_json::from_str(&text).unwrap();
+        let table2: Value = serde_json::from_str(&text).unwrap();
 
         let file = SweepFile::load(repo_path(&format!("configs/studies/{study}.json"))).unwrap();
         let plan = SweepPlan::from_file(&file).unwrap();
@@ -302,8 +324,8 @@ fn the_study_sweeps_are_the_evidence_runs_with_only_their_flag_flipped() {
         apply_overrides(&mut ablated, &tiny).unwrap();
 
         assert_eq!(
-            evidence["policy"][flag], true,
-            "{study}: evidence runs keep {flag}"
+            table2["policy"][flag], true,
+            "{study}: Table 2's runs keep {flag}"
         );
         assert_eq!(
             ablated["policy"][flag], false,
@@ -311,8 +333,8 @@ fn the_study_sweeps_are_the_evidence_runs_with_only_their_flag_flipped() {
         );
         ablated["policy"][flag] = Value::Bool(true);
         assert_eq!(
-            ablated, evidence,
-            "{study}: the study's {name} differs from the evidence run in more than policy.{flag}"
+            ablated, table2,
+            "{study}: the study's {name} differs from Table 2's run in more than policy.{flag}"
         );
     }
 }
@@ -332,25 +354,13 @@ fn table2_trains_every_model_and_seed_at_the_benchmark_size_and_prints_the_stati
         ("ARCHIVE", records.to_str().unwrap()),
     ];
     let table = script("table2.sh", &[&out], &vars);
-    for model in ["mlp", "nervenet", "coordigraph"] {
-        for seed in 0..2 {
-            let run = out.join(format!("hopper-{model}-s{seed}"));
-            let config: Value =
-                serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap())
-                    .unwrap();
-            assert_eq!(config["run"]["seed"], seed, "{}", run.display());
-            assert_eq!(config["ppo"]["num_steps"], 16, "SET did not reach the run");
-            if model != "mlp" {
-                // The benchmark size the job runner sets for both graph policies.
-                assert_eq!(config["policy"]["hidden"], 64, "{}", run.display());
-                assert_eq!(config["policy"]["node_hidden"], 32, "{}", run.display());
-            }
-            let shown = format!("{:.1} (s{seed})", final_return(&run));
-            assert!(table.contains(&shown), "{shown} missing from:\n{table}");
-            let record = records.join(format!("hopper-{model}-s{seed}"));
-            assert_eq!(final_return(&record), final_return(&run));
+    check_trained_runs(&out, &records, &table, "hopper", 0..2, |model, config| {
+        if model != "mlp" {
+            // The benchmark size the job runner sets for both graph policies.
+            assert_eq!(config["policy"]["hidden"], 64, "{model}");
+            assert_eq!(config["policy"]["node_hidden"], 32, "{model}");
         }
-    }
+    });
     // --stats and --diagnostics: the per-cell statistics and the update-size rows.
     assert!(table.contains("| agent | model | n | mean |"), "{table}");
     assert!(table.contains("CoordiGraph mean KL"), "{table}");
