@@ -4,7 +4,9 @@
 //! keeps its zero-shot evaluations, and `--table` reprints that table from the runs' records alone;
 //! `lib.sh`'s `train_run`, which all of them use, trains, skips, resumes and reports a failed run by its log;
 //! the ablation studies' sweep files resolve to Table 2's run configs with only their flag changed;
-//! `table2.sh` trains every model and seed at the benchmark size, archives them and prints the statistics.
+//! `table2.sh` trains every model and seed at the benchmark size, archives them and prints the statistics;
+//! `direction.sh` trains with random directions, evaluates those runs and Table 2's at four headings, completes
+//! their records and prints `table --headings`.
 
 use crate::common;
 
@@ -13,6 +15,7 @@ use std::process::Command;
 
 use common::{repo_path, TINY_TRAINING};
 use coordigraph::run::overrides::apply_overrides;
+use coordigraph::run::HeadingsRecord;
 use coordigraph::sweep::{SweepFile, SweepPlan};
 use serde_json::Value;
 
@@ -370,4 +373,78 @@ fn table2_trains_every_model_and_seed_at_the_benchmark_size_and_prints_the_stati
     let before = std::fs::read_to_string(&log).unwrap();
     script("table2.sh", &[&out], &vars);
     assert_eq!(std::fs::read_to_string(&log).unwrap(), before);
+}
+
+#[test]
+fn direction_trains_random_headings_evaluates_each_heading_and_tables_the_zero_shot_view() {
+    let tmp = tempfile::tempdir().unwrap();
+    let set = TINY_TRAINING[2..].join(" ");
+    let table2 = tmp.path().join("table2");
+    let table2_records = tmp.path().join("table2-records");
+    let small = [
+        ("ENVS", "centipede_four"),
+        ("SEEDS", "0"),
+        ("STEPS", "32"),
+        ("SET", set.as_str()),
+    ];
+    let mut vars = small.to_vec();
+    vars.push(("ARCHIVE", table2_records.to_str().unwrap()));
+    script("table2.sh", &[&table2], &vars);
+
+    let out = tmp.path().join("direction");
+    let records = tmp.path().join("records");
+    let mut vars = small.to_vec();
+    vars.extend([
+        ("TABLE2", table2.to_str().unwrap()),
+        ("ARCHIVE", records.to_str().unwrap()),
+        ("TABLE2_ARCHIVE", table2_records.to_str().unwrap()),
+    ]);
+    let table = script("direction.sh", &[&out], &vars);
+    for (model, name) in [
+        ("coordigraph", "CoordiGraph"),
+        ("nervenet", "Traditional graph"),
+        ("mlp", "MLP"),
+    ] {
+        let run = out.join(format!("centipede_four-{model}-random-s0"));
+        let config: Value =
+            serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap())
+                .unwrap();
+        assert_eq!(config["env"]["settings"]["direction"], "random", "{model}");
+        assert_eq!(config["env"]["settings"]["initial_yaw"], "match", "{model}");
+        assert_eq!(config["ppo"]["num_steps"], 16, "SET did not reach the run");
+        for (run, label, archive) in [
+            (run, format!("{name} (direction=random)"), &records),
+            (
+                table2.join(format!("centipede_four-{model}-s0")),
+                name.to_string(),
+                &table2_records,
+            ),
+        ] {
+            let headings = HeadingsRecord::load(&run).unwrap();
+            assert_eq!(headings.degrees(), [0.0, 90.0, 180.0, 270.0]);
+            assert_eq!((headings.episodes, headings.deterministic), (10, true));
+            // The record is completed with the evaluation.
+            let name = run.file_name().unwrap();
+            assert_eq!(HeadingsRecord::load(&archive.join(name)).unwrap(), headings);
+            let cells: String = headings
+                .headings
+                .iter()
+                .map(|h| format!(" {:.1} ± 0.0 |", h.mean))
+                .collect();
+            let row = format!("| centipede_four | {label} | s0 |{cells}");
+            assert!(table.contains(&row), "{row} missing from:\n{table}");
+        }
+    }
+    // A rerun trains and evaluates nothing.
+    let saved = out.join("centipede_four-mlp-random-s0/headings.json");
+    let before = std::fs::metadata(&saved).unwrap().modified().unwrap();
+    let rerun = script("direction.sh", &[&out], &vars);
+    assert!(
+        rerun.starts_with("Return at each target heading") && table.ends_with(&rerun),
+        "{rerun}"
+    );
+    assert_eq!(
+        std::fs::metadata(&saved).unwrap().modified().unwrap(),
+        before
+    );
 }

@@ -1,0 +1,63 @@
+#!/usr/bin/env bash
+# The direction study (issue 20): MLP, NerveNet and CoordiGraph trained with a random target direction per
+# episode, the body starting turned to it (env.settings.direction=random, initial_yaw=match), on CentipedeFour and
+# CentipedeSix, seeds 0-2, 300k steps, at Table 2's settings (run_jobs.sh: the agents' configs, the benchmark
+# graph size); then each run evaluated at headings 0/90/180/270 (10 deterministic episodes each, the body turned
+# alike; `eval --headings --save` keeps the returns in the run's headings.json). The zero-shot view: Table 2's runs
+# of the same agents and seeds (trained at heading 0) evaluated the same way, where they exist. Prints
+# `table --headings` over both, the study's runs labelled direction=random.
+# Usage: scripts/experiments/direction.sh [OUT_DIR]   (default runs/studies/direction)
+# Environment: SEEDS (default "0 1 2"), ENVS (default "centipede_four centipede_six"), MODELS, STEPS, JOBS,
+# SET (as table2.sh), TABLE2 (Table 2's run directory, default runs/table2), ARCHIVE=DIR (each finished study
+# run's record, with its headings.json once evaluated, archived into DIR), TABLE2_ARCHIVE=DIR (the evaluated
+# Table 2 runs' records completed with their headings.json, e.g. results/table2), COORDIGRAPH_BIN.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+out=${1:-runs/studies/direction}
+table2=${TABLE2:-runs/table2}
+bin=${COORDIGRAPH_BIN:-${CARGO_TARGET_DIR:-target}/release/coordigraph}
+[ -n "${COORDIGRAPH_BIN:-}" ] || cargo build --release --locked -q
+export COORDIGRAPH_BIN=$bin
+seeds=${SEEDS:-0 1 2}
+envs=${ENVS:-centipede_four centipede_six}
+models=${MODELS:-coordigraph nervenet mlp}
+jobs=$(mktemp)
+trap 'rm -f "$jobs"' EXIT
+for seed in $seeds; do
+    for env in $envs; do
+        for model in $models; do
+            echo "$env-$model-random-s$seed $model $env $seed --set env.settings.direction=random" \
+                "--set env.settings.initial_yaw=match ${SET:-}" >> "$jobs"
+        done
+    done
+done
+scripts/experiments/run_jobs.sh "$jobs" "$out"
+
+# Evaluates a finished run at the four headings once (a run with headings.json is left as it is), then
+# completes its record in the archive directory $2 (if any).
+evaluate() { # RUN_DIR [ARCHIVE_DIR]
+    if [ ! -f "$1/headings.json" ]; then
+        "$bin" eval --run "$1" --headings 0,90,180,270 --episodes 10 --deterministic --save > "$1.headings.log"
+    fi
+    if [ -n "${2:-}" ]; then
+        "$bin" archive "$1" --into "$2" > /dev/null
+    fi
+}
+runs=()
+for seed in $seeds; do
+    for env in $envs; do
+        for model in $models; do
+            run=$out/$env-$model-random-s$seed
+            evaluate "$run" "${ARCHIVE:-}"
+            runs+=("$run")
+            zero_shot=$table2/$env-$model-s$seed
+            if [ -f "$zero_shot/summary.json" ]; then
+                evaluate "$zero_shot" "${TABLE2_ARCHIVE:-}"
+                runs+=("$zero_shot")
+            else
+                echo "note: no Table 2 run $zero_shot (scripts/experiments/table2.sh), so no zero-shot row for it" >&2
+            fi
+        done
+    done
+done
+"$bin" table "${runs[@]}" --headings --variant env.settings.direction
