@@ -81,11 +81,7 @@ pub fn headings_table(dirs: &[PathBuf], variants: &[String]) -> anyhow::Result<S
     ];
     header.extend(reference.degrees().iter().map(|d| format!("{d}°")));
     header.push("worst / best".to_string());
-    let mut text = format!(
-        "Return at each target heading (the body turned alike), mean ± std over seeds of each run's mean over {} \
-         {kind} episodes:\n\n",
-        reference.episodes
-    );
+    let mut text = String::new();
     let line = |cells: &[String]| format!("| {} |\n", cells.join(" | "));
     text += &line(&header);
     text += &format!("|{}\n", "---|".repeat(header.len()));
@@ -117,5 +113,11 @@ pub fn headings_table(dirs: &[PathBuf], variants: &[String]) -> anyhow::Result<S
         });
         text += &line(&cells);
     }
+    // After a blank line, as the statistics follow Table 2: the table alone is the output's first block.
+    text += &format!(
+        "\nEach cell: the mean ± std over the row's seeds of each run's mean return over {} {kind} episodes at \
+         that heading, the body turned alike.\n",
+        reference.episodes
+    );
     Ok(text)
 }

@@ -218,7 +218,10 @@ fn eval_headings_and_act_work_for_every_policy() {
         table.contains("| agent | model | seeds | 0° | 90° | 180° | 270° | worst / best |"),
         "{table}"
     );
-    assert!(table.contains("over 2 deterministic episodes"), "{table}");
+    assert!(
+        table.contains("\n\nEach cell: the mean ± std over the row's seeds of each run's mean return over 2 deterministic episodes"),
+        "{table}"
+    );
     for (kind, per_heading) in &headings_by_kind {
         let name = match *kind {
             "coordigraph" => "CoordiGraph",

@@ -440,7 +440,7 @@ fn direction_trains_random_headings_evaluates_each_heading_and_tables_the_zero_s
     let before = std::fs::metadata(&saved).unwrap().modified().unwrap();
     let rerun = script("direction.sh", &[&out], &vars);
     assert!(
-        rerun.starts_with("Return at each target heading") && table.ends_with(&rerun),
+        rerun.starts_with("| agent | model |") && table.ends_with(&rerun),
         "{rerun}"
     );
     assert_eq!(
