@@ -3,7 +3,6 @@
 use std::path::{Path, PathBuf};
 
 use coordigraph::envs::PAPER_ENVS;
-use coordigraph::ppo::config::PpoConfig;
 use coordigraph::run::TrainConfig;
 
 /// Folders of sweep files: the Table 1 sweeps and the paper's studies.
@@ -91,40 +90,30 @@ fn every_config_loads_and_validates() {
     }
 }
 
+/// The fair comparison's settings (docs/results.md, "The settings"): per agent one PPO section for the three
+/// models, CleanRL's with early stopping at an epoch KL of 0.02, and both graph policies with a critic of their own.
 #[test]
-fn the_mlp_configs_cover_the_paper_envs_with_cleanrl_settings() {
-    for env in PAPER_ENVS {
-        let file = configs_dir().join("mlp").join(format!("{env}.json"));
-        let config = TrainConfig::from_file(&file, &[]).unwrap_or_else(|e| panic!("{e}"));
-        assert_eq!(config.env.name, env);
-        assert_eq!(config.policy.kind(), "mlp");
-        assert_eq!(config.ppo.batch_size(), 2048, "{env}");
-        assert_eq!(config.ppo.num_minibatches, 32, "{env}");
-        assert_eq!(config.ppo.update_epochs, 10, "{env}");
-        assert_eq!(config.ppo.total_steps, 1_000_000, "{env}");
-        assert_eq!(config.ppo.lr, 3e-4, "{env}");
-    }
-}
-
-#[test]
-fn the_graph_configs_are_the_mlp_settings_nervenet_with_early_stopping_on_the_kl() {
+fn every_agent_has_one_ppo_section_for_its_three_models() {
     for env in PAPER_ENVS {
         let mlp =
             TrainConfig::from_file(configs_dir().join(format!("mlp/{env}.json")), &[]).unwrap();
-        assert_eq!(
-            mlp.ppo.target_kl, None,
-            "{env}: the MLP keeps CleanRL's settings"
-        );
-        for (kind, target_kl) in [("nervenet", Some(0.02)), ("coordigraph", None)] {
+        assert_eq!(mlp.env.name, env);
+        assert_eq!(mlp.policy.kind(), "mlp");
+        assert_eq!(mlp.ppo.batch_size(), 2048, "{env}");
+        assert_eq!(mlp.ppo.num_minibatches, 32, "{env}");
+        assert_eq!(mlp.ppo.update_epochs, 10, "{env}");
+        assert_eq!(mlp.ppo.total_steps, 1_000_000, "{env}");
+        assert_eq!(mlp.ppo.lr, 3e-4, "{env}");
+        assert_eq!(mlp.ppo.target_kl, Some(0.02), "{env}");
+        for kind in ["nervenet", "coordigraph"] {
             let file = configs_dir().join(format!("{kind}/{env}.json"));
             let config = TrainConfig::from_file(&file, &[]).unwrap_or_else(|e| panic!("{e}"));
             assert_eq!(config.env.name, env);
             assert_eq!(config.policy.kind(), kind);
-            let expected = PpoConfig {
-                target_kl,
-                ..mlp.ppo.clone()
-            };
-            assert_eq!(config.ppo, expected, "{}", file.display());
+            assert_eq!(config.ppo, mlp.ppo, "{}", file.display());
+            let policy: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+            assert_eq!(policy["policy"]["critic"], "separate", "{}", file.display());
         }
     }
 }
@@ -141,7 +130,6 @@ fn the_default_config_is_coordigraph_on_hopper_at_the_benchmark_size() {
         "policy.propagation_steps=4",
         "policy.matrix_embedding=16",
         "ppo.total_steps=300000",
-        "ppo.target_kl=0.02",
         "run.eval_every=25",
     ]
     .map(String::from)

@@ -288,8 +288,8 @@ fn train_run_trains_skips_resumes_and_names_the_log_of_a_failed_run() {
 }
 
 /// The ablation studies set their rows beside Table 2's CoordiGraph runs (`table --variant`), so a study run must
-/// be the Table 2 run of its agent and seed with only the study's flag flipped: anything else would confound
-/// the comparison. Both sides get the same tiny overrides, so only one tiny Table 2 run is trained per study.
+/// be the Table 2 run of its agent and seed with only the study's flag flipped (and, without the invariants, the
+/// Gram normalisation that needs them): anything else would confound the comparison. Both sides get the same tiny overrides, so only one tiny Table 2 run is trained per study.
 #[test]
 fn the_study_sweeps_are_the_table2_runs_with_only_their_flag_flipped() {
     let tiny: Vec<String> = TINY_TRAINING
@@ -335,6 +335,13 @@ fn the_study_sweeps_are_the_table2_runs_with_only_their_flag_flipped() {
             "{study}: the study turns {flag} off"
         );
         ablated["policy"][flag] = Value::Bool(true);
+        if study == "subequivariance" {
+            // SGRL's Gram normalisation needs the Gram matrix: the ablation drops it with the invariants
+            // (`gram_norm: input`, the default, which the resolved config leaves out).
+            assert_eq!(table2["policy"]["gram_norm"], "output", "{study}");
+            assert_eq!(ablated["policy"].get("gram_norm"), None, "{study}");
+            ablated["policy"]["gram_norm"] = table2["policy"]["gram_norm"].clone();
+        }
         assert_eq!(
             ablated, table2,
             "{study}: the study's {name} differs from Table 2's run in more than policy.{flag}"
