@@ -27,7 +27,7 @@ for seed in $seeds; do
     for env in $envs; do
         for model in $models; do
             echo "$env-$model-random-s$seed $model $env $seed --set env.settings.direction=random" \
-                "--set env.settings.initial_yaw=match ${SET:-}" >> "$jobs"
+                "--set env.settings.initial_yaw=match${SET:+ $SET}" >> "$jobs"
         done
     done
 done

@@ -38,4 +38,6 @@ run_line() { # NAME MODEL ENV SEED OVERRIDES...
 }
 export -f run_line settings train_run
 export out steps bin graph ARCHIVE
-grep -v '^\s*#' "$jobfile" | grep -v '^\s*$' | xargs -P "${JOBS:-2}" -L 1 bash -c 'run_line "$@"' _
+# Trailing blanks are stripped: `xargs -L` would join a line ending in a blank with the next one.
+grep -v '^\s*#' "$jobfile" | grep -v '^\s*$' | sed 's/[[:space:]]*$//' |
+    xargs -P "${JOBS:-2}" -L 1 bash -c 'run_line "$@"' _

@@ -23,7 +23,7 @@ trap 'rm -f "$jobs"' EXIT
 for seed in ${SEEDS:-0 1 2 3 4}; do
     for env in $envs; do
         for model in ${MODELS:-coordigraph nervenet mlp}; do
-            echo "$env-$model-s$seed $model $env $seed ${SET:-}" >> "$jobs"
+            echo "$env-$model-s$seed $model $env $seed${SET:+ $SET}" >> "$jobs"
         done
     done
 done

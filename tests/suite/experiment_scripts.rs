@@ -455,3 +455,27 @@ fn direction_trains_random_headings_evaluates_each_heading_and_tables_the_zero_s
         before
     );
 }
+
+/// `xargs -L` joins a line that ends in a blank with the next one; the job runner strips trailing blanks, so
+/// each line is one run however it ends (table2.sh once wrote a blank after every line when SET was empty).
+#[test]
+fn run_jobs_runs_each_line_even_when_lines_end_in_blanks() {
+    let tmp = tempfile::tempdir().unwrap();
+    let set = TINY_TRAINING[2..].join(" ");
+    let jobs = tmp.path().join("jobs");
+    std::fs::write(
+        &jobs,
+        format!("# a comment \nfirst mlp hopper 0 {set} \n\nsecond mlp hopper 1 {set}\t\n"),
+    )
+    .unwrap();
+    let out = tmp.path().join("runs");
+    script("run_jobs.sh", &[&jobs, &out], &[("STEPS", "32")]);
+    for (name, seed) in [("first", 0), ("second", 1)] {
+        let run = out.join(name);
+        let config: Value =
+            serde_json::from_str(&std::fs::read_to_string(run.join("config.json")).unwrap())
+                .unwrap();
+        assert_eq!(config["run"]["seed"], seed, "{name}");
+        final_return(&run);
+    }
+}
