@@ -18,13 +18,8 @@ bin=${COORDIGRAPH_BIN:-${CARGO_TARGET_DIR:-target}/release/coordigraph}
 [ -n "${COORDIGRAPH_BIN:-}" ] || cargo build --release --locked -q
 mkdir -p "$out"
 
-graph="--set policy.hidden=64 --set policy.network=[64,64] --set policy.propagation_steps=4"
 settings() { # model
-    case $1 in
-        mlp) echo "" ;;
-        nervenet) echo "$graph --set policy.type_embedding=32 --set policy.node_hidden=64" ;;
-        coordigraph) echo "$graph --set policy.matrix_embedding=16 --set policy.node_hidden=32" ;;
-    esac
+    benchmark_size "$1" 64
 }
 
 jobs=()
@@ -44,8 +39,8 @@ run_one() { # env model seed
     train_run "$out/$1-$2-s$3" --config "configs/$2/$1.json" $(settings "$2") --set "ppo.total_steps=$steps" \
         --set run.threads=1 --set "run.seed=$3" --set run.eval_every=25 ${SET:-}
 }
-export -f run_one settings train_run
-export out steps bin graph SET ARCHIVE
+export -f run_one settings benchmark_size train_run
+export out steps bin SET ARCHIVE
 printf '%s\n' "${jobs[@]}" | xargs -P "${JOBS:-2}" -L 1 bash -c 'run_one $0 $1 $2'
 # shellcheck disable=SC2086
 "$bin" table "$out"/*/ ${TABLE_ARGS:-}

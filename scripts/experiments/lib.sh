@@ -27,3 +27,16 @@ train_run() {
         "$bin" archive "$dir" --into "$ARCHIVE" > /dev/null
     fi
 }
+
+# benchmark_size MODEL NERVENET_NODE_HIDDEN: the `--set` overrides of the benchmark graph size (hidden 64, network
+# [64, 64], 4 propagation steps; CoordiGraph k = 16 and node hidden 32, NerveNet type embedding 32 and the given
+# node hidden; nothing for the MLP).
+benchmark_size() {
+    local graph="--set policy.hidden=64 --set policy.network=[64,64] --set policy.propagation_steps=4"
+    case $1 in
+        mlp) echo "" ;;
+        nervenet) echo "$graph --set policy.type_embedding=32 --set policy.node_hidden=$2" ;;
+        coordigraph) echo "$graph --set policy.matrix_embedding=16 --set policy.node_hidden=32" ;;
+        *) echo "unknown model '$1'" >&2; return 2 ;;
+    esac
+}

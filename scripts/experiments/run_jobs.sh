@@ -16,14 +16,8 @@ bin=${COORDIGRAPH_BIN:-${CARGO_TARGET_DIR:-target}/release/coordigraph}
 [ -n "${COORDIGRAPH_BIN:-}" ] || cargo build --release --locked -q
 mkdir -p "$out"
 
-graph="--set policy.hidden=64 --set policy.network=[64,64] --set policy.propagation_steps=4"
 settings() { # model
-    case $1 in
-        mlp) echo "" ;;
-        nervenet) echo "$graph --set policy.type_embedding=32 --set policy.node_hidden=32" ;;
-        coordigraph) echo "$graph --set policy.matrix_embedding=16 --set policy.node_hidden=32" ;;
-        *) echo "run_jobs.sh: unknown model '$1'" >&2; return 2 ;;
-    esac
+    benchmark_size "$1" 32
 }
 # shellcheck source=scripts/experiments/lib.sh
 source scripts/experiments/lib.sh
@@ -36,8 +30,8 @@ run_line() { # NAME MODEL ENV SEED OVERRIDES...
     train_run "$out/$name" --config "configs/$model/$env.json" $base --set "ppo.total_steps=$steps" \
         --set run.threads=1 --set "run.seed=$seed" --set run.eval_every=25 "$@"
 }
-export -f run_line settings train_run
-export out steps bin graph ARCHIVE
+export -f run_line settings benchmark_size train_run
+export out steps bin ARCHIVE
 # Trailing blanks are stripped: `xargs -L` would join a line ending in a blank with the next one.
 grep -v '^\s*#' "$jobfile" | grep -v '^\s*$' | sed 's/[[:space:]]*$//' |
     xargs -P "${JOBS:-2}" -L 1 bash -c 'run_line "$@"' _
