@@ -321,6 +321,7 @@ fn nervenet_arguments(config: &NervenetConfig, args: &PolicyBenchArgs) -> Vec<St
             ("--type-embedding", config.type_embedding.to_string()),
             ("--node-hidden", config.node_hidden.to_string()),
             ("--output", output_name(config.output).to_string()),
+            ("--critic", critic_name(config.critic).to_string()),
             ("--propagation-steps", config.propagation_steps.to_string()),
         ],
     );
@@ -652,12 +653,6 @@ pub fn run(args: PolicyBenchArgs) -> anyhow::Result<()> {
     let scripts = if args.skip_pytorch {
         None
     } else {
-        if !nervenet_config.critic.is_shared() {
-            bail!(
-                "the PyTorch NerveNet (nervenet_bench.py) has a shared critic only; the NerveNet config has \
-                 `critic: separate` (pass --skip-pytorch to time ours alone)"
-            );
-        }
         Some((
             args.python.script("nervenet_bench.py")?,
             args.python.script("coordigraph_bench.py")?,

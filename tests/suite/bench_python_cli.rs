@@ -136,13 +136,20 @@ fn compare_sb3_without_the_venv_names_the_setup_command_before_timing() {
     );
 }
 
+/// `bench train --compare-sb3` against the stand-in scripts in `dir` with `extra` arguments, which must fail:
+/// its stderr.
+fn compare_sb3_fails(dir: &Path, extra: &[&str]) -> String {
+    let mut args = python_args(dir);
+    args.extend(extra.iter().map(|a| a.to_string()));
+    let output = bench_train(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(!output.status.success(), "{}", text(&output.stdout));
+    text(&output.stderr)
+}
+
 #[test]
 fn compare_sb3_reports_a_failing_script_with_its_stderr() {
     let dir = stand_in_scripts("echo 'ModuleNotFoundError: torch' >&2\nexit 3\n");
-    let extra = python_args(dir.path());
-    let output = bench_train(&extra.iter().map(String::as_str).collect::<Vec<_>>());
-    assert!(!output.status.success());
-    let stderr = text(&output.stderr);
+    let stderr = compare_sb3_fails(dir.path(), &[]);
     assert!(
         stderr.contains("ModuleNotFoundError: torch") && stderr.contains("sb3_ppo_bench.py"),
         "{stderr}"
@@ -152,21 +159,14 @@ fn compare_sb3_reports_a_failing_script_with_its_stderr() {
 #[test]
 fn compare_sb3_rejects_a_result_that_is_not_json() {
     let dir = stand_in_scripts("echo 'steps per second: 1000'\n");
-    let extra = python_args(dir.path());
-    let output = bench_train(&extra.iter().map(String::as_str).collect::<Vec<_>>());
-    assert!(!output.status.success());
-    let stderr = text(&output.stderr);
+    let stderr = compare_sb3_fails(dir.path(), &[]);
     assert!(stderr.contains("printed no JSON result line"), "{stderr}");
 }
 
 #[test]
 fn compare_sb3_rejects_envs_and_policies_sb3_cannot_run() {
     let dir = stand_in_scripts("exit 1\n");
-    let mut extra = python_args(dir.path());
-    extra.extend(["--set".into(), "env.name=centipede_four".into()]);
-    let output = bench_train(&extra.iter().map(String::as_str).collect::<Vec<_>>());
-    assert!(!output.status.success());
-    let stderr = text(&output.stderr);
+    let stderr = compare_sb3_fails(dir.path(), &["--set", "env.name=centipede_four"]);
     assert!(
         stderr.contains("`centipede_four` has no gymnasium twin"),
         "{stderr}"
@@ -178,11 +178,7 @@ fn compare_sb3_rejects_envs_and_policies_sb3_cannot_run() {
         r#"{"env": {"name": "hopper"}, "policy": {"kind": "nervenet"}}"#,
     )
     .unwrap();
-    let mut extra = python_args(dir.path());
-    extra.extend(["--config".into(), config.to_str().unwrap().into()]);
-    let output = bench_train(&extra.iter().map(String::as_str).collect::<Vec<_>>());
-    assert!(!output.status.success());
-    let stderr = text(&output.stderr);
+    let stderr = compare_sb3_fails(dir.path(), &["--config", config.to_str().unwrap()]);
     assert!(stderr.contains("policy.kind is `nervenet`"), "{stderr}");
 }
 
@@ -267,6 +263,7 @@ fn bench_policy_sends_our_graph_and_network_and_prints_the_ratio() {
         "--node-hidden 64",
         "--network 64,64",
         "--output shared",
+        "--critic shared",
         "--propagation-steps 1",
         "--activation tanh",
         "--threads 1",
@@ -337,12 +334,28 @@ fn bench_policy_refuses_a_pytorch_network_that_computes_other_outputs() {
 }
 
 /// The real PyTorch twin (target/bench-venv) against ours, through the benchmark's own check, for the shared and
-/// the separate output networks with and without root skip edges.
+/// the separate output networks with and without root skip edges, and with a separate critic.
 #[test]
 #[ignore = "needs the Python venv: scripts/bench/setup-python.sh"]
 fn pytorch_twin_computes_our_nervenet() {
-    for (output, root_skip) in [("shared", "false"), ("separate", "true")] {
-        let run = bench_policy(&["--output", output, "--root-skip", root_skip]);
+    let dir = tempfile::tempdir().unwrap();
+    let separate_critic = dir.path().join("nervenet.json");
+    std::fs::write(
+        &separate_critic,
+        r#"{"env": {"name": "centipede_six"}, "policy": {"kind": "nervenet", "critic": "separate"}}"#,
+    )
+    .unwrap();
+    let config = separate_critic.to_str().unwrap();
+    for (output, root_skip, critic) in [
+        ("shared", "false", None),
+        ("separate", "true", None),
+        ("separate", "false", Some(config)),
+    ] {
+        let mut extra = vec!["--output", output, "--root-skip", root_skip];
+        if let Some(config) = critic {
+            extra.extend(["--nervenet-config", config]);
+        }
+        let run = bench_policy(&extra);
         let stdout = text(&run.stdout);
         assert!(
             run.status.success(),
@@ -614,7 +627,6 @@ fn bench_policy_runs_at_the_shipped_configs_sizes() {
 fn bench_policy_rejects_bad_configs_with_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();
     let hopper = coordigraph_config_file(dir.path(), "hopper.json", "hopper", "");
-    let walker = coordigraph_config_file(dir.path(), "walker.json", "walker2d", "");
     let nervenet = dir.path().join("nervenet.json");
     std::fs::write(
         &nervenet,
@@ -648,16 +660,6 @@ fn bench_policy_rejects_bad_configs_with_a_clear_error() {
         (
             vec!["--node-hidden".into(), "0".into()],
             "policy.node_hidden".into(),
-        ),
-        (
-            // NerveNet's twin has a shared critic only: refused before anything is timed.
-            vec![
-                "--nervenet-config".into(),
-                path(&nervenet),
-                "--coordigraph-config".into(),
-                path(&walker),
-            ],
-            "has a shared critic only".into(),
         ),
     ] {
         let output = bench_policy(&args.iter().map(String::as_str).collect::<Vec<_>>());

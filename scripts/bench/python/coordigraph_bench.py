@@ -29,18 +29,10 @@ The graph is a Morphology as JSON (src/graph/layout.rs): from `--graph FILE` (`-
 """
 
 import argparse
-import json
-import statistics
 import sys
 
-from nervenet_bench import (
-    GLOBAL_VECTORS,
-    VECTOR_CHANNELS,
-    ACTIVATIONS,
-    load_graph,
-    message_edges,
-    time_training_step,
-)
+from twin_common import VECTOR_CHANNELS, Twin, activations, mlp_builder, row_offsets
+from twin_common import add_common_arguments, check_common_arguments, load_graph, message_edges
 
 SHAPE_DIM = 9  # SHAPE_DIM in src/graph/layout.rs: the static shape features of a node's body
 JOINT_AXIS_CHANNEL = 3  # JOINT_AXIS_CHANNEL in src/graph/layout.rs: the joint's world axis among the vectors
@@ -49,15 +41,8 @@ NAME = "coordigraph_bench"
 
 def parse_args(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    source = parser.add_mutually_exclusive_group(required=True)
-    source.add_argument("--graph", help="Morphology JSON file, or - for stdin")
-    source.add_argument("--env", help="run `coordigraph graph --env ENV --json` for the graph")
-    parser.add_argument("--coordigraph", default="target/release/coordigraph", help="binary used with --env")
-    parser.add_argument("--batch", type=int, default=512)
-    parser.add_argument("--hidden", type=int, default=64)
+    add_common_arguments(parser)
     parser.add_argument("--node-hidden", type=int, default=64, help="width of the invariant layer's output")
-    parser.add_argument("--network", default="64,64", help="hidden widths of the output and value MLPs")
-    parser.add_argument("--output", choices=("shared", "separate"), default="shared")
     parser.add_argument("--critic", choices=("shared", "separate"), default="shared")
     parser.add_argument("--torque", choices=("invariant", "axis"), default="invariant")
     parser.add_argument("--gram-norm", choices=("input", "output"), default="input")
@@ -74,30 +59,8 @@ def parse_args(argv=None):
         default=True,
         help="the Gram invariant and vector updates (off: raw vectors as scalars)",
     )
-    parser.add_argument("--propagation-steps", type=int, default=4)
-    parser.add_argument("--activation", choices=ACTIVATIONS, default="tanh")
-    parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads")
-    parser.add_argument("--warmup", type=int, default=5)
-    parser.add_argument("--iterations", type=int, default=30)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument(
-        "--check",
-        metavar="FILE",
-        help="instead of timing: load our parameters and features from FILE (JSON: params by our names, features, "
-        "mean, log_std, value), run the forward pass in float64 and print the largest differences from ours",
-    )
     args = parser.parse_args(argv)
-    try:
-        args.network = [int(w) for w in args.network.split(",") if w.strip()]
-    except ValueError:
-        parser.error(f"--network must be comma-separated integers, got {args.network!r}")
-    for name in ("batch", "hidden", "node_hidden", "propagation_steps", "threads", "iterations"):
-        if getattr(args, name) < 1:
-            parser.error(f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}")
-    if any(w < 1 for w in args.network):
-        parser.error(f"--network widths must be at least 1, got {args.network}")
-    if args.warmup < 0:
-        parser.error(f"--warmup must be at least 0, got {args.warmup}")
+    check_common_arguments(parser, args)
     # The config's own rules (CoordigraphConfig::validate in src/policy/config.rs).
     globals_ = 2 if args.directionality else 1
     if args.subequivariant and args.matrix_embedding < VECTOR_CHANNELS + globals_:
@@ -112,10 +75,7 @@ def parse_args(argv=None):
 
 def load(args):
     """The graph, its source, stopping with a message naming the problem if it is unusable."""
-    try:
-        graph, source = load_graph(args)
-    except SystemExit as stop:  # nervenet_bench's messages carry its name: restate them under ours
-        raise SystemExit(str(stop.code).replace("nervenet_bench", NAME)) from None
+    graph, source = load_graph(args, NAME)
     if len(graph.get("shape", [])) != len(graph["nodes"]) or any(len(s) != SHAPE_DIM for s in graph["shape"]):
         sys.exit(f"{NAME}: graph from {source}: `shape` must hold {SHAPE_DIM} features per node")
     edges = {(e["from"], e["to"]) for e in graph["tree_edges"]}
@@ -130,8 +90,8 @@ def build(args, graph):
     import torch
     from torch import nn
 
-    activation = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}[args.activation]
-    act = {"tanh": torch.tanh, "relu": torch.relu, "elu": nn.functional.elu}[args.activation]
+    activation, act = activations(args.activation)
+    mlp = mlp_builder(activation)
     types, nodes = graph["node_types"], graph["nodes"]
     num_nodes, action_dim = len(nodes), graph["action_dim"]
     hidden, k, m = args.hidden, args.matrix_embedding, VECTOR_CHANNELS
@@ -141,21 +101,7 @@ def build(args, graph):
     q_width = k * (k + 1) // 2 if equivariant else 0
     type_name = [ty["name"] for ty in types]  # module keys, so parameter names map onto ours by name
 
-    def mlp(width_in, widths, width_out):
-        layers, width = [], width_in
-        for w in widths:
-            layers += [nn.Linear(width, w), activation()]
-            width = w
-        return nn.Sequential(*layers, nn.Linear(width, width_out))
-
-    # Where each node's inputs sit in a flat feature row: [scalars of all nodes][vectors: node, channel, xyz][g][d].
-    scalar_offsets, offset = [], 0
-    for node in nodes:
-        scalar_offsets.append(offset)
-        offset += types[node["node_type"]]["scalar_dim"]
-    vector_offset = offset
-    globals_offset = vector_offset + num_nodes * m * 3
-    feature_dim = globals_offset + GLOBAL_VECTORS * 3
+    scalar_offsets, vector_offset, globals_offset, feature_dim = row_offsets(graph)
     global_columns = list(range(globals_offset, globals_offset + 3 * n_globals))  # g xyz, then d xyz
 
     def vector_columns(n):
@@ -370,97 +316,15 @@ def ours_name(torch_name):
     return f"{prefix}{'output' if key == 'shared' else f'output.{key}'}.l{layer}.{leaf}"
 
 
-def check_against_ours(args, graph, path):
-    """Loads our parameters into the PyTorch twin and compares both forward passes (float64)."""
-    import torch
-
-    torch.set_default_dtype(torch.float64)
-    try:
-        reference = json.load(open(path))
-    except (OSError, json.JSONDecodeError) as err:
-        sys.exit(f"{NAME}: cannot read the check file {path}: {err}")
-    policy, feature_dim = build(args, graph)
-    ours = dict(reference["params"])
-    with torch.no_grad():
-        for name, param in policy.named_parameters():
-            key = ours_name(name)
-            if key not in ours:
-                sys.exit(f"{NAME}: our parameters have no `{key}` (for PyTorch's `{name}`)")
-            values = torch.tensor(ours.pop(key))
-            if values.numel() != param.numel():
-                sys.exit(f"{NAME}: `{key}` has {values.numel()} values, PyTorch's `{name}` {param.numel()}")
-            # Ours are column-major input x output, i.e. row-major output x input: PyTorch's layout.
-            param.copy_(values.reshape(param.shape))
-    if ours:
-        sys.exit(f"{NAME}: our parameters {sorted(ours)} have no PyTorch counterpart")
-    features = torch.tensor(reference["features"])
-    if features.shape[1] != feature_dim:
-        sys.exit(f"{NAME}: features have {features.shape[1]} columns, the graph's rows {feature_dim}")
-    with torch.no_grad():
-        mean, log_std, value = policy(features)
-    result = {
-        "check": "coordigraph",
-        "rows": features.shape[0],
-        "params": sum(p.numel() for p in policy.parameters()),
-        "max_abs_mean_diff": (mean - torch.tensor(reference["mean"])).abs().max().item(),
-        "max_abs_value_diff": (value - torch.tensor(reference["value"])).abs().max().item(),
-        "max_abs_mean": mean.abs().max().item(),
-        "max_abs_value": value.abs().max().item(),
-    }
-    if "log_std" in reference:
-        result["max_abs_log_std_diff"] = (log_std - torch.tensor(reference["log_std"])).abs().max().item()
-    print(json.dumps(result))
-
-
-def main():
-    args = parse_args()
-    graph, source = load(args)
-    if args.check:
-        check_against_ours(args, graph, args.check)
-        return
-
-    import torch
-
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(args.seed)
-    policy, feature_dim = build(args, graph)
-    times_ms = time_training_step(policy, feature_dim, graph["action_dim"], args)
-    batch = args.batch
-    print(
-        json.dumps(
-            {
-                "implementation": f"PyTorch {torch.__version__} (eager, CPU)",
-                "network": "coordigraph",
-                "graph": source,
-                "env": graph.get("env_name"),
-                "nodes": len(graph["nodes"]),
-                "edges": len(message_edges(graph, args.root_skip)),
-                "params": sum(p.numel() for p in policy.parameters()),
-                "batch": batch,
-                "hidden": args.hidden,
-                "node_hidden": args.node_hidden,
-                "matrix_embedding": args.matrix_embedding,
-                "network_widths": args.network,
-                "output": args.output,
-                "critic": args.critic,
-                "torque": args.torque,
-                "gram_norm": args.gram_norm,
-                "root_skip": args.root_skip,
-                "directionality": args.directionality,
-                "subequivariant": args.subequivariant,
-                "propagation_steps": args.propagation_steps,
-                "activation": args.activation,
-                "threads": torch.get_num_threads(),
-                "warmup": args.warmup,
-                "iterations": args.iterations,
-                "median_ms": statistics.median(times_ms),
-                "min_ms": min(times_ms),
-                "mean_ms": statistics.fmean(times_ms),
-                "loss": "-mean(logp*adv) + 0.5*mean((v-ret)^2), then Adam",
-            }
-        )
-    )
-
+TWIN = Twin(NAME, "coordigraph", parse_args, load, build, ours_name, lambda args: {
+    "node_hidden": args.node_hidden,
+    "matrix_embedding": args.matrix_embedding,
+    "critic": args.critic,
+    "torque": args.torque,
+    "gram_norm": args.gram_norm,
+    "directionality": args.directionality,
+    "subequivariant": args.subequivariant,
+})
 
 if __name__ == "__main__":
-    main()
+    TWIN.main()
