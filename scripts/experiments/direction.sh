@@ -4,7 +4,8 @@
 # CentipedeSix, seeds 0-2, 300k steps, at Table 2's settings (run_jobs.sh: the agents' configs, the benchmark
 # graph size); then each run evaluated at headings 0/90/180/270 (10 deterministic episodes each, the body turned
 # alike; `eval --headings --save` keeps the returns in the run's headings.json). The zero-shot view: Table 2's runs
-# of the same agents and seeds (trained at heading 0) evaluated the same way, where they exist. Prints
+# of the same agents and seeds (trained at heading 0) evaluated the same way, where they exist (or, once their run
+# directories are gone, their records in TABLE2_ARCHIVE if those were completed with headings.json). Prints
 # `table --headings` over both, the study's runs labelled direction=random.
 # Usage: scripts/experiments/direction.sh [OUT_DIR]   (default runs/studies/direction)
 # Environment: SEEDS (default "0 1 2"), ENVS (default "centipede_four centipede_six"), MODELS, STEPS, JOBS,
@@ -33,29 +34,25 @@ for seed in $seeds; do
 done
 scripts/experiments/run_jobs.sh "$jobs" "$out"
 
-# Evaluates a finished run at the four headings once (a run with headings.json is left as it is), then
-# completes its record in the archive directory $2 (if any).
-evaluate() { # RUN_DIR [ARCHIVE_DIR]
-    if [ ! -f "$1/headings.json" ]; then
-        "$bin" eval --run "$1" --headings 0,90,180,270 --episodes 10 --deterministic --save > "$1.headings.log"
-    fi
-    if [ -n "${2:-}" ]; then
-        "$bin" archive "$1" --into "$2" > /dev/null
-    fi
-}
+# shellcheck source=scripts/experiments/lib.sh
+source scripts/experiments/lib.sh
 runs=()
 for seed in $seeds; do
     for env in $envs; do
         for model in $models; do
             run=$out/$env-$model-random-s$seed
-            evaluate "$run" "${ARCHIVE:-}"
+            evaluate_headings "$run" "${ARCHIVE:-}"
             runs+=("$run")
             zero_shot=$table2/$env-$model-s$seed
+            record=${TABLE2_ARCHIVE:+$TABLE2_ARCHIVE/$env-$model-s$seed}
             if [ -f "$zero_shot/summary.json" ]; then
-                evaluate "$zero_shot" "${TABLE2_ARCHIVE:-}"
+                evaluate_headings "$zero_shot" "${TABLE2_ARCHIVE:-}"
                 runs+=("$zero_shot")
+            elif [ -n "$record" ] && [ -f "$record/headings.json" ]; then
+                runs+=("$record") # evaluated before its run directory went away
             else
-                echo "note: no Table 2 run $zero_shot (scripts/experiments/table2.sh), so no zero-shot row for it" >&2
+                echo "note: no Table 2 run $zero_shot (scripts/experiments/table2.sh) nor an evaluated record" \
+                    "of it, so no zero-shot row for it" >&2
             fi
         done
     done

@@ -4,10 +4,14 @@
 # and continues from it (bit-identical to an uninterrupted run); otherwise DIR is trained afresh with
 # `train TRAIN_ARGS... --out DIR`. The log goes to DIR.log; prints the run's closing line, or fails naming the log.
 # With ARCHIVE=RECORDS_DIR, the finished run's record is then archived there (`coordigraph archive`), so it
-# outlives the run directory.
+# outlives the run directory; a run with no directory whose record is already there (finished by an earlier
+# session) is done too, and skipped.
 train_run() {
     local dir=$1
     shift
+    if [ ! -e "$dir" ] && [ -n "${ARCHIVE:-}" ] && [ -f "$ARCHIVE/$(basename "$dir")/summary.json" ]; then
+        return 0
+    fi
     if [ ! -f "$dir/summary.json" ]; then
         local status=0
         if [ -f "$dir/checkpoints/latest.ckpt" ]; then
@@ -39,4 +43,36 @@ benchmark_size() {
         coordigraph) echo "$graph --set policy.matrix_embedding=16 --set policy.node_hidden=32" ;;
         *) echo "unknown model '$1'" >&2; return 2 ;;
     esac
+}
+
+# job_size MODEL: the graph size of run_jobs.sh's runs (Table 2's and the tuning runs'): the benchmark size with
+# NerveNet's node hidden 32, CoordiGraph's.
+job_size() {
+    benchmark_size "$1" 32
+}
+
+# evaluate_headings RUN_DIR [ARCHIVE_DIR]: evaluates a finished run at the four headings 0/90/180/270 (10
+# deterministic episodes each, the body turned alike) once, keeping the returns in its headings.json (a run that
+# has one is left as it is), then completes its record in ARCHIVE_DIR if one is given.
+evaluate_headings() {
+    if [ ! -f "$1/headings.json" ]; then
+        "$bin" eval --run "$1" --headings 0,90,180,270 --episodes 10 --deterministic --save > "$1.headings.log"
+    fi
+    if [ -n "${2:-}" ]; then
+        "$bin" archive "$1" --into "$2" > /dev/null
+    fi
+}
+
+# after_table2_run RUN_DIR MODEL ENV SEED: what Table 2's campaign keeps of a finished run beyond its record,
+# done as each run finishes so that it outlives the run directory: the direction study's zero-shot view
+# (CentipedeFour and CentipedeSix, seeds 0-2) evaluated at the four headings into the run and its record
+# ($ARCHIVE), and with GALLERY=DIR each CoordiGraph seed-0 run rendered into the gallery (render_gallery.sh).
+after_table2_run() {
+    local run=$1 model=$2 env=$3 seed=$4
+    case "$env:$seed" in
+        centipede_four:[012] | centipede_six:[012]) evaluate_headings "$run" "${ARCHIVE:-}" ;;
+    esac
+    if [ -n "${GALLERY:-}" ] && [ "$model:$seed" = "coordigraph:0" ]; then
+        COORDIGRAPH_BIN=$bin OUT=$GALLERY scripts/render_gallery.sh "$run" > /dev/null
+    fi
 }

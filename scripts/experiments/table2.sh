@@ -10,7 +10,10 @@
 # Environment: SEEDS (default "0 1 2 3 4"), ENVS (default all seven agents), MODELS (default "mlp nervenet
 # coordigraph"), STEPS (default 300000), JOBS (default 2 at a time), ARCHIVE=DIR (each finished run's record
 # archived into DIR, e.g. ARCHIVE=results/table2), SET="--set KEY=VALUE ..." (overrides after the configs and the
-# sizes, on every run), COORDIGRAPH_BIN (default target/release/coordigraph, built).
+# sizes, on every run), GALLERY=DIR (each CoordiGraph seed-0 run rendered to DIR/<run>.gif as it finishes, e.g.
+# GALLERY=docs/gallery), COORDIGRAPH_BIN (default target/release/coordigraph, built). As each CentipedeFour and
+# CentipedeSix run of seeds 0-2 finishes it is evaluated at the headings 0/90/180/270 (direction.sh's zero-shot view)
+# and its record completed with headings.json, so the evaluation outlives the run directory.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 out=${1:-runs/table2}
@@ -27,5 +30,5 @@ for seed in ${SEEDS:-0 1 2 3 4}; do
         done
     done
 done
-scripts/experiments/run_jobs.sh "$jobs" "$out"
+AFTER_RUN=after_table2_run scripts/experiments/run_jobs.sh "$jobs" "$out"
 "$bin" table "$out"/*/ --paper --stats --diagnostics

@@ -234,6 +234,10 @@ fn evidence_then_generalisation_at_tiny_scale() {
 
 /// Sources `scripts/experiments/lib.sh` and calls `train_run dir args...` with the test's binary.
 fn train_run(dir: &Path, args: &[&str]) -> std::process::Output {
+    train_run_with(dir, args, &[])
+}
+
+fn train_run_with(dir: &Path, args: &[&str], vars: &[(&str, &Path)]) -> std::process::Output {
     let lib = repo_path("scripts/experiments/lib.sh");
     Command::new("bash")
         .arg("-c")
@@ -242,6 +246,7 @@ fn train_run(dir: &Path, args: &[&str]) -> std::process::Output {
         .arg(dir)
         .args(args)
         .env("bin", env!("CARGO_BIN_EXE_coordigraph"))
+        .envs(vars.iter().copied())
         .output()
         .expect("run bash")
 }
@@ -274,6 +279,22 @@ fn train_run_trains_skips_resumes_and_names_the_log_of_a_failed_run() {
     assert!(resumed.status.success(), "{resumed:?}");
     assert!(std::fs::read_to_string(&log).unwrap()[log_before.len()..].contains("resuming"));
     assert_eq!(final_return(&dir), trained);
+
+    // Archived, then its directory gone (a later session): the record stands for it, nothing is trained.
+    let records = tmp.path().join("records");
+    let archived = train_run_with(&dir, &args, &[("ARCHIVE", &records)]);
+    assert!(archived.status.success(), "{archived:?}");
+    let moved = tmp.path().join("kept");
+    std::fs::rename(&dir, &moved).unwrap();
+    let log_before = std::fs::read_to_string(&log).unwrap();
+    let skipped = train_run_with(&dir, &args, &[("ARCHIVE", &records)]);
+    assert!(
+        skipped.status.success() && skipped.stdout.is_empty(),
+        "{skipped:?}"
+    );
+    assert!(!dir.exists());
+    assert_eq!(std::fs::read_to_string(&log).unwrap(), log_before);
+    std::fs::rename(&moved, &dir).unwrap();
 
     // A run that cannot continue fails the call, and the message names its log.
     std::fs::remove_file(dir.join("summary.json")).unwrap();
@@ -394,9 +415,24 @@ fn direction_trains_random_headings_evaluates_each_heading_and_tables_the_zero_s
         ("STEPS", "32"),
         ("SET", set.as_str()),
     ];
+    let gallery = tmp.path().join("gallery");
     let mut vars = small.to_vec();
     vars.push(("ARCHIVE", table2_records.to_str().unwrap()));
+    vars.push(("GALLERY", gallery.to_str().unwrap()));
     script("table2.sh", &[&table2], &vars);
+    // Table 2's campaign evaluates each of these runs at the four headings as it finishes, into the run and its
+    // record, and renders CoordiGraph's seed-0 run into the gallery.
+    for model in ["coordigraph", "nervenet", "mlp"] {
+        let name = format!("centipede_four-{model}-s0");
+        let headings = HeadingsRecord::load(&table2.join(&name)).unwrap();
+        assert_eq!(headings.degrees(), [0.0, 90.0, 180.0, 270.0], "{model}");
+        assert_eq!(
+            HeadingsRecord::load(&table2_records.join(&name)).unwrap(),
+            headings
+        );
+    }
+    assert!(gallery.join("centipede_four-coordigraph-s0.gif").is_file());
+    assert!(!gallery.join("centipede_four-nervenet-s0.gif").exists());
 
     let out = tmp.path().join("direction");
     let records = tmp.path().join("records");
@@ -454,12 +490,16 @@ fn direction_trains_random_headings_evaluates_each_heading_and_tables_the_zero_s
         std::fs::metadata(&saved).unwrap().modified().unwrap(),
         before
     );
+    // Once Table 2's run directories are gone, their evaluated records give the same zero-shot rows.
+    std::fs::remove_dir_all(&table2).unwrap();
+    assert_eq!(script("direction.sh", &[&out], &vars), rerun);
 }
 
 /// `xargs -L` joins a line that ends in a blank with the next one; the job runner strips trailing blanks, so
 /// each line is one run however it ends (table2.sh once wrote a blank after every line when SET was empty).
+/// A `STOP` file in the run directory stops it starting further jobs.
 #[test]
-fn run_jobs_runs_each_line_even_when_lines_end_in_blanks() {
+fn run_jobs_runs_each_line_even_when_lines_end_in_blanks_and_stops_starting_them_at_a_stop_file() {
     let tmp = tempfile::tempdir().unwrap();
     let set = TINY_TRAINING[2..].join(" ");
     let jobs = tmp.path().join("jobs");
@@ -478,4 +518,109 @@ fn run_jobs_runs_each_line_even_when_lines_end_in_blanks() {
         assert_eq!(config["run"]["seed"], seed, "{name}");
         final_return(&run);
     }
+
+    // OUT/STOP: no further job starts; removed, the same command goes on where it stopped.
+    std::fs::write(
+        &jobs,
+        format!(
+            "{}third mlp hopper 2 {set}\n",
+            std::fs::read_to_string(&jobs).unwrap()
+        ),
+    )
+    .unwrap();
+    std::fs::write(out.join("STOP"), "").unwrap();
+    let stopped = run_script("run_jobs.sh", &[&jobs, &out], &[("STEPS", "32")]);
+    assert!(stopped.status.success(), "{stopped:?}");
+    assert!(!out.join("third").exists());
+    let note = String::from_utf8_lossy(&stopped.stderr);
+    assert!(
+        note.contains("not starting third") && note.contains("STOP"),
+        "{note}"
+    );
+    std::fs::remove_file(out.join("STOP")).unwrap();
+    script("run_jobs.sh", &[&jobs, &out], &[("STEPS", "32")]);
+    final_return(&out.join("third"));
+}
+
+/// The tuning job files still train what their committed records hold: every line with a record under
+/// `results/tuning/*/` resolves (the agent's shipped config, run_jobs.sh's benchmark size and budget, the line's
+/// overrides) to the record's env, policy and PPO sections. The shipped configs move on (they took the fair
+/// comparison's settings), so a line must name every key in which its record differs from them.
+#[test]
+fn tuning_job_lines_resolve_to_their_records_configs() {
+    use coordigraph::run::TrainConfig;
+    let sections = |config: &TrainConfig| {
+        let value = serde_json::to_value(config).unwrap();
+        (
+            value["env"].clone(),
+            value["policy"].clone(),
+            value["ppo"].clone(),
+        )
+    };
+    // run_jobs.sh's size overrides of each model (lib.sh's `job_size`), as `KEY=VALUE` overrides.
+    let size = |model: &str| -> Vec<String> {
+        let out = Command::new("bash")
+            .arg("-c")
+            .arg(format!(
+                "source '{}' && job_size {model}",
+                repo_path("scripts/experiments/lib.sh").display()
+            ))
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "job_size {model}: {out:?}");
+        String::from_utf8(out.stdout)
+            .unwrap()
+            .split_whitespace()
+            .filter(|w| *w != "--set")
+            .map(str::to_string)
+            .collect()
+    };
+    let sizes: std::collections::HashMap<&str, Vec<String>> = ["mlp", "nervenet", "coordigraph"]
+        .into_iter()
+        .map(|model| (model, size(model)))
+        .collect();
+    let mut checked = 0;
+    for entry in std::fs::read_dir(repo_path("scripts/experiments/tuning")).unwrap() {
+        let file = entry.unwrap().path();
+        for line in std::fs::read_to_string(&file).unwrap().lines() {
+            let words: Vec<&str> = line.split_whitespace().collect();
+            if words.is_empty() || words[0].starts_with('#') {
+                continue;
+            }
+            let (name, model, env) = (words[0], words[1], words[2]);
+            let records: Vec<_> = std::fs::read_dir(repo_path("results/tuning"))
+                .unwrap()
+                .map(|group| group.unwrap().path().join(name).join("config.json"))
+                .filter(|path| path.is_file())
+                .collect();
+            if records.is_empty() {
+                continue;
+            }
+            let mut overrides = sizes[model].clone();
+            overrides.push("ppo.total_steps=300000".into());
+            overrides.extend(
+                words[4..]
+                    .iter()
+                    .filter(|w| **w != "--set")
+                    .map(|w| w.to_string()),
+            );
+            let resolved = TrainConfig::from_file(
+                repo_path(&format!("configs/{model}/{env}.json")),
+                &overrides,
+            )
+            .unwrap_or_else(|e| panic!("{}: {name}: {e}", file.display()));
+            for record in records {
+                let recorded = TrainConfig::from_file(&record, &[]).unwrap();
+                assert_eq!(
+                    sections(&resolved),
+                    sections(&recorded),
+                    "{}: the line {name} no longer trains {}",
+                    file.display(),
+                    record.display()
+                );
+                checked += 1;
+            }
+        }
+    }
+    assert!(checked >= 20, "only {checked} tuning records checked");
 }
