@@ -25,6 +25,7 @@ use crate::graph::Morphology;
 use crate::nn::{Adam, AdamConfig, ParamBuf};
 use crate::policy::config::{
     CoordigraphConfig, CriticNetwork, GramNorm, NervenetConfig, OutputNetworks, TorqueHead,
+    TorqueScale,
 };
 use crate::policy::{
     ActivationName, CoordigraphPolicy, NervenetPolicy, OutputGrads, Policy, PolicyConfig,
@@ -278,6 +279,13 @@ fn gram_norm_name(gram_norm: GramNorm) -> &'static str {
     }
 }
 
+fn torque_scale_name(torque_scale: TorqueScale) -> &'static str {
+    match torque_scale {
+        TorqueScale::Raw => "raw",
+        TorqueScale::Gram => "gram",
+    }
+}
+
 fn widths(network: &[usize]) -> String {
     network
         .iter()
@@ -346,6 +354,10 @@ fn coordigraph_arguments(config: &CoordigraphConfig, args: &PolicyBenchArgs) -> 
             ("--critic", critic_name(config.critic).to_string()),
             ("--torque", torque_name(config.torque).to_string()),
             ("--gram-norm", gram_norm_name(config.gram_norm).to_string()),
+            (
+                "--torque-scale",
+                torque_scale_name(config.torque_scale).to_string(),
+            ),
             ("--propagation-steps", config.propagation_steps.to_string()),
         ],
     );
@@ -621,7 +633,7 @@ fn describe_nervenet(c: &NervenetConfig) -> String {
 fn describe_coordigraph(c: &CoordigraphConfig) -> String {
     format!(
         "hidden {}, node hidden {}, k {}, network {:?}, output {}, root skip {}, {} propagation steps, {}, \
-         torque {}, gram_norm {}, critic {}{}{}",
+         torque {}, gram_norm {}, torque_scale {}, critic {}{}{}",
         c.hidden,
         c.node_hidden,
         c.matrix_embedding,
@@ -632,6 +644,7 @@ fn describe_coordigraph(c: &CoordigraphConfig) -> String {
         activation_name(c.activation),
         torque_name(c.torque),
         gram_norm_name(c.gram_norm),
+        torque_scale_name(c.torque_scale),
         critic_name(c.critic),
         if c.directionality { "" } else { ", no directionality" },
         if c.subequivariant { "" } else { ", not subequivariant" },

@@ -116,6 +116,25 @@ impl GramNorm {
     }
 }
 
+/// Whether CoordiGraph's action means are divided by the last layer's `‖P‖_F + 1` (docs/graph-policies.md).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TorqueScale {
+    /// The torque head's output is the action mean.
+    #[default]
+    Raw,
+    /// The torque head's output divided by `‖P‖_F + 1` of the last layer's raw Gram matrix, per node and
+    /// sample, as SGRL's decoder divides its output (needs `gram_norm: output`, whose heads read raw `P`).
+    Gram,
+}
+
+impl TorqueScale {
+    /// Left out of the serialised config at this default (see [`CriticNetwork::is_shared`]).
+    pub fn is_raw(&self) -> bool {
+        *self == TorqueScale::Raw
+    }
+}
+
 /// The traditional graph (NerveNet, docs/sources.md §4). Table 1 keys: `hidden` (hidden state), `node_hidden`,
 /// `network` (network shape), `output` (output network), `root_skip` (skip connection from/to root),
 /// `propagation_steps`.
@@ -199,6 +218,10 @@ pub struct CoordigraphConfig {
     /// for `output`.
     #[serde(skip_serializing_if = "GramNorm::is_input")]
     pub gram_norm: GramNorm,
+    /// `gram`: the action means divided by the last layer's `‖P‖_F + 1` (SGRL's decoder); needs
+    /// `gram_norm: output`.
+    #[serde(skip_serializing_if = "TorqueScale::is_raw")]
+    pub torque_scale: TorqueScale,
     pub activation: ActivationName,
     #[serde(skip_serializing_if = "CriticNetwork::is_shared")]
     pub critic: CriticNetwork,
@@ -218,6 +241,7 @@ impl Default for CoordigraphConfig {
             directionality: true,
             torque: TorqueHead::Invariant,
             gram_norm: GramNorm::Input,
+            torque_scale: TorqueScale::Raw,
             activation: ActivationName::Tanh,
             critic: CriticNetwork::Shared,
         }
@@ -264,6 +288,13 @@ impl CoordigraphConfig {
             return Err(
                 "policy.gram_norm: `output` needs policy.subequivariant = true (without it there is no Gram matrix; \
                  allowed with subequivariant = false: `input`)"
+                    .to_string(),
+            );
+        }
+        if self.torque_scale == TorqueScale::Gram && self.gram_norm != GramNorm::Output {
+            return Err(
+                "policy.torque_scale: `gram` needs policy.gram_norm = \"output\" (it divides the torque by the \
+                 raw Gram matrix's ‖P‖_F + 1, which only `output` leaves to the heads; allowed with `input`: `raw`)"
                     .to_string(),
             );
         }

@@ -460,8 +460,8 @@ fn read_coordigraph_config(path: &Path) -> CoordigraphConfig {
 /// A CoordiGraph unlike the defaults in every key the twin takes.
 const COORDIGRAPH_POLICY: &str = r#", "hidden": 24, "node_hidden": 16, "network": [32, 16],
     "output": "separate", "root_skip": false, "propagation_steps": 2, "matrix_embedding": 11,
-    "directionality": false, "torque": "axis", "gram_norm": "output", "critic": "separate",
-    "activation": "elu""#;
+    "directionality": false, "torque": "axis", "gram_norm": "output", "torque_scale": "gram",
+    "critic": "separate", "activation": "elu""#;
 
 #[test]
 fn bench_policy_sends_the_coordigraph_config_and_prints_its_ratio() {
@@ -508,6 +508,7 @@ fn bench_policy_sends_the_coordigraph_config_and_prints_its_ratio() {
         "--subequivariant",
         "--torque axis",
         "--gram-norm output",
+        "--torque-scale gram",
         "--critic separate",
         "--activation elu",
         "--threads 1",
@@ -708,6 +709,14 @@ fn pytorch_twin_computes_our_coordigraph() {
         (
             "hopper",
             r#", "gram_norm": "output", "torque": "axis", "critic": "separate""#,
+        ),
+        (
+            "centipede_six",
+            r#", "gram_norm": "output", "torque_scale": "gram", "output": "separate""#,
+        ),
+        (
+            "hopper",
+            r#", "gram_norm": "output", "torque_scale": "gram", "torque": "axis""#,
         ),
     ];
     for (i, (env, policy)) in configs.iter().enumerate() {

@@ -51,6 +51,7 @@ fn config(
         directionality,
         torque,
         gram_norm,
+        torque_scale: Default::default(),
         activation,
         critic,
     }

@@ -23,7 +23,7 @@ use coordigraph::graph::{FeatureLayout, GraphObserver, Morphology, NUM_VECTOR_CH
 use coordigraph::nn::init::{gaussian, rng};
 use coordigraph::nn::ParamBuf;
 use coordigraph::policy::config::{
-    CoordigraphConfig, CriticNetwork, GramNorm, OutputNetworks, TorqueHead,
+    CoordigraphConfig, CriticNetwork, GramNorm, OutputNetworks, TorqueHead, TorqueScale,
 };
 use coordigraph::policy::{ActivationName, CoordigraphPolicy, Policy};
 use faer::{Mat, MatRef, Par};
@@ -109,19 +109,25 @@ fn small(
         directionality,
         torque,
         gram_norm: GramNorm::Input,
+        torque_scale: TorqueScale::Raw,
         activation: ActivationName::Tanh,
         critic: CriticNetwork::Shared,
     }
 }
 
 /// The configurations whose invariance is claimed: both torque heads, both output kinds, with and without
-/// root-skip edges and d, and the defaults (H 64, k 32, 4 steps); each of `gram_norm` `input` and `output`.
+/// root-skip edges and d, and the defaults (H 64, k 32, 4 steps); each of `gram_norm` `input` and `output`,
+/// and `output` with `torque_scale: gram`.
 fn invariant_configs() -> Vec<CoordigraphConfig> {
     use OutputNetworks::{Separate, Shared};
     use TorqueHead::{Axis, Invariant};
     let output = |c: CoordigraphConfig| CoordigraphConfig {
         gram_norm: GramNorm::Output,
         ..c
+    };
+    let scaled = |c: CoordigraphConfig| CoordigraphConfig {
+        torque_scale: TorqueScale::Gram,
+        ..output(c)
     };
     vec![
         small(Invariant, Separate, true, true),
@@ -132,6 +138,8 @@ fn invariant_configs() -> Vec<CoordigraphConfig> {
         output(small(Invariant, Separate, true, true)),
         output(small(Axis, Separate, false, false)),
         output(CoordigraphConfig::default()),
+        scaled(small(Invariant, Shared, true, true)),
+        scaled(small(Axis, Separate, true, false)),
     ]
 }
 

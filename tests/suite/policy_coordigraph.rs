@@ -14,7 +14,7 @@ use coordigraph::nn::gradcheck::{check_params, weighted_sum, GradCheck};
 use coordigraph::nn::init::{gaussian, rng};
 use coordigraph::nn::{Adam, AdamConfig, ParamBuf};
 use coordigraph::policy::config::{
-    CoordigraphConfig, CriticNetwork, GramNorm, OutputNetworks, TorqueHead,
+    CoordigraphConfig, CriticNetwork, GramNorm, OutputNetworks, TorqueHead, TorqueScale,
 };
 use coordigraph::policy::{
     load_policy, save_policy, ActivationName, CoordigraphPolicy, OutputGrads, Policy, PolicyError,
@@ -48,6 +48,7 @@ fn small(
         directionality,
         torque,
         gram_norm: GramNorm::Input,
+        torque_scale: TorqueScale::Raw,
         activation,
         critic: CriticNetwork::Shared,
     }
@@ -66,6 +67,14 @@ fn output_norm(config: CoordigraphConfig) -> CoordigraphConfig {
     CoordigraphConfig {
         gram_norm: GramNorm::Output,
         ..config
+    }
+}
+
+/// `config` with `gram_norm: output` and the action means divided by the last layer's ‖P‖_F + 1.
+fn scaled_torque(config: CoordigraphConfig) -> CoordigraphConfig {
+    CoordigraphConfig {
+        torque_scale: TorqueScale::Gram,
+        ..output_norm(config)
     }
 }
 
@@ -134,6 +143,11 @@ fn backward_matches_finite_differences_for_every_option() {
         output_norm(small(true, Invariant, Separate, true, false, 1, Tanh)),
         output_norm(small(true, Axis, Shared, true, false, 2, Tanh)),
         output_norm(small(true, Axis, Separate, false, true, 3, Elu)),
+        scaled_torque(small(true, Invariant, Separate, true, true, 2, Tanh)),
+        scaled_torque(small(true, Axis, Shared, false, false, 1, Tanh)),
+        with_separate_critic(scaled_torque(small(
+            true, Invariant, Shared, true, false, 3, Elu,
+        ))),
     ];
     for config in cases {
         let p = policy(&config, &m);
@@ -168,10 +182,11 @@ fn backward_matches_finite_differences_for_every_option() {
                 + weighted_sum(c_value.as_ref(), out.value)
         });
         let what = format!(
-            "CoordiGraph (subequivariant {}, gram_norm {:?}, {:?}, {:?}, root_skip {}, directionality {}, {} steps, \
-             {:?}, critic {:?})",
+            "CoordiGraph (subequivariant {}, gram_norm {:?}, torque_scale {:?}, {:?}, {:?}, root_skip {}, \
+             directionality {}, {} steps, {:?}, critic {:?})",
             config.subequivariant,
             config.gram_norm,
+            config.torque_scale,
             config.torque,
             config.output,
             config.root_skip,
@@ -754,6 +769,20 @@ fn invalid_configs_and_morphologies_are_rejected() {
             && err.to_string().contains("policy.subequivariant"),
         "{err}"
     );
+    // The torque scale is the raw Gram matrix's: `input` hands the heads Q, not P.
+    let err = err_of(
+        CoordigraphConfig {
+            torque_scale: TorqueScale::Gram,
+            ..default_small()
+        },
+        &m,
+    )
+    .to_string();
+    assert!(
+        err.contains("policy.torque_scale") && err.contains("policy.gram_norm"),
+        "{err}"
+    );
+    CoordigraphPolicy::new(&scaled_torque(default_small()), Arc::new(m.clone()), 0.0).unwrap();
     let err = err_of(
         CoordigraphConfig {
             propagation_steps: 0,
@@ -802,6 +831,7 @@ fn bench_centipede_six_batch_512() {
         torque: TorqueHead::Invariant,
         activation: ActivationName::Tanh,
         gram_norm: GramNorm::Input,
+        torque_scale: TorqueScale::Raw,
         critic: CriticNetwork::Shared,
     };
     for config in [

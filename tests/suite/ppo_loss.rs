@@ -13,6 +13,7 @@ use coordigraph::nn::init::{gaussian, rng};
 use coordigraph::nn::ParamBuf;
 use coordigraph::policy::config::{
     CoordigraphConfig, CriticNetwork, GramNorm, NervenetConfig, OutputNetworks, TorqueHead,
+    TorqueScale,
 };
 use coordigraph::policy::{
     ActivationName, CoordigraphPolicy, DiagGaussian, MlpPolicy, MlpPolicyConfig, NervenetPolicy,
@@ -539,11 +540,27 @@ fn whole_loss_through_graph_policies_matches_finite_differences() {
         };
         let policy = NervenetPolicy::new(&nervenet, hopper.clone(), -0.3).unwrap();
         check_graph_policy(&policy, &format!("NerveNet (critic {critic:?})"));
-        for (subequivariant, torque, gram_norm) in [
-            (true, TorqueHead::Invariant, GramNorm::Input),
-            (true, TorqueHead::Axis, GramNorm::Input),
-            (true, TorqueHead::Invariant, GramNorm::Output),
-            (false, TorqueHead::Invariant, GramNorm::Input),
+        for (subequivariant, torque, gram_norm, torque_scale) in [
+            (
+                true,
+                TorqueHead::Invariant,
+                GramNorm::Input,
+                TorqueScale::Raw,
+            ),
+            (true, TorqueHead::Axis, GramNorm::Input, TorqueScale::Raw),
+            (
+                true,
+                TorqueHead::Invariant,
+                GramNorm::Output,
+                TorqueScale::Raw,
+            ),
+            (true, TorqueHead::Axis, GramNorm::Output, TorqueScale::Gram),
+            (
+                false,
+                TorqueHead::Invariant,
+                GramNorm::Input,
+                TorqueScale::Raw,
+            ),
         ] {
             let coordigraph = CoordigraphConfig {
                 hidden: 5,
@@ -557,6 +574,7 @@ fn whole_loss_through_graph_policies_matches_finite_differences() {
                 directionality: true,
                 torque,
                 gram_norm,
+                torque_scale,
                 activation: ActivationName::Tanh,
                 critic,
             };
@@ -564,7 +582,7 @@ fn whole_loss_through_graph_policies_matches_finite_differences() {
             check_graph_policy(
                 &policy,
                 &format!(
-                    "CoordiGraph (subequivariant {subequivariant}, {torque:?}, {gram_norm:?}, critic {critic:?})"
+                    "CoordiGraph (subequivariant {subequivariant}, {torque:?}, {gram_norm:?}, {torque_scale:?}, critic {critic:?})"
                 ),
             );
         }

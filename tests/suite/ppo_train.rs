@@ -116,3 +116,33 @@ fn target_kl_stops_the_epochs_early_except_under_the_adaptive_schedule() {
     let (adaptive, ..) = updates(Some(1e-12), LrSchedule::Adaptive);
     assert_eq!(adaptive, all);
 }
+
+#[test]
+fn mean_action_sq_reports_the_size_of_the_action_means_the_policy_acted_with() {
+    // The first rollout acts with the initial policy, whose output layer is scaled by 0.01 (CleanRL's init):
+    // its means are small but not zero; after updates that push them (a large learning rate) they grow.
+    let mut t = trainer("hopper", 1, 3);
+    let first = t.iteration().unwrap().get("mean_action_sq").unwrap();
+    assert!(
+        first > 0.0 && first < 1e-2,
+        "initial mean_action_sq {first}"
+    );
+    let mut pushed = trainer_with(
+        "hopper",
+        1,
+        3,
+        PpoConfig {
+            lr: 3e-2,
+            target_kl: None,
+            ..small_config()
+        },
+    );
+    let rows: Vec<f64> = (0..3)
+        .map(|_| pushed.iteration().unwrap().get("mean_action_sq").unwrap())
+        .collect();
+    assert_eq!(
+        rows[0], first,
+        "the same seed acts with the same initial policy"
+    );
+    assert!(rows[2] > 10.0 * first, "mean_action_sq {rows:?}");
+}

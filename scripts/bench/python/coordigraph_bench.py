@@ -9,7 +9,8 @@ with H = hidden, k = matrix_embedding, m = 7 vector channels, G = [g, d] (only [
              h_v <- GRU_l(m_v, h_v)                       (gram_norm output: LN_l(h_v + s_v (GRU_l(m_v, h_v) - h_v)))
              Z_v <- Z_v + Z'_v C_v, C_v = reshape(W_c h_v + b_c) (k x m; times s_v with gram_norm output),
              on every layer but the last
-  torque     invariant: MLP_out([vech(Q_v), h_v]) of the last layer; axis: <Z'_v MLP_out(h_v), axis_v>
+  torque     invariant: MLP_out([vech(Q_v), h_v]) of the last layer; axis: <Z'_v MLP_out(h_v), axis_v>;
+             times the last layer's s_v with torque_scale gram
   value      MLP_value(mean over nodes of h_n), on the actor's trunk or on a separate critic trunk
   log sigma  one parameter per joint node type, shared by that type's actions
 subequivariant off (the ablation): no Z', no Gram matrix, no vector update; the node input is
@@ -46,6 +47,12 @@ def parse_args(argv=None):
     parser.add_argument("--critic", choices=("shared", "separate"), default="shared")
     parser.add_argument("--torque", choices=("invariant", "axis"), default="invariant")
     parser.add_argument("--gram-norm", choices=("input", "output"), default="input")
+    parser.add_argument(
+        "--torque-scale",
+        choices=("raw", "gram"),
+        default="raw",
+        help="gram: the torques divided by the last layer's |P|_F + 1 (needs --gram-norm output)",
+    )
     parser.add_argument("--matrix-embedding", type=int, default=32, help="k: channels of Z' (with g and d)")
     parser.add_argument(
         "--root-skip", action=argparse.BooleanOptionalAction, default=True, help="root<->node edges"
@@ -70,6 +77,8 @@ def parse_args(argv=None):
         )
     if not args.subequivariant and (args.torque == "axis" or args.gram_norm == "output"):
         parser.error("--torque axis and --gram-norm output need --subequivariant")
+    if args.torque_scale == "gram" and args.gram_norm != "output":
+        parser.error("--torque-scale gram needs --gram-norm output")
     return args
 
 
@@ -240,9 +249,13 @@ def build(args, graph):
                 """The torque of nodes `idx` (len(idx) x batch) from output network `net`."""
                 out = net(head_input.index_select(0, idx).reshape(len(idx) * batch, -1))
                 if args.torque == "invariant":
-                    return out.reshape(len(idx), batch)
-                u = torch.matmul(z_prime.index_select(0, idx), out.reshape(len(idx), batch, k, 1))
-                return (u.squeeze(3) * axis.index_select(0, idx)).sum(2)  # <Z' w, axis>
+                    torque = out.reshape(len(idx), batch)
+                else:
+                    u = torch.matmul(z_prime.index_select(0, idx), out.reshape(len(idx), batch, k, 1))
+                    torque = (u.squeeze(3) * axis.index_select(0, idx)).sum(2)  # <Z' w, axis>
+                if args.torque_scale == "gram":
+                    torque = torque * scale.index_select(0, idx)  # the last layer's s = 1/(|P|_F + 1)
+                return torque
 
             if args.output == "shared":
                 mean = head(self.out["shared"], bufs.action_nodes)
@@ -322,6 +335,7 @@ TWIN = Twin(NAME, "coordigraph", parse_args, load, build, ours_name, lambda args
     "critic": args.critic,
     "torque": args.torque,
     "gram_norm": args.gram_norm,
+    "torque_scale": args.torque_scale,
     "directionality": args.directionality,
     "subequivariant": args.subequivariant,
 })

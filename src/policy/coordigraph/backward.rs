@@ -53,6 +53,7 @@ impl CoordigraphPolicy {
             dgram_scale,
             message,
             torque,
+            torque_scale,
             value,
             dstate,
             dvectors,
@@ -101,6 +102,34 @@ impl CoordigraphPolicy {
         lap(profile, Part::ValueHead);
         let last = states[tau].view();
         let mut head_dq_pending = false;
+        // `torque_scale: gram`, μ = s·y: dL/dy = s dL/dμ into the head, dL/ds = dL/dμ · y into the last layer's
+        // scale (its Gram backward adds it below).
+        let dmean = match torque_scale.as_mut() {
+            Some(ts) => {
+                let raw = match &*torque {
+                    TorqueCache::Invariant(hws) => hws.output(),
+                    TorqueCache::Axis { mean, .. } => mean.view(),
+                    TorqueCache::Absent => unreachable!("a scaled torque has a head"),
+                };
+                ts.dmean.resize(b, self.morphology.action_dim);
+                ts.dmean.view_mut().fill(T::ZERO);
+                ts.dscale.resize(rows, 1);
+                ts.dscale.as_mut_slice().fill(T::ZERO);
+                let (scales, dscale) = (ts.scales.as_slice(), ts.dscale.as_mut_slice());
+                let mut dy = ts.dmean.view_mut();
+                for (slot, a) in self.index.action_of_slot.iter().enumerate() {
+                    if let Some(a) = *a {
+                        for i in 0..b {
+                            let r = slot * b + i;
+                            dy[(i, a)] = dout.mean[(i, a)] * scales[r];
+                            dscale[r] += dout.mean[(i, a)] * raw[(i, a)];
+                        }
+                    }
+                }
+                ts.dmean.view()
+            }
+            None => dout.mean,
+        };
         match (&self.torque, torque) {
             (Torque::Invariant(heads), TorqueCache::Invariant(hws)) => {
                 // The forward left [vech(Q), h^τ] in the invariant input; the root's rows get no head gradient.
@@ -111,7 +140,7 @@ impl CoordigraphPolicy {
                     grads,
                     hws,
                     invariant_input.view().subcols(0, q + h),
-                    dout.mean,
+                    dmean,
                     b,
                     InputGrad::Write(dx.as_mut().subcols_mut(0, q + h)),
                     par,
@@ -138,7 +167,7 @@ impl CoordigraphPolicy {
                     dt.as_mut()
                         .col_mut(0)
                         .subrows_mut((s - 1) * b, b)
-                        .copy_from(dout.mean.col(a));
+                        .copy_from(dmean.col(a));
                 }
                 let k = self.config.matrix_embedding;
                 dweights.resize(rows, k);
@@ -189,7 +218,12 @@ impl CoordigraphPolicy {
             x.subcols_mut(q + h, SHAPE_DIM).copy_from(shape.view());
             if raw_gram {
                 dgram_scale.resize(rows, 1);
-                dgram_scale.as_mut_slice().fill(T::ZERO);
+                match torque_scale.as_ref() {
+                    Some(ts) if l + 1 == tau => dgram_scale
+                        .as_mut_slice()
+                        .copy_from_slice(ts.dscale.as_slice()),
+                    _ => dgram_scale.as_mut_slice().fill(T::ZERO),
+                }
             }
             lap(profile, Part::Invariant);
 

@@ -71,6 +71,7 @@ impl Policy for CoordigraphPolicy {
             batch,
             states,
             torque,
+            torque_scale,
             value,
             log_std,
             critic,
@@ -100,10 +101,11 @@ impl Policy for CoordigraphPolicy {
             }
         };
         let torque: &'a TorqueCache<T> = torque;
-        let mean = match torque {
-            TorqueCache::Invariant(heads) => heads.output(),
-            TorqueCache::Axis { mean, .. } => mean.view(),
-            TorqueCache::Absent => unreachable!("the actor trunk has a torque head"),
+        let mean = match (torque_scale.as_ref(), torque) {
+            (Some(ts), _) => ts.mean.view(),
+            (None, TorqueCache::Invariant(heads)) => heads.output(),
+            (None, TorqueCache::Axis { mean, .. }) => mean.view(),
+            (None, TorqueCache::Absent) => unreachable!("the actor trunk has a torque head"),
         };
         PolicyOutput {
             mean,
@@ -177,6 +179,7 @@ impl CoordigraphPolicy {
             gram_norm_means,
             message,
             torque,
+            torque_scale,
             log_std,
             profile,
             ..
@@ -309,7 +312,7 @@ impl CoordigraphPolicy {
         }
 
         let last = states[tau].view();
-        match (&self.torque, torque) {
+        match (&self.torque, &mut *torque) {
             (Torque::Invariant(heads), TorqueCache::Invariant(hws)) => {
                 // The head reads [vech(Q), h^τ] (vech(P) with `gram_norm: output`): the last layer's is still in the
                 // invariant input.
@@ -355,6 +358,28 @@ impl CoordigraphPolicy {
             }
             (Torque::Absent, TorqueCache::Absent) => {}
             _ => unreachable!("the workspace was built for this policy's torque head"),
+        }
+        if let Some(ts) = torque_scale.as_mut() {
+            // μ = s · (the head's output), s = 1/(‖P‖_F + 1) of the last layer at the action's node (SGRL's
+            // decoder output divided by its F-norm); `gram` still holds the last layer's scales.
+            let raw = match torque {
+                TorqueCache::Invariant(hws) => hws.output(),
+                TorqueCache::Axis { mean, .. } => mean.view(),
+                TorqueCache::Absent => unreachable!("a scaled torque has a head"),
+            };
+            ts.scales.resize(rows, 1);
+            ts.scales.as_mut_slice().copy_from_slice(gram.scales());
+            ts.mean.resize(b, self.morphology.action_dim);
+            ts.mean.view_mut().fill(T::ZERO);
+            let scales = ts.scales.as_slice();
+            let mut mean = ts.mean.view_mut();
+            for (slot, a) in self.index.action_of_slot.iter().enumerate() {
+                if let Some(a) = *a {
+                    for i in 0..b {
+                        mean[(i, a)] = raw[(i, a)] * scales[slot * b + i];
+                    }
+                }
+            }
         }
         lap(profile, Part::TorqueHead);
         if let Some(net) = &self.log_std {

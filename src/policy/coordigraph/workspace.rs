@@ -8,6 +8,7 @@ use crate::nn::{GruWorkspace, LayerNormWorkspace, MlpWorkspace, Scalar, Scratch}
 use super::messages::MessageScratch;
 use super::profile::StepProfile;
 use super::{CoordigraphPolicy, Torque};
+use crate::policy::config::TorqueScale;
 
 /// What one propagation layer keeps for the backward pass.
 #[derive(Clone, Debug)]
@@ -45,6 +46,18 @@ pub(super) enum TorqueCache<T> {
     Absent,
 }
 
+/// `torque_scale: gram`: the action means divided per node and sample by `‖P‖_F + 1` of the last layer.
+#[derive(Clone, Debug)]
+pub(super) struct TorqueScaleCache<T> {
+    /// The last layer's scales `s = 1/(‖P‖_F + 1)` (`rows × 1`, slot-major), as the forward pass used them.
+    pub(super) scales: Scratch<T>,
+    /// The scaled action means (`batch × action_dim`), the policy's output.
+    pub(super) mean: Scratch<T>,
+    /// Backward: dL/d(the torque head's output) and dL/ds per row.
+    pub(super) dmean: Scratch<T>,
+    pub(super) dscale: Scratch<T>,
+}
+
 /// Everything one forward pass keeps for its backward pass, sized for a maximum batch (a larger batch grows
 /// it once; afterwards nothing allocates with `Par::Seq`).
 #[derive(Clone, Debug)]
@@ -73,6 +86,7 @@ pub struct CoordigraphWorkspace<T> {
     pub(super) dgram_scale: Scratch<T>,
     pub(super) message: MessageScratch<T>,
     pub(super) torque: TorqueCache<T>,
+    pub(super) torque_scale: Option<TorqueScaleCache<T>>,
     /// None on the actor of a separate critic.
     pub(super) value: Option<PooledHeadWorkspace<T>>,
     /// The separate critic's own workspace.
@@ -132,6 +146,14 @@ impl<T: Scalar> CoordigraphWorkspace<T> {
             },
             Torque::Absent => TorqueCache::Absent,
         };
+        let torque_scale = (c.torque_scale == TorqueScale::Gram
+            && !matches!(p.torque, Torque::Absent))
+        .then(|| TorqueScaleCache {
+            scales: Scratch::new(rows, 1),
+            mean: Scratch::new(max_batch, actions),
+            dmean: Scratch::new(max_batch, actions),
+            dscale: Scratch::new(rows, 1),
+        });
         let x_width = p.q_width() + h + SHAPE_DIM;
         Self {
             batch: 0,
@@ -165,6 +187,7 @@ impl<T: Scalar> CoordigraphWorkspace<T> {
             dgram_scale: Scratch::new(if subeq { rows } else { 0 }, 1),
             message: MessageScratch::new(rows, edge_rows, h),
             torque,
+            torque_scale,
             value: p
                 .value
                 .as_ref()

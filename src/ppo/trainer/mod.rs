@@ -561,6 +561,11 @@ impl<P: Policy> Trainer<P> {
         self.policy.diagnostics(&self.act_ws, &mut diagnostics);
         let log_std = self.params.slice(self.policy.log_std());
         let mean_log_std = log_std.iter().map(|&v| v as f64).sum::<f64>() / log_std.len() as f64;
+        // How large the deterministic actions are (before the env clips them): on agents with a large control
+        // cost (the Centipedes) a policy must shrink them before it can stand.
+        let means = &self.rollout.means;
+        let mean_action_sq =
+            means.iter().map(|&m| (m as f64) * (m as f64)).sum::<f64>() / means.len() as f64;
         Ok(IterationMetrics {
             iteration: self.state.iteration,
             global_step: self.state.global_step,
@@ -576,6 +581,7 @@ impl<P: Policy> Trainer<P> {
                 ("grad_norm", grad_norm.actor),
                 ("learning_rate", lr),
                 ("mean_log_std", mean_log_std),
+                ("mean_action_sq", mean_action_sq),
                 ("updates", updates as f64),
                 ("episodes", episodes.len() as f64),
                 ("episodic_return", mean_return),
