@@ -106,11 +106,7 @@ impl CoordigraphPolicy {
         // scale (its Gram backward adds it below).
         let dmean = match torque_scale.as_mut() {
             Some(ts) => {
-                let raw = match &*torque {
-                    TorqueCache::Invariant(hws) => hws.output(),
-                    TorqueCache::Axis { mean, .. } => mean.view(),
-                    TorqueCache::Absent => unreachable!("a scaled torque has a head"),
-                };
+                let raw = torque.head_output();
                 ts.dmean.resize(b, self.morphology.action_dim);
                 ts.dmean.view_mut().fill(T::ZERO);
                 ts.dscale.resize(rows, 1);

@@ -101,11 +101,9 @@ impl Policy for CoordigraphPolicy {
             }
         };
         let torque: &'a TorqueCache<T> = torque;
-        let mean = match (torque_scale.as_ref(), torque) {
-            (Some(ts), _) => ts.mean.view(),
-            (None, TorqueCache::Invariant(heads)) => heads.output(),
-            (None, TorqueCache::Axis { mean, .. }) => mean.view(),
-            (None, TorqueCache::Absent) => unreachable!("the actor trunk has a torque head"),
+        let mean = match torque_scale.as_ref() {
+            Some(ts) => ts.mean.view(),
+            None => torque.head_output(),
         };
         PolicyOutput {
             mean,
@@ -362,11 +360,7 @@ impl CoordigraphPolicy {
         if let Some(ts) = torque_scale.as_mut() {
             // μ = s · (the head's output), s = 1/(‖P‖_F + 1) of the last layer at the action's node (SGRL's
             // decoder output divided by its F-norm); `gram` still holds the last layer's scales.
-            let raw = match torque {
-                TorqueCache::Invariant(hws) => hws.output(),
-                TorqueCache::Axis { mean, .. } => mean.view(),
-                TorqueCache::Absent => unreachable!("a scaled torque has a head"),
-            };
+            let raw = torque.head_output();
             ts.scales.resize(rows, 1);
             ts.scales.as_mut_slice().copy_from_slice(gram.scales());
             ts.mean.resize(b, self.morphology.action_dim);

@@ -1,5 +1,7 @@
 //! Forward caches and backward scratch of a [`CoordigraphPolicy`](super::CoordigraphPolicy).
 
+use faer::MatRef;
+
 use crate::graph::{NUM_VECTOR_CHANNELS, SHAPE_DIM};
 use crate::nn::graph::{GroupedMlpWorkspace, NodeHeadsWorkspace, PooledHeadWorkspace};
 use crate::nn::subequivariant::{EquivariantUpdateWorkspace, GramWorkspace};
@@ -44,6 +46,18 @@ pub(super) enum TorqueCache<T> {
     },
     /// The critic trunk has no torque head.
     Absent,
+}
+
+impl<T: Scalar> TorqueCache<T> {
+    /// The torque head's output of the last forward pass (`batch × action_dim`): the action means, before
+    /// `torque_scale: gram` divides them.
+    pub(super) fn head_output(&self) -> MatRef<'_, T> {
+        match self {
+            TorqueCache::Invariant(heads) => heads.output(),
+            TorqueCache::Axis { mean, .. } => mean.view(),
+            TorqueCache::Absent => unreachable!("the critic trunk has no torque head"),
+        }
+    }
 }
 
 /// `torque_scale: gram`: the action means divided per node and sample by `‖P‖_F + 1` of the last layer.
