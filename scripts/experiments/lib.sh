@@ -13,6 +13,13 @@ train_run() {
         return 0
     fi
     if [ ! -f "$dir/summary.json" ]; then
+        # Another process training this run holds its lock (`flock` on run.lock, as the binary takes it): leave
+        # it alone. Without this check a second campaign would remove the live run's directory below (before
+        # its first checkpoint) and both would write into the new one.
+        if [ -e "$dir/run.lock" ] && ! flock -n "$dir/run.lock" true; then
+            echo "not starting $dir: it is being trained by another process (its run.lock is held)" >&2
+            return 0
+        fi
         local status=0
         if [ -f "$dir/checkpoints/latest.ckpt" ]; then
             "$bin" train --resume "$dir" >> "$dir.log" 2>&1 || status=$?

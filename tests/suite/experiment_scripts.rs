@@ -308,6 +308,59 @@ fn train_run_trains_skips_resumes_and_names_the_log_of_a_failed_run() {
     );
 }
 
+#[test]
+fn train_run_leaves_a_run_that_another_process_is_training_alone() {
+    // A run directory without a checkpoint yet whose lock another process holds (a campaign started twice): the
+    // second call must neither remove the directory nor train into it.
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    std::fs::create_dir(&dir).unwrap();
+    std::fs::write(dir.join("metrics.csv"), "the live run's\n").unwrap();
+    let lock = dir.join("run.lock");
+    std::fs::write(&lock, "").unwrap();
+    // `-o`: the lock stays with `flock` itself, not its `sleep`, so killing it releases the lock.
+    let mut holder = Command::new("flock")
+        .arg("-o")
+        .arg(&lock)
+        .args(["sleep", "60"])
+        .spawn()
+        .unwrap();
+    // `flock` takes the lock after it starts: wait until it is held.
+    let held = || {
+        !Command::new("flock")
+            .arg("-n")
+            .arg(&lock)
+            .arg("true")
+            .status()
+            .unwrap()
+            .success()
+    };
+    let start = std::time::Instant::now();
+    while !held() {
+        assert!(start.elapsed().as_secs() < 10, "flock never took the lock");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let config = repo_path("configs/mlp/hopper.json");
+    let mut args = vec!["--config", config.to_str().unwrap()];
+    args.extend(TINY_TRAINING);
+    let second = train_run(&dir, &args);
+    holder.kill().unwrap();
+    holder.wait().unwrap();
+    assert!(second.status.success(), "{second:?}");
+    let stderr = String::from_utf8_lossy(&second.stderr);
+    assert!(stderr.contains("being trained by another process"), "{stderr}");
+    assert_eq!(
+        std::fs::read_to_string(dir.join("metrics.csv")).unwrap(),
+        "the live run's\n"
+    );
+    assert!(!dir.join("summary.json").exists());
+
+    // Once the holder is gone the same call trains the run afresh.
+    let fresh = train_run(&dir, &args);
+    assert!(fresh.status.success(), "{fresh:?}");
+    assert!(dir.join("summary.json").is_file());
+}
+
 /// The ablation studies set their rows beside Table 2's CoordiGraph runs (`table --variant`), so a study run must
 /// be the Table 2 run of its agent and seed with only the study's flag flipped (and, without the invariants, the
 /// Gram normalisation that needs them): anything else would confound the comparison. Both sides get the same tiny overrides, so only one tiny Table 2 run is trained per study.
