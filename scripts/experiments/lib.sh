@@ -5,7 +5,8 @@
 # `train TRAIN_ARGS... --out DIR`. The log goes to DIR.log; prints the run's closing line, or fails naming the log.
 # With ARCHIVE=RECORDS_DIR, the finished run's record is then archived there (`coordigraph archive`), so it
 # outlives the run directory; a run with no directory whose record is already there (finished by an earlier
-# session) is done too, and skipped.
+# session) is done too, and skipped. A run whose lock another process holds (it is being trained: a campaign
+# started twice) is left alone, with a line on stderr.
 train_run() {
     local dir=$1
     shift

@@ -4,7 +4,8 @@
 # (hidden 64, network [64,64], 4 propagation steps; CoordiGraph with matrix embedding 16 so no vector channel is
 # lost, NerveNet with the same sizes) with the line's overrides after the script's, at STEPS (default 300000)
 # steps, one thread each, JOBS (default 2) at a time.
-# Runs go to OUT/NAME (resumed from their checkpoint if interrupted, skipped if finished); with ARCHIVE=DIR each
+# Runs go to OUT/NAME (resumed from their checkpoint if interrupted, skipped if finished or being trained by
+# another process); with ARCHIVE=DIR each
 # finished run's record is archived into DIR, and a run whose record is there but whose directory is gone is
 # skipped. With AFTER_RUN=FUNCTION (a function of lib.sh, e.g. after_table2_run) each finished run is handed to
 # `FUNCTION RUN_DIR MODEL ENV SEED` after it is archived. Lines starting with # are skipped. To wind a campaign down (say, before the machine goes away), `touch OUT/STOP`: no further job starts,
