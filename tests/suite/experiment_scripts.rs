@@ -348,7 +348,10 @@ fn train_run_leaves_a_run_that_another_process_is_training_alone() {
     holder.wait().unwrap();
     assert!(second.status.success(), "{second:?}");
     let stderr = String::from_utf8_lossy(&second.stderr);
-    assert!(stderr.contains("being trained by another process"), "{stderr}");
+    assert!(
+        stderr.contains("being trained by another process"),
+        "{stderr}"
+    );
     assert_eq!(
         std::fs::read_to_string(dir.join("metrics.csv")).unwrap(),
         "the live run's\n"
