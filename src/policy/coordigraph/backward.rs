@@ -102,16 +102,16 @@ impl CoordigraphPolicy {
         lap(profile, Part::ValueHead);
         let last = states[tau].view();
         let mut head_dq_pending = false;
-        // `torque_scale: gram`, μ = s·y: dL/dy = s dL/dμ into the head, dL/ds = dL/dμ · y into the last layer's
-        // scale (its Gram backward adds it below).
+        // `torque_scale: gram`, μ = s·y: dL/dy = s dL/dμ into the head, dL/ds = dL/dμ · y into `dgram_scale`,
+        // which the last layer (the first below) starts from instead of zero before its Gram backward.
         let dmean = match torque_scale.as_mut() {
             Some(ts) => {
                 let raw = torque.head_output();
                 ts.dmean.resize(b, self.morphology.action_dim);
                 ts.dmean.view_mut().fill(T::ZERO);
-                ts.dscale.resize(rows, 1);
-                ts.dscale.as_mut_slice().fill(T::ZERO);
-                let (scales, dscale) = (ts.scales.as_slice(), ts.dscale.as_mut_slice());
+                dgram_scale.resize(rows, 1);
+                dgram_scale.as_mut_slice().fill(T::ZERO);
+                let (scales, dscale) = (ts.scales.as_slice(), dgram_scale.as_mut_slice());
                 let mut dy = ts.dmean.view_mut();
                 for (slot, a) in self.index.action_of_slot.iter().enumerate() {
                     if let Some(a) = *a {
@@ -213,12 +213,10 @@ impl CoordigraphPolicy {
             x.as_mut().subcols_mut(q, h).copy_from(states[l].view());
             x.subcols_mut(q + h, SHAPE_DIM).copy_from(shape.view());
             if raw_gram {
+                // The last layer keeps the torque scale's dL/ds (written above, same shape).
                 dgram_scale.resize(rows, 1);
-                match torque_scale.as_ref() {
-                    Some(ts) if l + 1 == tau => dgram_scale
-                        .as_mut_slice()
-                        .copy_from_slice(ts.dscale.as_slice()),
-                    _ => dgram_scale.as_mut_slice().fill(T::ZERO),
+                if torque_scale.is_none() || l + 1 < tau {
+                    dgram_scale.as_mut_slice().fill(T::ZERO);
                 }
             }
             lap(profile, Part::Invariant);

@@ -67,9 +67,8 @@ pub(super) struct TorqueScaleCache<T> {
     pub(super) scales: Scratch<T>,
     /// The scaled action means (`batch × action_dim`), the policy's output.
     pub(super) mean: Scratch<T>,
-    /// Backward: dL/d(the torque head's output) and dL/ds per row.
+    /// Backward: dL/d(the torque head's output); dL/ds goes into the workspace's `dgram_scale`.
     pub(super) dmean: Scratch<T>,
-    pub(super) dscale: Scratch<T>,
 }
 
 /// Everything one forward pass keeps for its backward pass, sized for a maximum batch (a larger batch grows
@@ -166,7 +165,6 @@ impl<T: Scalar> CoordigraphWorkspace<T> {
             scales: Scratch::new(rows, 1),
             mean: Scratch::new(max_batch, actions),
             dmean: Scratch::new(max_batch, actions),
-            dscale: Scratch::new(rows, 1),
         });
         let x_width = p.q_width() + h + SHAPE_DIM;
         Self {
