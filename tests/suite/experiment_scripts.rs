@@ -366,7 +366,7 @@ fn train_run_leaves_a_run_that_another_process_is_training_alone() {
 
 /// The ablation studies set their rows beside Table 2's CoordiGraph runs (`table --variant`), so a study run must
 /// be the Table 2 run of its agent and seed with only the study's flag flipped (and, without the invariants, the
-/// Gram normalisation that needs them): anything else would confound the comparison. Both sides get the same tiny overrides, so only one tiny Table 2 run is trained per study.
+/// Gram normalisation and torque division that need them): anything else would confound the comparison. Both sides get the same tiny overrides, so only one tiny Table 2 run is trained per case.
 #[test]
 fn the_study_sweeps_are_the_table2_runs_with_only_their_flag_flipped() {
     let tiny: Vec<String> = TINY_TRAINING
@@ -375,6 +375,7 @@ fn the_study_sweeps_are_the_table2_runs_with_only_their_flag_flipped() {
         .collect();
     for (study, env, flag) in [
         ("subequivariance", "hopper", "subequivariant"),
+        ("subequivariance", "centipede_four", "subequivariant"),
         ("directionality", "centipede_six", "directionality"),
     ] {
         let tmp = tempfile::tempdir().unwrap();
@@ -413,11 +414,22 @@ fn the_study_sweeps_are_the_table2_runs_with_only_their_flag_flipped() {
         );
         ablated["policy"][flag] = Value::Bool(true);
         if study == "subequivariance" {
-            // SGRL's Gram normalisation needs the Gram matrix: the ablation drops it with the invariants
-            // (`gram_norm: input`, the default, which the resolved config leaves out).
+            // SGRL's Gram normalisation and its torque division need the Gram matrix: the ablation drops both
+            // with the invariants (`gram_norm: input` and `torque_scale: raw`, the defaults, which the resolved
+            // config leaves out). The Centipedes' Table 2 runs divide the torques, Hopper's do not.
             assert_eq!(table2["policy"]["gram_norm"], "output", "{study}");
             assert_eq!(ablated["policy"].get("gram_norm"), None, "{study}");
             ablated["policy"]["gram_norm"] = table2["policy"]["gram_norm"].clone();
+            let divides = env.starts_with("centipede");
+            assert_eq!(
+                table2["policy"].get("torque_scale").and_then(Value::as_str),
+                divides.then_some("gram"),
+                "{study} {env}"
+            );
+            assert_eq!(ablated["policy"].get("torque_scale"), None, "{study}");
+            if divides {
+                ablated["policy"]["torque_scale"] = table2["policy"]["torque_scale"].clone();
+            }
         }
         assert_eq!(
             ablated, table2,
