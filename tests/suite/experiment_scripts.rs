@@ -610,8 +610,8 @@ fn run_jobs_runs_each_line_even_when_lines_end_in_blanks_and_stops_starting_them
     final_return(&out.join("third"));
 }
 
-/// The tuning job files still train what their committed records hold: every line with a record under
-/// `results/tuning/*/` resolves (the agent's shipped config, run_jobs.sh's benchmark size and budget, the line's
+/// The tuning job files still train what their committed records hold: every line resolves to a valid config, and
+/// every line with a record under `results/tuning/*/` resolves (the agent's shipped config, run_jobs.sh's benchmark size and budget, the line's
 /// overrides) to the record's env, policy and PPO sections. The shipped configs move on (they took the fair
 /// comparison's settings), so a line must name every key in which its record differs from them.
 #[test]
@@ -661,9 +661,6 @@ fn tuning_job_lines_resolve_to_their_records_configs() {
                 .map(|group| group.unwrap().path().join(name).join("config.json"))
                 .filter(|path| path.is_file())
                 .collect();
-            if records.is_empty() {
-                continue;
-            }
             let mut overrides = sizes[model].clone();
             overrides.push("ppo.total_steps=300000".into());
             overrides.extend(
@@ -677,6 +674,7 @@ fn tuning_job_lines_resolve_to_their_records_configs() {
                 &overrides,
             )
             .unwrap_or_else(|e| panic!("{}: {name}: {e}", file.display()));
+            // A line without a record yet (still to be trained) must at least resolve, as checked above.
             for record in records {
                 let recorded = TrainConfig::from_file(&record, &[]).unwrap();
                 assert_eq!(
