@@ -366,7 +366,8 @@ fn train_run_leaves_a_run_that_another_process_is_training_alone() {
 
 /// The ablation studies set their rows beside Table 2's CoordiGraph runs (`table --variant`), so a study run must
 /// be the Table 2 run of its agent and seed with only the study's flag flipped (and, without the invariants, the
-/// Gram normalisation and torque division that need them): anything else would confound the comparison. Both sides get the same tiny overrides, so only one tiny Table 2 run is trained per case.
+/// Gram normalisation and torque division that need them): anything else would confound the comparison. Both
+/// sides get the same tiny overrides, so only one tiny Table 2 run is trained per case.
 #[test]
 fn the_study_sweeps_are_the_table2_runs_with_only_their_flag_flipped() {
     let tiny: Vec<String> = TINY_TRAINING
@@ -610,9 +611,9 @@ fn run_jobs_runs_each_line_even_when_lines_end_in_blanks_and_stops_starting_them
     final_return(&out.join("third"));
 }
 
-/// The tuning job files still train what their committed records hold: every line resolves to a valid config, and
-/// every line with a record under `results/tuning/*/` resolves (the agent's shipped config, run_jobs.sh's benchmark size and budget, the line's
-/// overrides) to the record's env, policy and PPO sections. The shipped configs move on (they took the fair
+/// The tuning job files still train what their committed records hold: every line resolves to a valid config
+/// (the agent's shipped config, run_jobs.sh's benchmark size and budget, the line's overrides), and every line
+/// with a record under `results/tuning/*/` resolves to the record's env, policy and PPO sections. The shipped configs move on (they took the fair
 /// comparison's settings), so a line must name every key in which its record differs from them.
 #[test]
 fn tuning_job_lines_resolve_to_their_records_configs() {
@@ -674,7 +675,7 @@ fn tuning_job_lines_resolve_to_their_records_configs() {
                 &overrides,
             )
             .unwrap_or_else(|e| panic!("{}: {name}: {e}", file.display()));
-            // A line without a record yet (still to be trained) must at least resolve, as checked above.
+            // A line without a record yet (still to be trained) is only checked to resolve.
             for record in records {
                 let recorded = TrainConfig::from_file(&record, &[]).unwrap();
                 assert_eq!(
