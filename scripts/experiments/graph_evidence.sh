@@ -43,4 +43,4 @@ export -f run_one settings benchmark_size train_run
 export out steps bin SET ARCHIVE
 printf '%s\n' "${jobs[@]}" | xargs -P "${JOBS:-2}" -L 1 bash -c 'run_one $0 $1 $2'
 # shellcheck disable=SC2086
-"$bin" table "$out"/*/ ${TABLE_ARGS:-}
+"$bin" table "$out" ${TABLE_ARGS:-}

@@ -15,4 +15,4 @@ run() { # env seed
 }
 for seed in 0 1 2; do run hopper "$seed"; run walker2d "$seed"; done
 for env in half_cheetah centipede_four humanoid centipede_six centipede_ten; do run "$env" 0; done
-"$bin" table "$out"/*/
+"$bin" table "$out"

@@ -5,7 +5,8 @@
 # network [64, 64], 4 propagation steps, node hidden 32; CoordiGraph k = 16, NerveNet type embedding 32). The jobs
 # go seed by seed, so a campaign stopped part way has whole seeds; each run resumes from its checkpoint if it was
 # interrupted and is skipped once it has a summary. Prints the table with the paper's means, the statistics and
-# the diagnostics at the end.
+# the diagnostics at the end, of the finished runs in OUT_DIR (another campaign's unfinished runs there are noted
+# and left out).
 # Usage: scripts/experiments/table2.sh [OUT_DIR]   (default runs/table2)
 # Environment: SEEDS (default "0 1 2 3 4"), ENVS (default all seven agents), MODELS (default "mlp nervenet
 # coordigraph"), STEPS (default 300000), JOBS (default 2 at a time), ARCHIVE=DIR (each finished run's record
@@ -31,4 +32,4 @@ for seed in ${SEEDS:-0 1 2 3 4}; do
     done
 done
 AFTER_RUN=after_table2_run scripts/experiments/run_jobs.sh "$jobs" "$out"
-"$bin" table "$out"/*/ --paper --stats --diagnostics
+"$bin" table "$out" --paper --stats --diagnostics

@@ -465,11 +465,21 @@ fn table2_trains_every_model_and_seed_at_the_benchmark_size_and_prints_the_stati
     assert!(table.contains("| agent | model | n | mean |"), "{table}");
     assert!(table.contains("CoordiGraph mean KL"), "{table}");
     assert!(table.contains("paper"), "{table}");
-    // A rerun trains nothing.
+    // A rerun trains nothing, and another campaign's unfinished run in the same directory (here a run
+    // directory without its summary) is left out of the closing table instead of failing the script.
+    let unfinished = out.join("walker2d-mlp-s0");
+    std::fs::create_dir_all(&unfinished).unwrap();
+    std::fs::copy(
+        out.join("hopper-mlp-s0/config.json"),
+        unfinished.join("config.json"),
+    )
+    .unwrap();
     let log = out.join("hopper-coordigraph-s1.log");
     let before = std::fs::read_to_string(&log).unwrap();
-    script("table2.sh", &[&out], &vars);
+    let rerun = script("table2.sh", &[&out], &vars);
     assert_eq!(std::fs::read_to_string(&log).unwrap(), before);
+    assert!(rerun.contains("| agent | model | n | mean |"), "{rerun}");
+    assert!(!rerun.contains("walker2d"), "{rerun}");
 }
 
 #[test]

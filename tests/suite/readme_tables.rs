@@ -2,7 +2,8 @@
 //! results/…` (or `scripts/experiments/generalisation.sh --table results/…`) command in a code block of a file in
 //! [`FILES`] is run, and the table it prints (all its output before a blank line) must be the Markdown table that
 //! follows the block, byte for byte; where a ```json block follows instead, the JSON it prints must be that
-//! block's value (the block may lay it out differently). So a table cannot drift from the records it names (an
+//! block's value (the block may lay it out differently). A `table --stats` command prints Table 2 and then the
+//! statistics' tables; the table that follows it may be any one of them, whole. So a table cannot drift from the records it names (an
 //! edited cell, a record added or removed). A command may go on over lines ending in `\`.
 
 use crate::sweep_common;
@@ -152,6 +153,19 @@ fn check(file: &str, claim: &Claim) {
         String::from_utf8_lossy(&output.stderr)
     );
     match &claim.shown {
+        Shown::Table(table) if claim.command.contains("--stats") => {
+            // With --stats `table` prints Table 2 and then the statistics' sections, each with its own table: a
+            // file may show any one of them, whole.
+            let printed = markdown_tables(&stdout);
+            assert!(
+                printed.contains(table),
+                "{file}:{}: the table after `{}` is none of the {} tables it prints:\n{}",
+                claim.line,
+                claim.command,
+                printed.len(),
+                printed.join("\n")
+            );
+        }
         Shown::Table(table) => {
             // The first paragraph it prints: all of `table`'s output; the study script's table, before its
             // footnote.
@@ -182,6 +196,24 @@ fn check(file: &str, claim: &Claim) {
             );
         }
     }
+}
+
+/// The Markdown tables in a command's output: each run of lines that start with `|`, with its closing newline.
+fn markdown_tables(output: &str) -> Vec<String> {
+    let mut tables = Vec::new();
+    let mut current = String::new();
+    for line in output.lines() {
+        if line.starts_with('|') {
+            current.push_str(line);
+            current.push('\n');
+        } else if !current.is_empty() {
+            tables.push(std::mem::take(&mut current));
+        }
+    }
+    if !current.is_empty() {
+        tables.push(current);
+    }
+    tables
 }
 
 /// No file outside [`FILES`] holds a checked command (it would go unchecked): README and every doc are scanned.
@@ -227,4 +259,14 @@ fn a_claim_is_the_first_table_after_its_block() {
         "coordigraph table results/a results/b --format json"
     );
     assert_eq!(found[0].shown, Shown::Json("{\"a\": 1}".into()));
+}
+
+#[test]
+fn markdown_tables_are_the_runs_of_table_lines() {
+    let output = "| a |\n|---|\n| 1 |\n\n### Section\n\ntext\n\n| b | c |\n|---|---|\n| 2 | 3 |\n";
+    assert_eq!(
+        markdown_tables(output),
+        ["| a |\n|---|\n| 1 |\n", "| b | c |\n|---|---|\n| 2 | 3 |\n"]
+    );
+    assert!(markdown_tables("no table here\n").is_empty());
 }
