@@ -22,6 +22,11 @@ use crate::run::train::RunSummary;
 /// Fewest runs in a cell for a spread, an interval or a comparison.
 pub const MIN_RUNS: usize = 2;
 
+/// Fewest runs in a cell for its bootstrap intervals to be read at face value: a resample of n runs is one of
+/// C(2n−1, n) multisets (3 for n = 2, 10 for 3, 35 for 4), so with fewer the percentile interval understates the
+/// uncertainty, and can be a single point. The paper reports five runs a cell.
+pub const FEW_RUNS: usize = 5;
+
 /// The normalising model: every agent's scores are divided by the paper's mean for this policy kind.
 pub const NORMALISER_POLICY: &str = "nervenet";
 
@@ -293,6 +298,20 @@ pub fn stats_report(
                 note,
             });
         }
+    }
+
+    let few: Vec<String> = stats
+        .iter()
+        .filter(|c| (MIN_RUNS..FEW_RUNS).contains(&c.n))
+        .map(|c| format!("{} on {} ({})", c.model, c.env, c.n))
+        .collect();
+    if !few.is_empty() {
+        notes.push(format!(
+            "fewer than {FEW_RUNS} runs: {}; a bootstrap resample of so few runs takes only a few distinct values \
+             (3 for 2 runs, 10 for 3, 35 for 4), so the intervals of these cells, and those that use them, \
+             understate the uncertainty and can be a single point",
+            few.join(", ")
+        ));
     }
 
     let (normalised, normalised_notes) = normalised_runs(&models);

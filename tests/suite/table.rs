@@ -422,6 +422,11 @@ fn stats_in_json_cells_aggregates_and_improvement() {
         notes.contains("Traditional graph on walker2d: 1 run"),
         "{notes}"
     );
+    // The cells of 2-4 runs are named as too few for their intervals; CoordiGraph's five hopper runs are not.
+    assert!(
+        notes.contains("fewer than 5 runs: CoordiGraph on walker2d (2), Traditional graph on hopper (4);"),
+        "{notes}"
+    );
 
     // Reproducible: the same seed prints the same intervals, another seed others.
     let again = stdout_of(&table_cli(&[
