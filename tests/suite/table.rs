@@ -424,7 +424,9 @@ fn stats_in_json_cells_aggregates_and_improvement() {
     );
     // The cells of 2-4 runs are named as too few for their intervals; CoordiGraph's five hopper runs are not.
     assert!(
-        notes.contains("fewer than 5 runs: CoordiGraph on walker2d (2), Traditional graph on hopper (4);"),
+        notes.contains(
+            "fewer than 5 runs: CoordiGraph on walker2d (2), Traditional graph on hopper (4);"
+        ),
         "{notes}"
     );
 
