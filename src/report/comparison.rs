@@ -27,6 +27,12 @@ pub const MIN_RUNS: usize = 2;
 /// uncertainty, and can be a single point. The paper reports five runs a cell.
 pub const FEW_RUNS: usize = 5;
 
+/// The distinct bootstrap resamples of n runs: the multisets of size n drawn from n, C(2n−1, n).
+fn resample_multisets(n: usize) -> u64 {
+    // C(2n−1, n) = ∏_{i=1..n} (n−1+i)/i; each partial product is itself a binomial coefficient, so exact.
+    (1..=n as u64).fold(1, |c, i| c * (n as u64 - 1 + i) / i)
+}
+
 /// The normalising model: every agent's scores are divided by the paper's mean for this policy kind.
 pub const NORMALISER_POLICY: &str = "nervenet";
 
@@ -306,11 +312,18 @@ pub fn stats_report(
         .map(|c| format!("{} on {} ({})", c.model, c.env, c.n))
         .collect();
     if !few.is_empty() {
+        let counts: Vec<String> = (MIN_RUNS..FEW_RUNS)
+            .map(|n| {
+                let unit = if n == MIN_RUNS { " runs" } else { "" };
+                format!("{} for {n}{unit}", resample_multisets(n))
+            })
+            .collect();
         notes.push(format!(
             "fewer than {FEW_RUNS} runs: {}; a bootstrap resample of so few runs takes only a few distinct values \
-             (3 for 2 runs, 10 for 3, 35 for 4), so the intervals of these cells, and those that use them, \
-             understate the uncertainty and can be a single point",
-            few.join(", ")
+             ({}), so the intervals of these cells, and those that use them, understate the uncertainty and can \
+             be a single point",
+            few.join(", "),
+            counts.join(", ")
         ));
     }
 

@@ -623,8 +623,9 @@ fn run_jobs_runs_each_line_even_when_lines_end_in_blanks_and_stops_starting_them
 
 /// The tuning job files still train what their committed records hold: every line resolves to a valid config
 /// (the agent's shipped config, run_jobs.sh's benchmark size and budget, the line's overrides), and every line
-/// with a record under `results/tuning/*/` resolves to the record's env, policy and PPO sections. The shipped configs move on (they took the fair
-/// comparison's settings), so a line must name every key in which its record differs from them.
+/// with a record under `results/tuning/*/` resolves to the record's env, policy and PPO sections. The shipped
+/// configs move on (they took the fair comparison's settings), so a line must name every key in which its record
+/// differs from them.
 #[test]
 fn tuning_job_lines_resolve_to_their_records_configs() {
     use coordigraph::run::TrainConfig;

@@ -3,8 +3,8 @@
 //! [`FILES`] is run, and the table it prints (all its output before a blank line) must be the Markdown table that
 //! follows the block, byte for byte; where a ```json block follows instead, the JSON it prints must be that
 //! block's value (the block may lay it out differently). A `table --stats` command prints Table 2 and then the
-//! statistics' tables; the table that follows it may be any one of them, whole. So a table cannot drift from the records it names (an
-//! edited cell, a record added or removed). A command may go on over lines ending in `\`.
+//! statistics' tables; the table that follows it may be any one of them, whole. So a table cannot drift from the
+//! records it names (an edited cell, a record added or removed). A command may go on over lines ending in `\`.
 
 use crate::sweep_common;
 
