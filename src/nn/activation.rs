@@ -102,27 +102,47 @@ impl Activation {
             }
             return;
         };
+        for col in cols.col_iter_mut() {
+            self.forward_slice(col.as_slice_mut());
+        }
+    }
+
+    /// `xs = f(xs)` over a slice: tanh and ELU through [`Scalar::tanh_slice`] / [`Scalar::elu_slice`], which
+    /// vectorise in f32.
+    pub fn forward_slice<T: Scalar>(self, xs: &mut [T]) {
         match self {
             Self::Identity => {}
-            Self::Tanh => {
-                for col in cols.col_iter_mut() {
-                    T::tanh_slice(col.as_slice_mut());
-                }
-            }
-            Self::Elu { alpha } => {
-                let alpha = T::from_f64(alpha);
-                for col in cols.col_iter_mut() {
-                    T::elu_slice(col.as_slice_mut(), alpha);
-                }
-            }
+            Self::Tanh => T::tanh_slice(xs),
+            Self::Elu { alpha } => T::elu_slice(xs, T::from_f64(alpha)),
             // Deliberately not inside `fastmath::vectorize`: with AVX2, LLVM turns "keep v where v > 0" into a
             // masked store (`vmaskmovps`), which is microcoded on AMD and 3-4x slower than this baseline loop.
             Self::Relu => {
-                for col in cols.col_iter_mut() {
-                    for v in col.as_slice_mut() {
-                        *v = Self::Relu.apply(*v);
-                    }
+                for v in xs {
+                    *v = Self::Relu.apply(*v);
                 }
+            }
+        }
+    }
+
+    /// `g = g ⊙ f'(x)` over slices, given the forward output `y`: [`Activation::backward_in_place`] on one
+    /// column.
+    #[track_caller]
+    pub fn backward_slice<T: Scalar>(self, y: &[T], g: &mut [T]) {
+        assert_eq!(y.len(), g.len(), "Activation::backward_slice: lengths");
+        fn each<T: Scalar>(y: &[T], g: &mut [T], f: impl Fn(T, T) -> T) {
+            fastmath::vectorize(|| {
+                for (g, &y) in g.iter_mut().zip(y) {
+                    *g = f(*g, y);
+                }
+            })
+        }
+        match self {
+            Self::Identity => {}
+            Self::Tanh => each(y, g, |g, y| g * tanh_d(y)),
+            Self::Relu => each(y, g, |g, y| g * relu_d(y)),
+            Self::Elu { alpha } => {
+                let alpha = T::from_f64(alpha);
+                each(y, g, |g, y| g * elu_d(y, alpha))
             }
         }
     }

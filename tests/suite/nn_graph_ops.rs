@@ -12,7 +12,7 @@ use coordigraph::nn::graph::{
     NodeHeadsWorkspace, PooledHead, PooledHeadWorkspace,
 };
 use coordigraph::nn::{init, Gru, InputGrad, Mlp, MlpConfig, ParamBuf, ParamLayout};
-use faer::{Accum, Mat, MatRef, Par};
+use faer::{Accum, Mat, MatMut, MatRef, Par};
 use nn_common::{max_abs_diff, randomize};
 
 const SEQ: Par = Par::Seq;
@@ -196,6 +196,68 @@ fn block_maps_gather_scatter_and_are_adjoint() {
         weighted_sum(c.as_ref(), out.as_ref())
     })
     .assert_ok("BlockMap input");
+}
+
+/// `Accum::Replace` writes a block's first term instead of zeroing the destination first; the result must be
+/// exactly that of zeroing and then adding, signed zeros included (0 + (-0) = +0), for blocks reached once,
+/// several times or never, forward and transposed, on contiguous and strided destinations, in f32 and f64.
+#[test]
+fn block_map_replace_equals_zeroing_then_adding_bit_for_bit() {
+    fn check<T: coordigraph::nn::Scalar>(seed: u64) {
+        let batch = 5;
+        // Block 3 of the destination is never reached forward; source block 1 is never used (so the
+        // transpose leaves it unreached); block 1 is reached three times, with a -0 weight among them.
+        let map = BlockMap::new(
+            4,
+            4,
+            [
+                (0, 1, 0.5),
+                (2, 1, -1.5),
+                (3, 0, 2.0),
+                (0, 2, 1.0),
+                (0, 1, -0.0),
+                (2, 0, 0.25),
+            ],
+        );
+        let mut rng = init::rng(seed);
+        let mut x = init::gaussian::<T>(4 * batch, 3, 1.0, &mut rng);
+        // Signed zeros in the source: a first write of -0 must give +0, as 0 + (-0) does.
+        x[(0, 0)] = T::from_f64(-0.0);
+        x[(2 * batch + 1, 1)] = T::from_f64(-0.0);
+        for transpose in [false, true] {
+            let run = |dst: MatMut<'_, T>, accum| {
+                if transpose {
+                    map.apply_transpose(x.as_ref(), batch, dst, accum)
+                } else {
+                    map.apply(x.as_ref(), batch, dst, accum)
+                }
+            };
+            let mut replaced = Mat::<T>::from_fn(4 * batch, 3, |_, _| T::from_f64(7.0));
+            run(replaced.as_mut(), Accum::Replace);
+            let mut added = Mat::<T>::zeros(4 * batch, 3);
+            run(added.as_mut(), Accum::Add);
+            // Strided rows (the transpose of a row-major buffer): the scalar path.
+            let mut rows = Mat::<T>::from_fn(3, 4 * batch, |_, _| T::from_f64(-3.0));
+            run(rows.as_mut().transpose_mut(), Accum::Replace);
+            for i in 0..4 * batch {
+                for j in 0..3 {
+                    let bits = |v: T| v.to_f64().to_bits();
+                    assert_eq!(
+                        bits(replaced[(i, j)]),
+                        bits(added[(i, j)]),
+                        "({i}, {j}) transpose {transpose}"
+                    );
+                    assert_eq!(
+                        bits(rows[(j, i)]),
+                        bits(added[(i, j)]),
+                        "strided ({i}, {j})"
+                    );
+                }
+            }
+        }
+    }
+    check::<f32>(3);
+    check::<f64>(4);
 }
 
 #[test]

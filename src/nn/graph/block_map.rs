@@ -35,6 +35,30 @@ pub struct BlockMap {
     from_blocks: usize,
     to_blocks: usize,
     entries: Vec<BlockEntry>,
+    /// How `apply` and `apply_transpose` write with `Accum::Replace`.
+    forward: ReplacePlan,
+    transpose: ReplacePlan,
+}
+
+/// For `Accum::Replace`: which terms are the first to reach their destination block (they write `0 + w·s`
+/// instead of adding to a zeroed block, the same IEEE operations without the pass that zeroes), and the blocks
+/// no term reaches (zeroed).
+#[derive(Clone, Debug, PartialEq)]
+struct ReplacePlan {
+    first: Vec<bool>,
+    unreached: Vec<usize>,
+}
+
+impl ReplacePlan {
+    /// The plan for terms with these destinations, in application order, into `to_blocks` blocks.
+    fn new(destinations: impl Iterator<Item = usize>, to_blocks: usize) -> Self {
+        let mut reached = vec![false; to_blocks];
+        let first = destinations
+            .map(|to| !std::mem::replace(&mut reached[to], true))
+            .collect();
+        let unreached = (0..to_blocks).filter(|&b| !reached[b]).collect();
+        Self { first, unreached }
+    }
 }
 
 impl BlockMap {
@@ -62,10 +86,14 @@ impl BlockMap {
                 BlockEntry { from, to, weight }
             })
             .collect();
+        let forward = ReplacePlan::new(entries.iter().map(|e| e.to), to_blocks);
+        let transpose = ReplacePlan::new(entries.iter().map(|e| e.from), from_blocks);
         Self {
             from_blocks,
             to_blocks,
             entries,
+            forward,
+            transpose,
         }
     }
 
@@ -136,6 +164,7 @@ impl BlockMap {
         );
         run(
             self.entries.iter().map(|e| (e.from, e.to, e.weight)),
+            &self.forward,
             src,
             batch,
             dst,
@@ -166,6 +195,7 @@ impl BlockMap {
         );
         run(
             self.entries.iter().map(|e| (e.to, e.from, e.weight)),
+            &self.transpose,
             src,
             batch,
             dst,
@@ -175,10 +205,12 @@ impl BlockMap {
 }
 
 /// `dst[to] += w · src[from]` for every term, column by column (each block column is a contiguous slice in a
-/// column-major matrix).
+/// column-major matrix). With `Accum::Replace` the first term into a block writes `0 + w · src[from]` (`plan`),
+/// which is what adding it to a zeroed block gives, bit for bit.
 #[track_caller]
 fn run<T: Scalar>(
     terms: impl Iterator<Item = (usize, usize, f64)> + Clone,
+    plan: &ReplacePlan,
     src: MatRef<'_, T>,
     batch: usize,
     mut dst: MatMut<'_, T>,
@@ -189,32 +221,44 @@ fn run<T: Scalar>(
         dst.ncols(),
         "BlockMap: source and destination widths"
     );
-    if accum == Accum::Replace {
-        dst.fill(T::ZERO);
-    }
+    let replace = accum == Accum::Replace;
+    // Under `Accum::Add` no term is a first write.
+    let first = |k: usize| replace && plan.first[k];
     for j in 0..src.ncols() {
         let s = src.col(j);
-        let d = dst.as_mut().col_mut(j);
-        match (s.try_as_col_major(), d.try_as_col_major_mut()) {
+        let mut d = dst.as_mut().col_mut(j);
+        if replace {
+            for &block in &plan.unreached {
+                d.as_mut().subrows_mut(block * batch, batch).fill(T::ZERO);
+            }
+        }
+        match (s.try_as_col_major(), d.as_mut().try_as_col_major_mut()) {
             (Some(s), Some(d)) => {
                 let (s, d) = (s.as_slice(), d.as_slice_mut());
                 // At the vector width of the CPU (the blocks are a few dozen rows, so the width matters).
                 fastmath::vectorize(|| {
-                    for (from, to, w) in terms.clone() {
+                    for (k, (from, to, w)) in terms.clone().enumerate() {
                         let w = T::from_f64(w);
                         let (s, d) = (&s[from * batch..][..batch], &mut d[to * batch..][..batch]);
-                        for (d, &s) in d.iter_mut().zip(s) {
-                            *d += w * s;
+                        if first(k) {
+                            for (d, &s) in d.iter_mut().zip(s) {
+                                *d = T::ZERO + w * s;
+                            }
+                        } else {
+                            for (d, &s) in d.iter_mut().zip(s) {
+                                *d += w * s;
+                            }
                         }
                     }
                 });
             }
             _ => {
-                let mut d = dst.as_mut().col_mut(j);
-                for (from, to, w) in terms.clone() {
+                for (k, (from, to, w)) in terms.clone().enumerate() {
                     let w = T::from_f64(w);
                     for i in 0..batch {
-                        d[to * batch + i] += w * s[from * batch + i];
+                        let term = w * s[from * batch + i];
+                        let d = &mut d[to * batch + i];
+                        *d = if first(k) { T::ZERO + term } else { *d + term };
                     }
                 }
             }

@@ -6,7 +6,9 @@ use rand::Rng;
 
 use crate::nn::graph::{symmetric_norm_weights, BlockMap};
 use crate::nn::reduce::add_column_sums;
-use crate::nn::{Activation, InputGrad, Linear, Param, ParamBuf, ParamLayout, Scalar, Scratch};
+use crate::nn::{
+    fastmath, Activation, InputGrad, Linear, Param, ParamBuf, ParamLayout, Scalar, Scratch,
+};
 
 /// The message network of one layer and the edges it sends along.
 ///
@@ -104,24 +106,38 @@ impl Messages {
         scratch.projections.resize(a.nrows(), 2 * h);
         self.projection
             .forward(params, a, scratch.projections.view_mut(), par);
-        let projections = scratch.projections.view();
         messages.resize(self.num_edges() * batch, h);
-        let mut msg = messages.view_mut();
-        self.senders.apply(
-            projections.subcols(0, h),
-            batch,
-            msg.as_mut(),
-            Accum::Replace,
-        );
-        self.receivers
-            .apply(projections.subcols(h, h), batch, msg.as_mut(), Accum::Add);
-        let bias = params.slice(self.bias);
-        for (j, &b) in bias.iter().enumerate() {
-            for v in msg.as_mut().col_mut(j).iter_mut() {
-                *v += b;
-            }
+        let (projections, bias) = (scratch.projections.as_slice(), params.slice(self.bias));
+        let rows = a.nrows();
+        // One pass per column: every edge's `((0 + S[u]) + R[v]) + b`, the sums the sender gather into a
+        // zeroed block, the receiver gather and the bias add make, then the activation while the column is in
+        // cache.
+        for (j, msg) in messages
+            .as_mut_slice()
+            .chunks_exact_mut(self.num_edges() * batch)
+            .enumerate()
+        {
+            let (s, r) = (
+                &projections[j * rows..][..rows],
+                &projections[(h + j) * rows..][..rows],
+            );
+            let b = bias[j];
+            fastmath::vectorize(|| {
+                for (m, (se, re)) in msg
+                    .chunks_exact_mut(batch)
+                    .zip(self.senders.entries().iter().zip(self.receivers.entries()))
+                {
+                    let (s, r) = (
+                        &s[se.from * batch..][..batch],
+                        &r[re.from * batch..][..batch],
+                    );
+                    for ((m, &s), &r) in m.iter_mut().zip(s).zip(r) {
+                        *m = ((T::ZERO + s) + r) + b;
+                    }
+                }
+            });
+            self.activation.forward_slice(msg);
         }
-        self.activation.forward_in_place(msg);
         self.aggregate
             .apply(messages.view(), batch, out, Accum::Replace);
     }
@@ -148,10 +164,30 @@ impl Messages {
             ..
         } = scratch;
         dmessages.resize(messages.nrows(), h);
-        self.aggregate
-            .apply_transpose(dm, batch, dmessages.view_mut(), Accum::Replace);
-        self.activation
-            .backward_in_place(messages, dmessages.view_mut());
+        // Per column: the aggregation's transpose (each edge's one term `0 + w · dm[v]`, what it writes into a
+        // zeroed block) and the activation's derivative, in one pass while the column is in cache.
+        let edge_rows = messages.nrows();
+        for j in 0..h {
+            let (dm, y) = (dm.col(j), messages.col(j));
+            let g = &mut dmessages.as_mut_slice()[j * edge_rows..][..edge_rows];
+            let (Some(dm), Some(y)) = (dm.try_as_col_major(), y.try_as_col_major()) else {
+                let mut g = MatMut::from_column_major_slice_mut(g, edge_rows, 1);
+                self.aggregate
+                    .apply_transpose(dm.as_mat(), batch, g.as_mut(), Accum::Replace);
+                self.activation.backward_in_place(y.as_mat(), g);
+                continue;
+            };
+            let dm = dm.as_slice();
+            fastmath::vectorize(|| {
+                for (g, term) in g.chunks_exact_mut(batch).zip(self.aggregate.entries()) {
+                    let w = T::from_f64(term.weight);
+                    for (g, &d) in g.iter_mut().zip(&dm[term.to * batch..][..batch]) {
+                        *g = T::ZERO + w * d;
+                    }
+                }
+            });
+            self.activation.backward_slice(y.as_slice(), g);
+        }
         let dpre = dmessages.view();
         add_column_sums(grads.slice_mut(self.bias), dpre);
         dprojections.resize(a.nrows(), 2 * h);
