@@ -252,30 +252,8 @@ impl LayerNorm {
         }
         let xhat = ws.normalized.as_slice();
         let g = ws.scaled.as_mut_slice();
-        {
-            let dgain = grads.slice_mut(self.gain);
-            for (c, (dyc, xc)) in g
-                .chunks_exact(rows)
-                .zip(xhat.chunks_exact(rows))
-                .enumerate()
-            {
-                let mut s = T::ZERO;
-                for (&d, &x) in dyc.iter().zip(xc) {
-                    s += d * x;
-                }
-                dgain[c] += s;
-            }
-        }
-        {
-            let dbias = grads.slice_mut(self.bias);
-            for (c, dyc) in g.chunks_exact(rows).enumerate() {
-                let mut s = T::ZERO;
-                for &d in dyc {
-                    s += d;
-                }
-                dbias[c] += s;
-            }
-        }
+        column_sums(grads.slice_mut(self.gain), g, Some(xhat), rows);
+        column_sums(grads.slice_mut(self.bias), g, None, rows);
         let gain = params.slice(self.gain);
         let inv_w = T::ONE / T::from_f64(w as f64);
         let (a, b) = (ws.sum_a.as_mut_slice(), ws.sum_b.as_mut_slice());
@@ -311,5 +289,30 @@ impl LayerNorm {
                 }
             }
         });
+    }
+}
+
+/// Columns summed at a time by [`column_sums`]: independent chains that keep the adder busy.
+const INTERLEAVED: usize = 8;
+
+/// `dst[c] += Σ_i g[c][i] · x[c][i]` (or `Σ_i g[c][i]` without `x`) over the `rows`-long columns of `g` and `x`,
+/// each column summed row after row from zero, as one dependent chain per column would, but [`INTERLEAVED`]
+/// columns at a time, so the chains overlap instead of waiting on each other: the same sums, bit for bit.
+fn column_sums<T: Scalar>(dst: &mut [T], g: &[T], x: Option<&[T]>, rows: usize) {
+    let term = |c: usize, i: usize| match x {
+        Some(x) => g[c * rows + i] * x[c * rows + i],
+        None => g[c * rows + i],
+    };
+    for (block, dst) in dst.chunks_mut(INTERLEAVED).enumerate() {
+        let first = block * INTERLEAVED;
+        let mut acc = [T::ZERO; INTERLEAVED];
+        for i in 0..rows {
+            for (k, a) in acc.iter_mut().enumerate().take(dst.len()) {
+                *a += term(first + k, i);
+            }
+        }
+        for (d, a) in dst.iter_mut().zip(acc) {
+            *d += a;
+        }
     }
 }
