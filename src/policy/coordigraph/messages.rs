@@ -123,6 +123,7 @@ impl Messages {
             );
             let b = bias[j];
             fastmath::vectorize(|| {
+                // Both gathers list their terms in edge order (term e fills edge block e).
                 for (m, (se, re)) in msg
                     .chunks_exact_mut(batch)
                     .zip(self.senders.entries().iter().zip(self.receivers.entries()))
@@ -170,17 +171,19 @@ impl Messages {
         for j in 0..h {
             let (dm, y) = (dm.col(j), messages.col(j));
             let g = &mut dmessages.as_mut_slice()[j * edge_rows..][..edge_rows];
-            let (Some(dm), Some(y)) = (dm.try_as_col_major(), y.try_as_col_major()) else {
-                let mut g = MatMut::from_column_major_slice_mut(g, edge_rows, 1);
-                self.aggregate
-                    .apply_transpose(dm.as_mat(), batch, g.as_mut(), Accum::Replace);
-                self.activation.backward_in_place(y.as_mat(), g);
-                continue;
-            };
-            let dm = dm.as_slice();
+            // Both are workspace buffers (`Scratch`), whose columns are contiguous.
+            let dm = dm
+                .try_as_col_major()
+                .expect("Messages::backward: dL/d(out) has contiguous columns")
+                .as_slice();
+            let y = y
+                .try_as_col_major()
+                .expect("Messages::backward: the messages have contiguous columns");
             fastmath::vectorize(|| {
-                for (g, term) in g.chunks_exact_mut(batch).zip(self.aggregate.entries()) {
+                // Each edge block `term.from` has exactly one term, from its receiver `term.to`.
+                for term in self.aggregate.entries() {
                     let w = T::from_f64(term.weight);
+                    let g = &mut g[term.from * batch..][..batch];
                     for (g, &d) in g.iter_mut().zip(&dm[term.to * batch..][..batch]) {
                         *g = T::ZERO + w * d;
                     }
