@@ -129,22 +129,11 @@ impl Activation {
     #[track_caller]
     pub fn backward_slice<T: Scalar>(self, y: &[T], g: &mut [T]) {
         assert_eq!(y.len(), g.len(), "Activation::backward_slice: lengths");
-        fn each<T: Scalar>(y: &[T], g: &mut [T], f: impl Fn(T, T) -> T) {
-            fastmath::vectorize(|| {
-                for (g, &y) in g.iter_mut().zip(y) {
-                    *g = f(*g, y);
-                }
-            })
-        }
-        match self {
-            Self::Identity => {}
-            Self::Tanh => each(y, g, |g, y| g * tanh_d(y)),
-            Self::Relu => each(y, g, |g, y| g * relu_d(y)),
-            Self::Elu { alpha } => {
-                let alpha = T::from_f64(alpha);
-                each(y, g, |g, y| g * elu_d(y, alpha))
-            }
-        }
+        let n = y.len();
+        self.backward_in_place(
+            MatRef::from_column_major_slice(y, n, 1),
+            MatMut::from_column_major_slice_mut(g, n, 1),
+        );
     }
 
     /// Input gradient `dx (=|+=) dy ⊙ f'(x)`, given the forward output `y`.
