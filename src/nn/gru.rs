@@ -136,13 +136,35 @@ impl Gru {
             }
         });
         T::tanh_slice(n);
-        // h' = n + z ⊙ (h - n); h is copied first because the caller's view may be strided.
-        ws.out.view_mut().copy_from(h);
-        fastmath::vectorize(|| {
-            for ((o, &z), &n) in ws.out.as_mut_slice().iter_mut().zip(z).zip(&*n) {
-                *o = n + z * (*o - n);
+        // h' = n + z ⊙ (h - n), a column at a time: h's columns are read in place when its rows are contiguous
+        // (a strided view is copied into the output first).
+        if bh > 0 {
+            let out = ws.out.as_mut_slice();
+            for (j, ((o, z), n)) in out
+                .chunks_exact_mut(b)
+                .zip(z.chunks_exact(b))
+                .zip(n.chunks_exact(b))
+                .enumerate()
+            {
+                match h.col(j).try_as_col_major() {
+                    Some(hc) => fastmath::vectorize(|| {
+                        for (((o, &z), &n), &h) in o.iter_mut().zip(z).zip(n).zip(hc.as_slice()) {
+                            *o = n + z * (h - n);
+                        }
+                    }),
+                    None => {
+                        for (o, &h) in o.iter_mut().zip(h.col(j).iter()) {
+                            *o = h;
+                        }
+                        fastmath::vectorize(|| {
+                            for ((o, &z), &n) in o.iter_mut().zip(z).zip(n) {
+                                *o = n + z * (*o - n);
+                            }
+                        });
+                    }
+                }
             }
-        });
+        }
         ws.out.view()
     }
 
@@ -197,38 +219,28 @@ impl Gru {
         );
         assert_eq!(dh_new.ncols(), hd, "Gru: dh' width");
         let bh = b * hd;
-        // Contiguous copies of the caller's (possibly strided) h and dh'.
-        ws.h_copy.view_mut().copy_from(h);
-        ws.direct.view_mut().copy_from(dh_new);
-        {
+        if bh > 0 {
             let gates = ws.gates.as_slice();
             let (r, z, n) = (&gates[..bh], &gates[bh..2 * bh], &gates[2 * bh..3 * bh]);
             let gh_n = &ws.gh.as_slice()[2 * bh..3 * bh];
-            let hv = &ws.h_copy.as_slice()[..bh];
-            let direct = &mut ws.direct.as_mut_slice()[..bh];
             let (di_r, rest) = ws.d_gi.as_mut_slice().split_at_mut(bh);
             let (di_z, di_n) = rest.split_at_mut(bh);
             let (dh_r, rest) = ws.d_gh.as_mut_slice().split_at_mut(bh);
             let (dh_z, dh_n) = rest.split_at_mut(bh);
-            let (di_n, dh_z, dh_n) = (&mut di_n[..bh], &mut dh_z[..bh], &mut dh_n[..bh]);
-            let one = T::ONE;
-            // Every slice is exactly b·H long, so the indexing below is check-free and the loop vectorises.
-            fastmath::vectorize(|| {
-                for k in 0..bh {
-                    let (g, r, z, n) = (direct[k], r[k], z[k], n[k]);
-                    let dn_pre = g * (one - z) * (one - n * n);
-                    let dz_pre = g * (hv[k] - n) * z * (one - z);
-                    let dr_pre = dn_pre * gh_n[k] * r * (one - r);
-                    di_r[k] = dr_pre;
-                    di_z[k] = dz_pre;
-                    di_n[k] = dn_pre;
-                    dh_r[k] = dr_pre;
-                    dh_z[k] = dz_pre;
-                    dh_n[k] = dn_pre * r;
-                    // What remains in `direct` is the path h → h' through z ⊙ h.
-                    direct[k] = g * z;
-                }
-            });
+            let cols = GateColumns {
+                r,
+                z,
+                n,
+                gh_n,
+                di_r,
+                di_z,
+                di_n: &mut di_n[..bh],
+                dh_r,
+                dh_z: &mut dh_z[..bh],
+                dh_n: &mut dh_n[..bh],
+            };
+            let (h_copy, direct) = (ws.h_copy.as_mut_slice(), ws.direct.as_mut_slice());
+            gate_gradients(cols, h, dh_new, b, h_copy, direct);
         }
         let dh = match dh.into_parts() {
             None => InputGrad::Skip,
@@ -265,7 +277,7 @@ pub struct GruWorkspace<T> {
     d_gi: Scratch<T>,
     /// dL/d(h W_h + b_h).
     d_gh: Scratch<T>,
-    /// Contiguous copy of `h` in backward.
+    /// A column of `h` in backward when the caller's view has strided rows.
     h_copy: Scratch<T>,
     /// dL/dh' in backward, then the direct part `dL/dh' ⊙ z` of dL/dh.
     direct: Scratch<T>,
@@ -282,7 +294,7 @@ impl<T: Scalar> GruWorkspace<T> {
             out: Scratch::new(max_batch, h),
             d_gi: Scratch::new(max_batch, 3 * h),
             d_gh: Scratch::new(max_batch, 3 * h),
-            h_copy: Scratch::new(max_batch, h),
+            h_copy: Scratch::new(max_batch, 1),
             direct: Scratch::new(max_batch, h),
             batch: 0,
         }
@@ -307,10 +319,105 @@ impl<T: Scalar> GruWorkspace<T> {
         ] {
             s.resize(b, 3 * h);
         }
-        for s in [&mut self.out, &mut self.h_copy, &mut self.direct] {
+        for s in [&mut self.out, &mut self.direct] {
             s.resize(b, h);
         }
+        self.h_copy.resize(b, 1);
         self.batch = b;
+    }
+}
+
+/// The gate blocks of one GRU step's forward caches and backward outputs, each `batch·H` long in column-major
+/// order.
+struct GateColumns<'a, T> {
+    r: &'a [T],
+    z: &'a [T],
+    n: &'a [T],
+    gh_n: &'a [T],
+    di_r: &'a mut [T],
+    di_z: &'a mut [T],
+    di_n: &'a mut [T],
+    dh_r: &'a mut [T],
+    dh_z: &'a mut [T],
+    dh_n: &'a mut [T],
+}
+
+/// dL/d(gates) from dL/dh' (`dh_new`), a column at a time, and the direct part `dL/dh' ⊙ z` of dL/dh into
+/// `direct` (`batch × H`). `h` and `dh_new` are read in place when their rows are contiguous; a strided column
+/// is copied first (`h` into `h_copy`, `dh_new` into `direct`).
+fn gate_gradients<T: Scalar>(
+    c: GateColumns<'_, T>,
+    h: MatRef<'_, T>,
+    dh_new: MatRef<'_, T>,
+    b: usize,
+    h_copy: &mut [T],
+    direct: &mut [T],
+) {
+    let one = T::ONE;
+    let h_copy = &mut h_copy[..b];
+    let blocks =
+        c.r.chunks_exact(b)
+            .zip(c.z.chunks_exact(b))
+            .zip(c.n.chunks_exact(b))
+            .zip(c.gh_n.chunks_exact(b))
+            .zip(c.di_r.chunks_exact_mut(b))
+            .zip(c.di_z.chunks_exact_mut(b))
+            .zip(c.di_n.chunks_exact_mut(b))
+            .zip(c.dh_r.chunks_exact_mut(b))
+            .zip(c.dh_z.chunks_exact_mut(b))
+            .zip(c.dh_n.chunks_exact_mut(b))
+            .zip(direct.chunks_exact_mut(b));
+    for (j, ((((((((((r, z), n), gh_n), di_r), di_z), di_n), dh_r), dh_z), dh_n), direct)) in
+        blocks.enumerate()
+    {
+        let hv: &[T] = match h.col(j).try_as_col_major() {
+            Some(hc) => hc.as_slice(),
+            None => {
+                for (d, &s) in h_copy.iter_mut().zip(h.col(j).iter()) {
+                    *d = s;
+                }
+                h_copy
+            }
+        };
+        let dh_col = dh_new.col(j).try_as_col_major();
+        if dh_col.is_none() {
+            for (d, &s) in direct.iter_mut().zip(dh_new.col(j).iter()) {
+                *d = s;
+            }
+        }
+        let (hv, r, z, n, gh_n) = (&hv[..b], &r[..b], &z[..b], &n[..b], &gh_n[..b]);
+        let (di_r, di_z, di_n) = (&mut di_r[..b], &mut di_z[..b], &mut di_n[..b]);
+        let (dh_r, dh_z, dh_n) = (&mut dh_r[..b], &mut dh_z[..b], &mut dh_n[..b]);
+        let direct = &mut direct[..b];
+        // Every slice is exactly `b` long, so the indexing below is check-free and the loops vectorise. The two
+        // loops differ only in where dL/dh' is read from.
+        macro_rules! gate_loop {
+            ($g:expr) => {
+                fastmath::vectorize(|| {
+                    for k in 0..b {
+                        let (g, r, z, n) = ($g[k], r[k], z[k], n[k]);
+                        let dn_pre = g * (one - z) * (one - n * n);
+                        let dz_pre = g * (hv[k] - n) * z * (one - z);
+                        let dr_pre = dn_pre * gh_n[k] * r * (one - r);
+                        di_r[k] = dr_pre;
+                        di_z[k] = dz_pre;
+                        di_n[k] = dn_pre;
+                        dh_r[k] = dr_pre;
+                        dh_z[k] = dz_pre;
+                        dh_n[k] = dn_pre * r;
+                        // What remains in `direct` is the path h → h' through z ⊙ h.
+                        direct[k] = g * z;
+                    }
+                })
+            };
+        }
+        match dh_col {
+            Some(g) => {
+                let g = &g.as_slice()[..b];
+                gate_loop!(g)
+            }
+            None => gate_loop!(direct),
+        }
     }
 }
 

@@ -387,6 +387,59 @@ fn gru_gradients() {
 }
 
 #[test]
+fn gru_strided_views_match_contiguous() {
+    // h and dh' given as transposed (row-major) views take the copying path; outputs and every gradient must
+    // equal the in-place path's bit for bit.
+    let (batch, input, hidden) = (5, 3, 4);
+    let mut layout = ParamLayout::new();
+    let gru = Gru::new(&mut layout, "gru", input, hidden);
+    let layout = Arc::new(layout);
+    let mut rng = init::rng(45);
+    let mut params = ParamBuf::<f64>::zeros(&layout);
+    randomize(&mut params, 0.6, &mut rng);
+    let x = init::gaussian::<f64>(batch, input, 1.0, &mut rng);
+    let h = init::gaussian::<f64>(batch, hidden, 0.8, &mut rng);
+    let c = init::gaussian::<f64>(batch, hidden, 1.0, &mut rng);
+    let (h_t, c_t) = (h.transpose().to_owned(), c.transpose().to_owned());
+    let run = |h: MatRef<'_, f64>, dh_new: MatRef<'_, f64>| {
+        let mut ws = GruWorkspace::new(&gru, batch);
+        let out = gru.forward(&params, &mut ws, x.as_ref(), h, SEQ).to_owned();
+        let mut grads = params.zeros_like();
+        let mut dx = Mat::<f64>::zeros(batch, input);
+        let mut dh = Mat::<f64>::zeros(batch, hidden);
+        gru.backward(
+            &params,
+            &mut grads,
+            &mut ws,
+            x.as_ref(),
+            h,
+            dh_new,
+            InputGrad::Write(dx.as_mut()),
+            InputGrad::Write(dh.as_mut()),
+            SEQ,
+        );
+        (out, dx, dh, grads.as_slice().to_vec())
+    };
+    let dense = run(h.as_ref(), c.as_ref());
+    assert!(h_t.transpose().col(0).try_as_col_major().is_none());
+    for (what, strided) in [
+        ("strided h", run(h_t.transpose(), c.as_ref())),
+        ("strided dh'", run(h.as_ref(), c_t.transpose())),
+        ("both strided", run(h_t.transpose(), c_t.transpose())),
+    ] {
+        assert_eq!(dense.0, strided.0, "{what}: h'");
+        assert_eq!(dense.1, strided.1, "{what}: dx");
+        assert_eq!(dense.2, strided.2, "{what}: dh");
+        let same = dense
+            .3
+            .iter()
+            .zip(&strided.3)
+            .all(|(a, b)| a.to_bits() == b.to_bits());
+        assert!(same, "{what}: parameter gradients");
+    }
+}
+
+#[test]
 fn gru_matches_pytorch_equations() {
     // One row, computed by hand from the documented equations with PyTorch's [r | z | n] gate order.
     let (input, hidden) = (2, 3);
