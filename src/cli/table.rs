@@ -1,5 +1,5 @@
-//! `coordigraph table RUNS... [--format md|csv|json] [--paper] [--diagnostics] [--stats [--bootstrap N]
-//! [--seed S]]`, and `coordigraph table RUNS... --headings [--variant KEY]`.
+//! `coordigraph table RUNS... [--format md|csv|json] [--paper] [--diagnostics] [--metric COLUMN ... [--last N]]
+//! [--stats [--bootstrap N] [--seed S]]`, and `coordigraph table RUNS... --headings [--variant KEY]`.
 
 use std::path::PathBuf;
 
@@ -7,7 +7,7 @@ use clap::Args;
 
 use crate::report::headings::headings_table;
 use crate::report::stats::Bootstrap;
-use crate::report::table::{table_of, TableFormat, TableOptions};
+use crate::report::table::{table_of, MetricRows, TableFormat, TableOptions};
 use crate::sweep::expand_run_dirs;
 
 #[derive(Debug, Args)]
@@ -28,6 +28,13 @@ pub struct TableArgs {
     /// averaged over a run's training iterations (its metrics.csv) and then over the cell's runs.
     #[arg(long)]
     diagnostics: bool,
+    /// Add a row below each model's mean for this metrics.csv column (repeatable), e.g. `--metric mean_log_std`:
+    /// each run's column averaged over its training iterations, then over the cell's runs.
+    #[arg(long = "metric", value_name = "COLUMN")]
+    metrics: Vec<String>,
+    /// Average the --metric columns over each run's last N iterations instead of all of them.
+    #[arg(long, value_name = "N", requires = "metrics", value_parser = clap::value_parser!(u64).range(1..))]
+    last: Option<u64>,
     /// Add the statistics: per agent and model n, mean, std, median and the interquartile mean (IQM) with its
     /// 95% bootstrap interval; across agents, the IQM of scores normalised by the paper's traditional-graph mean;
     /// the probability of improvement P(A > B) for each pair of models (docs/statistics.md).
@@ -41,7 +48,7 @@ pub struct TableArgs {
     seed: u64,
     /// Instead of Table 2: each model's return at each target heading, read from the runs' headings.json
     /// (written by `eval --headings ... --save`), and its worst heading's return over its best.
-    #[arg(long, conflicts_with_all = ["paper", "diagnostics", "stats"])]
+    #[arg(long, conflicts_with_all = ["paper", "diagnostics", "stats", "metrics"])]
     headings: bool,
 }
 
@@ -73,6 +80,10 @@ pub fn run(args: TableArgs) -> anyhow::Result<()> {
         paper: args.paper,
         stats,
         diagnostics: args.diagnostics,
+        metrics: MetricRows {
+            columns: args.metrics,
+            last: args.last.map(|n| n as usize),
+        },
     };
     print!("{}", table_of(&dirs, &options, &args.variants)?);
     Ok(())

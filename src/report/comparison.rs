@@ -16,7 +16,7 @@ use super::stats::{
     iqm, mean, mean_probability_of_improvement, median, performance_profile, pooled_iqm,
     probability_of_improvement, sample_std, Bootstrap, Interval, CONFIDENCE,
 };
-use super::table::{grid, variant_name};
+use super::table::{grid, variant_name, MetricRows};
 use crate::run::train::RunSummary;
 
 /// Fewest runs in a cell for a spread, an interval or a comparison.
@@ -85,7 +85,7 @@ pub fn model_runs(
             bad.final_return_mean
         );
     }
-    let grid = grid(summaries, variants, false, false)?;
+    let grid = grid(summaries, variants, false, false, &MetricRows::default())?;
     let models = grid
         .models
         .iter()

@@ -7,6 +7,8 @@
 //! `stats`, the robust statistics of [`super::comparison`] follow the table (docs/statistics.md). With
 //! `diagnostics`, each model's mean row is followed by its update-size diagnostics: the approximate KL and the
 //! clip fraction, each averaged over a run's training iterations (`metrics.csv`) and then over the cell's runs.
+//! With [`MetricRows`], any other `metrics.csv` columns follow the same way (over all iterations or each run's last
+//! N), e.g. the mean log σ or the explained variance that explain a difference in return.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -31,8 +33,17 @@ pub enum TableFormat {
     Json,
 }
 
+/// `metrics.csv` columns to print below each model's mean: each run's column averaged over its training
+/// iterations (or its last `last`), then over the cell's runs.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct MetricRows {
+    pub columns: Vec<String>,
+    /// Average over each run's last `last` logged iterations instead of all of them.
+    pub last: Option<usize>,
+}
+
 /// What to render.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct TableOptions {
     pub format: TableFormat,
     /// Add the paper's Table 2 means beside ours.
@@ -42,6 +53,8 @@ pub struct TableOptions {
     pub stats: Option<Bootstrap>,
     /// Add rows of the mean approximate KL and clip fraction over training (read from each run's metrics.csv).
     pub diagnostics: bool,
+    /// Add a row for each of these metrics.csv columns.
+    pub metrics: MetricRows,
 }
 
 impl TableOptions {
@@ -51,6 +64,7 @@ impl TableOptions {
             paper: false,
             stats: None,
             diagnostics: false,
+            metrics: MetricRows::default(),
         }
     }
 }
@@ -81,6 +95,12 @@ pub(super) struct Cell {
     /// With diagnostics: (seed, (mean KL, mean clip fraction)) of each run, sorted by seed as `seeds` is.
     #[serde(skip)]
     updates: Vec<(u64, (f64, f64))>,
+    /// With metric rows: each column's mean over the cell's runs that logged it.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    metrics: BTreeMap<String, f64>,
+    /// With metric rows: each run's mean of each column (None where it logged no value), in the columns' order.
+    #[serde(skip)]
+    metric_runs: Vec<Vec<Option<f64>>>,
 }
 
 /// A run's update-size diagnostics: the means over its training iterations of the approximate KL and the clip
@@ -101,6 +121,39 @@ pub fn run_diagnostics(dir: &Path) -> anyhow::Result<(f64, f64)> {
     Ok((mean_of(keys::APPROX_KL)?, mean_of(keys::CLIP_FRACTION)?))
 }
 
+/// Each of `rows.columns` averaged over the finite values a run's `metrics.csv` logged (in its last `rows.last`
+/// rows, when set), `None` where it logged none; and whether its header has the column at all.
+fn run_metric_means(dir: &Path, rows: &MetricRows) -> anyhow::Result<Vec<(Option<f64>, bool)>> {
+    let path = dir.join(METRICS_CSV);
+    let all = read_metrics_csv(&path)
+        .with_context(|| format!("--metric: cannot read {}", path.display()))?;
+    let window = &all[all.len() - rows.last.unwrap_or(all.len()).min(all.len())..];
+    Ok(rows
+        .columns
+        .iter()
+        .map(|column| {
+            let present = all
+                .first()
+                .is_some_and(|row| row.keys().any(|k| k == column));
+            let values: Vec<f64> = window
+                .iter()
+                .filter_map(|row| row.get(column))
+                .filter(|v| v.is_finite())
+                .collect();
+            (mean(&values), present)
+        })
+        .collect())
+}
+
+/// A metric's value at four significant digits or so, whatever its scale (a KL of hundredths, a norm of tens).
+fn metric_text(value: f64) -> String {
+    match value.abs() {
+        a if a >= 100.0 => format!("{value:.1}"),
+        a if a >= 1.0 => format!("{value:.3}"),
+        _ => format!("{value:.4}"),
+    }
+}
+
 /// A row group: a policy kind and its variant label (empty without variant keys).
 pub(super) type Model = (String, String);
 
@@ -116,8 +169,10 @@ pub(super) fn grid(
     variants: &[String],
     paper: bool,
     diagnostics: bool,
+    metric_rows: &MetricRows,
 ) -> anyhow::Result<Grid> {
     let mut by_model: BTreeMap<Model, BTreeMap<String, Cell>> = BTreeMap::new();
+    let mut column_seen = vec![false; metric_rows.columns.len()];
     let mut seen: BTreeMap<(&str, &str, &str, u64), &PathBuf> = BTreeMap::new();
     for (s, variant) in summaries.iter().zip(variants) {
         if let Some(first) = seen.insert((&s.policy, variant, &s.env, s.seed), &s.run_dir) {
@@ -141,6 +196,30 @@ pub(super) fn grid(
         if diagnostics {
             cell.updates.push((s.seed, run_diagnostics(&s.run_dir)?));
         }
+        if !metric_rows.columns.is_empty() {
+            let means = run_metric_means(&s.run_dir, metric_rows)?;
+            for (seen, (_, present)) in column_seen.iter_mut().zip(&means) {
+                *seen |= present;
+            }
+            cell.metric_runs
+                .push(means.into_iter().map(|(m, _)| m).collect());
+        }
+    }
+    // A column no run logs is a typo, not a blank row.
+    if let Some(at) = column_seen.iter().position(|seen| !seen) {
+        let header = summaries
+            .first()
+            .and_then(|s| read_metrics_csv(s.run_dir.join(METRICS_CSV)).ok())
+            .and_then(|rows| {
+                rows.first()
+                    .map(|r| r.keys().collect::<Vec<_>>().join(", "))
+            })
+            .unwrap_or_default();
+        bail!(
+            "--metric {}: none of the {} runs' {METRICS_CSV} has this column (the first run's columns: {header})",
+            metric_rows.columns[at],
+            summaries.len()
+        );
     }
     let mut envs: Vec<String> = summaries.iter().map(|s| s.env.clone()).collect();
     envs.sort_by(|a, b| env_rank(a).cmp(&env_rank(b)));
@@ -165,6 +244,12 @@ pub(super) fn grid(
             let clips: Vec<f64> = cell.updates.iter().map(|(_, (_, c))| *c).collect();
             cell.approx_kl = mean(&kls);
             cell.clip_fraction = mean(&clips);
+            for (j, column) in metric_rows.columns.iter().enumerate() {
+                let values: Vec<f64> = cell.metric_runs.iter().filter_map(|run| run[j]).collect();
+                if let Some(m) = mean(&values) {
+                    cell.metrics.insert(column.clone(), m);
+                }
+            }
         }
         if paper {
             for env in &envs {
@@ -215,7 +300,13 @@ pub fn render_variants(
         Some(bootstrap) => Some(stats_report(summaries, variants, bootstrap)?),
         None => None,
     };
-    let Grid { envs, models } = grid(summaries, variants, options.paper, options.diagnostics)?;
+    let Grid { envs, models } = grid(
+        summaries,
+        variants,
+        options.paper,
+        options.diagnostics,
+        &options.metrics,
+    )?;
     if options.format == TableFormat::Json {
         let object: BTreeMap<String, &BTreeMap<String, Cell>> = models
             .iter()
@@ -262,6 +353,15 @@ pub fn render_variants(
                 }));
                 rows.push(row(format!("{name} clip fraction"), &|c| {
                     Some(format!("{:.3}", c.clip_fraction?))
+                }));
+            }
+            for column in &options.metrics.columns {
+                let label = match options.metrics.last {
+                    Some(n) => format!("{name} {column} (last {n})"),
+                    None => format!("{name} {column}"),
+                };
+                rows.push(row(label, &|c| {
+                    c.metrics.get(column).map(|&v| metric_text(v))
                 }));
             }
         }

@@ -571,15 +571,90 @@ fn stats_of_single_runs_are_notes_not_failures() {
 
 /// The mean of a column of a metrics.csv, read here without the crate's reader.
 fn column_mean(dir: &std::path::Path, column: &str) -> f64 {
+    last_rows_mean(dir, column, usize::MAX)
+}
+
+/// The mean of a column over the last `last` rows of a metrics.csv (its empty cells left out).
+fn last_rows_mean(dir: &std::path::Path, column: &str, last: usize) -> f64 {
     let text = std::fs::read_to_string(dir.join("metrics.csv")).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
     let at = header.iter().position(|h| *h == column).unwrap();
-    let values: Vec<f64> = lines
+    let rows: Vec<&str> = lines.collect();
+    let values: Vec<f64> = rows[rows.len().saturating_sub(last)..]
+        .iter()
         .filter_map(|l| l.split(',').nth(at).filter(|v| !v.is_empty()))
         .map(|v| v.parse().unwrap())
         .collect();
     values.iter().sum::<f64>() / values.len() as f64
+}
+
+#[test]
+fn metric_rows_average_a_column_over_each_runs_iterations_or_its_last_ones() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("results/evidence");
+    let runs: Vec<std::path::PathBuf> = ["hopper-coordigraph-s0", "hopper-coordigraph-s1"]
+        .iter()
+        .map(|name| root.join(name))
+        .collect();
+    let args: Vec<&str> = runs.iter().map(|r| r.to_str().unwrap()).collect();
+    let cli = |extra: &[&str]| stdout_of(&table_cli(&[&args[..], extra].concat()));
+
+    let all = (column_mean(&runs[0], "mean_log_std") + column_mean(&runs[1], "mean_log_std")) / 2.0;
+    let md = cli(&["--metric", "mean_log_std", "--metric", "explained_variance"]);
+    let lines: Vec<&str> = md.lines().collect();
+    let mean_row = lines
+        .iter()
+        .position(|l| l.starts_with("| CoordiGraph mean ± std"))
+        .unwrap();
+    assert_eq!(
+        lines[mean_row + 1],
+        format!("| CoordiGraph mean_log_std | {all:.4} |"),
+        "{md}"
+    );
+    assert!(
+        lines[mean_row + 2].starts_with("| CoordiGraph explained_variance | "),
+        "{md}"
+    );
+
+    let last = (last_rows_mean(&runs[0], "mean_log_std", 5)
+        + last_rows_mean(&runs[1], "mean_log_std", 5))
+        / 2.0;
+    assert!(
+        (last - all).abs() > 1e-3,
+        "the window must matter for this test"
+    );
+    let md = cli(&["--metric", "mean_log_std", "--last", "5"]);
+    assert!(
+        md.contains(&format!(
+            "| CoordiGraph mean_log_std (last 5) | {last:.4} |"
+        )),
+        "{md}"
+    );
+    let json: serde_json::Value = serde_json::from_str(&cli(&[
+        "--metric",
+        "mean_log_std",
+        "--last",
+        "5",
+        "--format",
+        "json",
+    ]))
+    .unwrap();
+    let got = json["coordigraph"]["hopper"]["metrics"]["mean_log_std"]
+        .as_f64()
+        .unwrap();
+    assert!((got - last).abs() < 1e-12, "{json}");
+
+    // A column no run has is named, with the columns there are; --last needs a --metric.
+    let error = stderr_of_failure(&table_cli(
+        &[&args[..], &["--metric", "mean_log_sd"]].concat(),
+    ));
+    assert!(
+        error.contains("--metric mean_log_sd: none of the 2 runs' metrics.csv has this column")
+            && error.contains("mean_log_std"),
+        "{error}"
+    );
+    let error = stderr_of_failure(&table_cli(&[&args[..], &["--last", "5"]].concat()));
+    assert!(error.contains("--metric"), "{error}");
 }
 
 #[test]
