@@ -121,48 +121,54 @@ impl Gru {
         assert_eq!(h.ncols(), hd, "Gru: h width");
         self.hh.forward(params, h, ws.gh.view_mut(), par);
 
-        // Columns are contiguous, so each gate block is one slice of length b·H; each stage is one vectorised
-        // pass over it.
+        // Columns are contiguous, so each gate block is one slice of length b·H. Two vectorised passes: r and z
+        // (σ of the two maps' sum), then a column at a time n = tanh(n_i + r ⊙ n_h) and h' = n + z ⊙ (h - n), with
+        // h's columns read in place when its rows are contiguous (a strided column is copied into the output
+        // first). Each element gets the same operations as stage by stage, in the same order.
         let bh = b * hd;
+        if bh == 0 {
+            return ws.out.view();
+        }
         let (rz, n) = ws.gates.as_mut_slice().split_at_mut(2 * bh);
         let gh = ws.gh.as_slice();
         let (gh_rz, gh_n) = gh.split_at(2 * bh);
-        add_assign(rz, gh_rz);
-        T::sigmoid_slice(rz);
-        let (r, z) = rz.split_at(bh);
         fastmath::vectorize(|| {
-            for ((n, &r), &g) in n.iter_mut().zip(r).zip(gh_n) {
-                *n += r * g;
+            for (x, &g) in rz.iter_mut().zip(gh_rz) {
+                *x = (*x + g).sigmoid();
             }
         });
-        T::tanh_slice(n);
-        // h' = n + z ⊙ (h - n), a column at a time: h's columns are read in place when its rows are contiguous
-        // (a strided view is copied into the output first).
-        if bh > 0 {
-            let out = ws.out.as_mut_slice();
-            for (j, ((o, z), n)) in out
-                .chunks_exact_mut(b)
-                .zip(z.chunks_exact(b))
-                .zip(n.chunks_exact(b))
-                .enumerate()
-            {
-                match h.col(j).try_as_col_major() {
-                    Some(hc) => fastmath::vectorize(|| {
-                        for (((o, &z), &n), &h) in o.iter_mut().zip(z).zip(n).zip(hc.as_slice()) {
-                            *o = n + z * (h - n);
-                        }
-                    }),
-                    None => {
-                        for (o, &h) in o.iter_mut().zip(h.col(j).iter()) {
-                            *o = h;
-                        }
-                        fastmath::vectorize(|| {
-                            for ((o, &z), &n) in o.iter_mut().zip(z).zip(n) {
-                                *o = n + z * (*o - n);
-                            }
-                        });
-                    }
+        let (r, z) = rz.split_at(bh);
+        let out = ws.out.as_mut_slice();
+        let columns = out
+            .chunks_exact_mut(b)
+            .zip(n.chunks_exact_mut(b))
+            .zip(r.chunks_exact(b).zip(z.chunks_exact(b)))
+            .zip(gh_n.chunks_exact(b));
+        for (j, (((o, n), (r, z)), g)) in columns.enumerate() {
+            let hc = h.col(j).try_as_col_major();
+            if hc.is_none() {
+                for (o, &h) in o.iter_mut().zip(h.col(j).iter()) {
+                    *o = h;
                 }
+            }
+            let (o, n, r, z, g) = (&mut o[..b], &mut n[..b], &r[..b], &z[..b], &g[..b]);
+            macro_rules! update {
+                ($h:expr) => {
+                    fastmath::vectorize(|| {
+                        for k in 0..b {
+                            let nv = (n[k] + r[k] * g[k]).tanh();
+                            n[k] = nv;
+                            o[k] = nv + z[k] * ($h[k] - nv);
+                        }
+                    })
+                };
+            }
+            match hc {
+                Some(hc) => {
+                    let hv = &hc.as_slice()[..b];
+                    update!(hv)
+                }
+                None => update!(o),
             }
         }
         ws.out.view()
@@ -419,14 +425,4 @@ fn gate_gradients<T: Scalar>(
             None => gate_loop!(direct),
         }
     }
-}
-
-/// `dst[i] += src[i]` in one vectorised loop.
-fn add_assign<T: Scalar>(dst: &mut [T], src: &[T]) {
-    assert_eq!(dst.len(), src.len(), "add_assign: lengths");
-    fastmath::vectorize(|| {
-        for (d, &s) in dst.iter_mut().zip(src) {
-            *d += s;
-        }
-    });
 }
