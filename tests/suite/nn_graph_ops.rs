@@ -200,7 +200,8 @@ fn block_maps_gather_scatter_and_are_adjoint() {
 
 /// `Accum::Replace` writes a block's first term instead of zeroing the destination first; the result must be
 /// exactly that of zeroing and then adding, signed zeros included (0 + (-0) = +0), for blocks reached once,
-/// several times or never, forward and transposed, on contiguous and strided destinations, in f32 and f64.
+/// several times or never, forward and transposed, on contiguous and strided destinations and one column at a
+/// time, in f32 and f64.
 #[test]
 fn block_map_replace_equals_zeroing_then_adding_bit_for_bit() {
     fn check<T: coordigraph::nn::Scalar>(seed: u64) {
@@ -239,6 +240,23 @@ fn block_map_replace_equals_zeroing_then_adding_bit_for_bit() {
             // Strided rows (the transpose of a row-major buffer): the scalar path.
             let mut rows = Mat::<T>::from_fn(3, 4 * batch, |_, _| T::from_f64(-3.0));
             run(rows.as_mut().transpose_mut(), Accum::Replace);
+            // One column at a time (`apply_column`, `apply_transpose_column`), writing and adding.
+            let by_column = |start: f64, accum| {
+                let mut dst = Mat::<T>::from_fn(4 * batch, 3, |_, _| T::from_f64(start));
+                for j in 0..3 {
+                    let src = x.col(j).try_as_col_major().unwrap().as_slice();
+                    let col = dst.as_mut().col_mut(j);
+                    let d = col.try_as_col_major_mut().unwrap().as_slice_mut();
+                    if transpose {
+                        map.apply_transpose_column(src, batch, d, accum)
+                    } else {
+                        map.apply_column(src, batch, d, accum)
+                    }
+                }
+                dst
+            };
+            let (column_replaced, column_added) =
+                (by_column(7.0, Accum::Replace), by_column(0.0, Accum::Add));
             for i in 0..4 * batch {
                 for j in 0..3 {
                     let bits = |v: T| v.to_f64().to_bits();
@@ -252,6 +270,13 @@ fn block_map_replace_equals_zeroing_then_adding_bit_for_bit() {
                         bits(added[(i, j)]),
                         "strided ({i}, {j})"
                     );
+                    for (what, m) in [("replace", &column_replaced), ("add", &column_added)] {
+                        assert_eq!(
+                            bits(m[(i, j)]),
+                            bits(added[(i, j)]),
+                            "by column, {what} ({i}, {j}) transpose {transpose}"
+                        );
+                    }
                 }
             }
         }

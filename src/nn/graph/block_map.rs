@@ -172,6 +172,60 @@ impl BlockMap {
         );
     }
 
+    /// [`BlockMap::apply`] on one column: `src` holds a source column's `from_blocks · batch` values, `dst` a
+    /// destination column's `to_blocks · batch`; the same operations `apply` performs on that column, for a
+    /// caller that fuses the map into a pass of its own over each column.
+    #[track_caller]
+    pub fn apply_column<T: Scalar>(&self, src: &[T], batch: usize, dst: &mut [T], accum: Accum) {
+        assert_eq!(
+            src.len(),
+            self.from_blocks * batch,
+            "BlockMap::apply_column: source rows"
+        );
+        assert_eq!(
+            dst.len(),
+            self.to_blocks * batch,
+            "BlockMap::apply_column: destination rows"
+        );
+        run_column(
+            self.entries.iter().map(|e| (e.from, e.to, e.weight)),
+            &self.forward,
+            src,
+            batch,
+            dst,
+            accum,
+        );
+    }
+
+    /// [`BlockMap::apply_transpose`] on one column (as [`BlockMap::apply_column`]).
+    #[track_caller]
+    pub fn apply_transpose_column<T: Scalar>(
+        &self,
+        src: &[T],
+        batch: usize,
+        dst: &mut [T],
+        accum: Accum,
+    ) {
+        assert_eq!(
+            src.len(),
+            self.to_blocks * batch,
+            "BlockMap::apply_transpose_column: source rows"
+        );
+        assert_eq!(
+            dst.len(),
+            self.from_blocks * batch,
+            "BlockMap::apply_transpose_column: destination rows"
+        );
+        run_column(
+            self.entries.iter().map(|e| (e.to, e.from, e.weight)),
+            &self.transpose,
+            src,
+            batch,
+            dst,
+            accum,
+        );
+    }
+
     /// The adjoint: `dst (=|+=) mapᵀ(src)` with `src` `(to_blocks · batch) × w` and `dst`
     /// `(from_blocks · batch) × w`. This is the backward pass of [`BlockMap::apply`]: given dL/d(output) it
     /// gives dL/d(input).
@@ -234,23 +288,7 @@ fn run<T: Scalar>(
         }
         match (s.try_as_col_major(), d.as_mut().try_as_col_major_mut()) {
             (Some(s), Some(d)) => {
-                let (s, d) = (s.as_slice(), d.as_slice_mut());
-                // At the vector width of the CPU (the blocks are a few dozen rows, so the width matters).
-                fastmath::vectorize(|| {
-                    for (k, (from, to, w)) in terms.clone().enumerate() {
-                        let w = T::from_f64(w);
-                        let (s, d) = (&s[from * batch..][..batch], &mut d[to * batch..][..batch]);
-                        if first(k) {
-                            for (d, &s) in d.iter_mut().zip(s) {
-                                *d = T::ZERO + w * s;
-                            }
-                        } else {
-                            for (d, &s) in d.iter_mut().zip(s) {
-                                *d += w * s;
-                            }
-                        }
-                    }
-                });
+                run_terms(terms.clone(), &first, s.as_slice(), d.as_slice_mut(), batch)
             }
             _ => {
                 for (k, (from, to, w)) in terms.clone().enumerate() {
@@ -264,6 +302,53 @@ fn run<T: Scalar>(
             }
         }
     }
+}
+
+/// `dst[to] (=|+=) w · src[from]` for every term of one column, `first(k)` telling whether term `k` writes
+/// (`0 + w · s`) instead of adding; the blocks no term reaches are the caller's.
+#[inline(always)]
+fn run_terms<T: Scalar>(
+    terms: impl Iterator<Item = (usize, usize, f64)>,
+    first: &impl Fn(usize) -> bool,
+    s: &[T],
+    d: &mut [T],
+    batch: usize,
+) {
+    // At the vector width of the CPU (the blocks are a few dozen rows, so the width matters).
+    fastmath::vectorize(|| {
+        for (k, (from, to, w)) in terms.enumerate() {
+            let w = T::from_f64(w);
+            let (s, d) = (&s[from * batch..][..batch], &mut d[to * batch..][..batch]);
+            if first(k) {
+                for (d, &s) in d.iter_mut().zip(s) {
+                    *d = T::ZERO + w * s;
+                }
+            } else {
+                for (d, &s) in d.iter_mut().zip(s) {
+                    *d += w * s;
+                }
+            }
+        }
+    });
+}
+
+/// One column of [`run`]: `src` and `dst` are a source and a destination column, contiguous.
+#[track_caller]
+fn run_column<T: Scalar>(
+    terms: impl Iterator<Item = (usize, usize, f64)>,
+    plan: &ReplacePlan,
+    src: &[T],
+    batch: usize,
+    dst: &mut [T],
+    accum: Accum,
+) {
+    let replace = accum == Accum::Replace;
+    if replace {
+        for &block in &plan.unreached {
+            dst[block * batch..][..batch].fill(T::ZERO);
+        }
+    }
+    run_terms(terms, &|k: usize| replace && plan.first[k], src, dst, batch);
 }
 
 /// Per-edge weight `1 / in-degree(receiver)`: with [`BlockMap::scatter`] (or node-to-node terms) the receiver

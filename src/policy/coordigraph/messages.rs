@@ -5,7 +5,7 @@ use faer::{Accum, MatMut, MatRef, Par};
 use rand::Rng;
 
 use crate::nn::graph::{symmetric_norm_weights, BlockMap};
-use crate::nn::reduce::add_column_sums;
+use crate::nn::reduce::sum_slice;
 use crate::nn::{
     fastmath, Activation, InputGrad, Linear, Param, ParamBuf, ParamLayout, Scalar, Scratch,
 };
@@ -99,7 +99,7 @@ impl Messages {
         a: MatRef<'_, T>,
         batch: usize,
         messages: &mut Scratch<T>,
-        out: MatMut<'_, T>,
+        mut out: MatMut<'_, T>,
         par: Par,
     ) {
         let h = self.hidden();
@@ -110,8 +110,9 @@ impl Messages {
         let (projections, bias) = (scratch.projections.as_slice(), params.slice(self.bias));
         let rows = a.nrows();
         // One pass per column: every edge's `((0 + S[u]) + R[v]) + b`, the sums the sender gather into a
-        // zeroed block, the receiver gather and the bias add make, then the activation while the column is in
-        // cache.
+        // zeroed block, the receiver gather and the bias add make, then the activation and the aggregation at
+        // the receivers while the column is in cache (a strided `out` is aggregated after, all columns at once).
+        let fused = out.row_stride() == 1;
         for (j, msg) in messages
             .as_mut_slice()
             .chunks_exact_mut(self.num_edges() * batch)
@@ -138,9 +139,20 @@ impl Messages {
                 }
             });
             self.activation.forward_slice(msg);
+            if fused {
+                let o = out
+                    .as_mut()
+                    .col_mut(j)
+                    .try_as_col_major_mut()
+                    .expect("unit row stride")
+                    .as_slice_mut();
+                self.aggregate.apply_column(msg, batch, o, Accum::Replace);
+            }
         }
-        self.aggregate
-            .apply(messages.view(), batch, out, Accum::Replace);
+        if !fused {
+            self.aggregate
+                .apply(messages.view(), batch, out, Accum::Replace);
+        }
     }
 
     /// Backward pass for the forward that left `messages`: `dm` is dL/d(out); accumulates the parameters'
@@ -165,9 +177,13 @@ impl Messages {
             ..
         } = scratch;
         dmessages.resize(messages.nrows(), h);
-        // Per column: the aggregation's transpose (each edge's one term `0 + w · dm[v]`, what it writes into a
-        // zeroed block) and the activation's derivative, in one pass while the column is in cache.
+        dprojections.resize(a.nrows(), 2 * h);
+        // Per column, in one pass while it is in cache: the aggregation's transpose (each edge's one term
+        // `0 + w · dm[v]`, what it writes into a zeroed block), the activation's derivative, the bias gradient's
+        // column sum, and the two gathers' transposes into dL/d[S | R].
         let edge_rows = messages.nrows();
+        let (node_rows, bias_grad) = (a.nrows(), grads.slice_mut(self.bias));
+        let (ds, dr) = dprojections.as_mut_slice().split_at_mut(h * node_rows);
         for j in 0..h {
             let (dm, y) = (dm.col(j), messages.col(j));
             let g = &mut dmessages.as_mut_slice()[j * edge_rows..][..edge_rows];
@@ -190,23 +206,16 @@ impl Messages {
                 }
             });
             self.activation.backward_slice(y.as_slice(), g);
+            bias_grad[j] += sum_slice(g);
+            let (ds, dr) = (
+                &mut ds[j * node_rows..][..node_rows],
+                &mut dr[j * node_rows..][..node_rows],
+            );
+            self.senders
+                .apply_transpose_column(g, batch, ds, Accum::Replace);
+            self.receivers
+                .apply_transpose_column(g, batch, dr, Accum::Replace);
         }
-        let dpre = dmessages.view();
-        add_column_sums(grads.slice_mut(self.bias), dpre);
-        dprojections.resize(a.nrows(), 2 * h);
-        let mut dproj = dprojections.view_mut();
-        self.senders.apply_transpose(
-            dpre,
-            batch,
-            dproj.as_mut().subcols_mut(0, h),
-            Accum::Replace,
-        );
-        self.receivers.apply_transpose(
-            dpre,
-            batch,
-            dproj.as_mut().subcols_mut(h, h),
-            Accum::Replace,
-        );
         self.projection
             .backward(params, grads, a, dprojections.view(), da, par);
     }
