@@ -333,7 +333,13 @@ fn mlp_shared_weights_accumulate() {
     .pipe_ok("shared Mlp input");
 }
 
-fn check_gru(batch: usize, input: usize, hidden: usize, seed: u64) {
+/// A GRU with random parameters and random `x` (`batch × input`), `h` and loss weights `c` (`batch × hidden`).
+fn gru_setup(
+    batch: usize,
+    input: usize,
+    hidden: usize,
+    seed: u64,
+) -> (Gru, ParamBuf<f64>, Mat<f64>, Mat<f64>, Mat<f64>) {
     let mut layout = ParamLayout::new();
     let gru = Gru::new(&mut layout, "gru", input, hidden);
     let layout = Arc::new(layout);
@@ -343,28 +349,46 @@ fn check_gru(batch: usize, input: usize, hidden: usize, seed: u64) {
     let x = init::gaussian::<f64>(batch, input, 1.0, &mut rng);
     let h = init::gaussian::<f64>(batch, hidden, 0.8, &mut rng);
     let c = init::gaussian::<f64>(batch, hidden, 1.0, &mut rng);
+    (gru, params, x, h, c)
+}
+
+/// One GRU step forward and back from `dh_new`: `h'`, the parameter gradients, dL/dx and dL/dh.
+fn gru_step(
+    gru: &Gru,
+    params: &ParamBuf<f64>,
+    x: MatRef<'_, f64>,
+    h: MatRef<'_, f64>,
+    dh_new: MatRef<'_, f64>,
+) -> (Mat<f64>, ParamBuf<f64>, Mat<f64>, Mat<f64>) {
+    let batch = x.nrows();
+    let mut ws = GruWorkspace::new(gru, batch);
+    let out = gru.forward(params, &mut ws, x, h, SEQ).to_owned();
+    let mut grads = params.zeros_like();
+    let mut dx = Mat::<f64>::zeros(batch, gru.input());
+    let mut dh = Mat::<f64>::zeros(batch, gru.hidden());
+    gru.backward(
+        params,
+        &mut grads,
+        &mut ws,
+        x,
+        h,
+        dh_new,
+        InputGrad::Write(dx.as_mut()),
+        InputGrad::Write(dh.as_mut()),
+        SEQ,
+    );
+    (out, grads, dx, dh)
+}
+
+fn check_gru(batch: usize, input: usize, hidden: usize, seed: u64) {
+    let (gru, mut params, x, h, c) = gru_setup(batch, input, hidden, seed);
     let mut ws = GruWorkspace::new(&gru, batch);
     let mut loss = |p: &ParamBuf<f64>, x: MatRef<'_, f64>, h: MatRef<'_, f64>| {
         weighted_sum(c.as_ref(), gru.forward(p, &mut ws, x, h, SEQ))
     };
     loss(&params, x.as_ref(), h.as_ref());
 
-    let mut ws = GruWorkspace::new(&gru, batch);
-    gru.forward(&params, &mut ws, x.as_ref(), h.as_ref(), SEQ);
-    let mut grads = params.zeros_like();
-    let mut dx = Mat::<f64>::zeros(batch, input);
-    let mut dh = Mat::<f64>::zeros(batch, hidden);
-    gru.backward(
-        &params,
-        &mut grads,
-        &mut ws,
-        x.as_ref(),
-        h.as_ref(),
-        c.as_ref(),
-        InputGrad::Write(dx.as_mut()),
-        InputGrad::Write(dh.as_mut()),
-        SEQ,
-    );
+    let (_, grads, dx, dh) = gru_step(&gru, &params, x.as_ref(), h.as_ref(), c.as_ref());
     check_params(&mut params, &grads, opts(), |p| {
         loss(p, x.as_ref(), h.as_ref())
     })
@@ -390,34 +414,10 @@ fn gru_gradients() {
 fn gru_strided_views_match_contiguous() {
     // h and dh' given as transposed (row-major) views take the copying path; outputs and every gradient must
     // equal the in-place path's bit for bit.
-    let (batch, input, hidden) = (5, 3, 4);
-    let mut layout = ParamLayout::new();
-    let gru = Gru::new(&mut layout, "gru", input, hidden);
-    let layout = Arc::new(layout);
-    let mut rng = init::rng(45);
-    let mut params = ParamBuf::<f64>::zeros(&layout);
-    randomize(&mut params, 0.6, &mut rng);
-    let x = init::gaussian::<f64>(batch, input, 1.0, &mut rng);
-    let h = init::gaussian::<f64>(batch, hidden, 0.8, &mut rng);
-    let c = init::gaussian::<f64>(batch, hidden, 1.0, &mut rng);
+    let (gru, params, x, h, c) = gru_setup(5, 3, 4, 45);
     let (h_t, c_t) = (h.transpose().to_owned(), c.transpose().to_owned());
     let run = |h: MatRef<'_, f64>, dh_new: MatRef<'_, f64>| {
-        let mut ws = GruWorkspace::new(&gru, batch);
-        let out = gru.forward(&params, &mut ws, x.as_ref(), h, SEQ).to_owned();
-        let mut grads = params.zeros_like();
-        let mut dx = Mat::<f64>::zeros(batch, input);
-        let mut dh = Mat::<f64>::zeros(batch, hidden);
-        gru.backward(
-            &params,
-            &mut grads,
-            &mut ws,
-            x.as_ref(),
-            h,
-            dh_new,
-            InputGrad::Write(dx.as_mut()),
-            InputGrad::Write(dh.as_mut()),
-            SEQ,
-        );
+        let (out, grads, dx, dh) = gru_step(&gru, &params, x.as_ref(), h, dh_new);
         (out, dx, dh, grads.as_slice().to_vec())
     };
     let dense = run(h.as_ref(), c.as_ref());

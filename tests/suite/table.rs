@@ -569,6 +569,16 @@ fn stats_of_single_runs_are_notes_not_failures() {
     assert!(!md.contains("### Across agents"), "{md}");
 }
 
+/// The line `k` lines below the first line of `md` that starts with `prefix`.
+fn line_after<'a>(md: &'a str, prefix: &str, k: usize) -> &'a str {
+    let lines: Vec<&str> = md.lines().collect();
+    let at = lines
+        .iter()
+        .position(|l| l.starts_with(prefix))
+        .unwrap_or_else(|| panic!("no line starts with {prefix:?} in\n{md}"));
+    lines[at + k]
+}
+
 /// The mean of a column of a metrics.csv, read here without the crate's reader.
 fn column_mean(dir: &std::path::Path, column: &str) -> f64 {
     last_rows_mean(dir, column, usize::MAX)
@@ -601,18 +611,14 @@ fn metric_rows_average_a_column_over_each_runs_iterations_or_its_last_ones() {
 
     let all = (column_mean(&runs[0], "mean_log_std") + column_mean(&runs[1], "mean_log_std")) / 2.0;
     let md = cli(&["--metric", "mean_log_std", "--metric", "explained_variance"]);
-    let lines: Vec<&str> = md.lines().collect();
-    let mean_row = lines
-        .iter()
-        .position(|l| l.starts_with("| CoordiGraph mean ± std"))
-        .unwrap();
     assert_eq!(
-        lines[mean_row + 1],
+        line_after(&md, "| CoordiGraph mean ± std", 1),
         format!("| CoordiGraph mean_log_std | {all:.4} |"),
         "{md}"
     );
     assert!(
-        lines[mean_row + 2].starts_with("| CoordiGraph explained_variance | "),
+        line_after(&md, "| CoordiGraph mean ± std", 2)
+            .starts_with("| CoordiGraph explained_variance | "),
         "{md}"
     );
 
@@ -686,13 +692,8 @@ fn diagnostics_rows_average_each_runs_training_kl_and_clip_fraction() {
         md.contains(&format!("| Traditional graph mean KL | {one:.4} |")),
         "{md}"
     );
-    let lines: Vec<&str> = md.lines().collect();
-    let mean_row = lines
-        .iter()
-        .position(|l| l.starts_with("| CoordiGraph mean ± std"))
-        .unwrap();
     assert!(
-        lines[mean_row + 1].starts_with("| CoordiGraph mean KL"),
+        line_after(&md, "| CoordiGraph mean ± std", 1).starts_with("| CoordiGraph mean KL"),
         "{md}"
     );
 

@@ -281,58 +281,36 @@ fn run<T: Scalar>(
     for j in 0..src.ncols() {
         let s = src.col(j);
         let mut d = dst.as_mut().col_mut(j);
+        if let (Some(s), Some(d)) = (s.try_as_col_major(), d.as_mut().try_as_col_major_mut()) {
+            run_column(
+                terms.clone(),
+                plan,
+                s.as_slice(),
+                batch,
+                d.as_slice_mut(),
+                accum,
+            );
+            continue;
+        }
+        // Strided: the same terms one value at a time.
         if replace {
             for &block in &plan.unreached {
                 d.as_mut().subrows_mut(block * batch, batch).fill(T::ZERO);
             }
         }
-        match (s.try_as_col_major(), d.as_mut().try_as_col_major_mut()) {
-            (Some(s), Some(d)) => {
-                run_terms(terms.clone(), &first, s.as_slice(), d.as_slice_mut(), batch)
-            }
-            _ => {
-                for (k, (from, to, w)) in terms.clone().enumerate() {
-                    let w = T::from_f64(w);
-                    for i in 0..batch {
-                        let term = w * s[from * batch + i];
-                        let d = &mut d[to * batch + i];
-                        *d = if first(k) { T::ZERO + term } else { *d + term };
-                    }
-                }
+        for (k, (from, to, w)) in terms.clone().enumerate() {
+            let w = T::from_f64(w);
+            for i in 0..batch {
+                let term = w * s[from * batch + i];
+                let d = &mut d[to * batch + i];
+                *d = if first(k) { T::ZERO + term } else { *d + term };
             }
         }
     }
 }
 
-/// `dst[to] (=|+=) w · src[from]` for every term of one column, `first(k)` telling whether term `k` writes
-/// (`0 + w · s`) instead of adding; the blocks no term reaches are the caller's.
-#[inline(always)]
-fn run_terms<T: Scalar>(
-    terms: impl Iterator<Item = (usize, usize, f64)>,
-    first: &impl Fn(usize) -> bool,
-    s: &[T],
-    d: &mut [T],
-    batch: usize,
-) {
-    // At the vector width of the CPU (the blocks are a few dozen rows, so the width matters).
-    fastmath::vectorize(|| {
-        for (k, (from, to, w)) in terms.enumerate() {
-            let w = T::from_f64(w);
-            let (s, d) = (&s[from * batch..][..batch], &mut d[to * batch..][..batch]);
-            if first(k) {
-                for (d, &s) in d.iter_mut().zip(s) {
-                    *d = T::ZERO + w * s;
-                }
-            } else {
-                for (d, &s) in d.iter_mut().zip(s) {
-                    *d += w * s;
-                }
-            }
-        }
-    });
-}
-
-/// One column of [`run`]: `src` and `dst` are a source and a destination column, contiguous.
+/// One column of [`run`] (`src` and `dst` a source and a destination column, contiguous), at the vector width
+/// of the CPU: the blocks are a few dozen rows, so the width matters.
 #[track_caller]
 fn run_column<T: Scalar>(
     terms: impl Iterator<Item = (usize, usize, f64)>,
@@ -348,7 +326,24 @@ fn run_column<T: Scalar>(
             dst[block * batch..][..batch].fill(T::ZERO);
         }
     }
-    run_terms(terms, &|k: usize| replace && plan.first[k], src, dst, batch);
+    fastmath::vectorize(|| {
+        for (k, (from, to, w)) in terms.enumerate() {
+            let w = T::from_f64(w);
+            let (s, d) = (
+                &src[from * batch..][..batch],
+                &mut dst[to * batch..][..batch],
+            );
+            if replace && plan.first[k] {
+                for (d, &s) in d.iter_mut().zip(s) {
+                    *d = T::ZERO + w * s;
+                }
+            } else {
+                for (d, &s) in d.iter_mut().zip(s) {
+                    *d += w * s;
+                }
+            }
+        }
+    });
 }
 
 /// Per-edge weight `1 / in-degree(receiver)`: with [`BlockMap::scatter`] (or node-to-node terms) the receiver
