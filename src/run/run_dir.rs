@@ -102,7 +102,7 @@ impl BuildRecord {
     }
 }
 
-/// Why a run directory could not be created or resumed.
+/// Why a run directory could not be created, resumed or read.
 #[derive(Debug, thiserror::Error)]
 pub enum RunDirError {
     #[error("{} already holds a run (it has {found}); resume it or choose another --out", path.display())]
@@ -112,12 +112,12 @@ pub enum RunDirError {
         path.display(), path.join(super::run_lock::RUN_LOCK).display()
     )]
     InUse { path: PathBuf },
-    #[error("{} holds no run to resume: {CONFIG_JSON} is missing", path.display())]
+    #[error("{} holds no run: {CONFIG_JSON} is missing", path.display())]
     NotARun { path: PathBuf },
-    #[error("cannot resume {}", path.display())]
+    #[error("cannot read the run in {}", path.display())]
     Config { path: PathBuf, source: ConfigError },
     #[error(
-        "cannot resume {}: checkpoint {} was written under config hash {found}, but {CONFIG_JSON} hashes to \
+        "the run in {} does not match its checkpoint: {} was written under config hash {found}, but {CONFIG_JSON} hashes to \
          {expected} (was {CONFIG_JSON} edited?)",
         run.display(), checkpoint.display()
     )]
@@ -727,7 +727,7 @@ mod tests {
         let error = RunDir::open_for_resume(&run).unwrap_err();
         assert!(matches!(error, RunDirError::Config { .. }), "{error}");
         let message = ErrorChain(&error).to_string();
-        assert!(message.starts_with("cannot resume "), "{message}");
+        assert!(message.starts_with("cannot read the run in "), "{message}");
         assert!(message.contains("not valid JSON"), "{message}");
     }
 

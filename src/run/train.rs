@@ -174,17 +174,34 @@ pub fn evaluate_run_headings(
     env: Option<&str>,
     headings_deg: &[f64],
 ) -> anyhow::Result<Vec<(f64, EvalResult)>> {
-    if headings_deg.is_empty() {
-        bail!("--headings needs at least one heading");
-    }
+    check_headings(headings_deg)?;
     headings_deg
         .iter()
         .map(|&heading| {
             evaluate_run_at(dir, episodes, deterministic, env, Some(heading))
                 .map(|result| (heading, result))
-                .with_context(|| format!("at heading {heading}°"))
         })
         .collect()
+}
+
+/// A headings list names at least one heading, each a finite number of degrees and each once: two that are the
+/// same direction (0 and 360, or 90 and -270) would evaluate the same task twice.
+fn check_headings(headings_deg: &[f64]) -> anyhow::Result<()> {
+    if headings_deg.is_empty() {
+        bail!("--headings needs at least one heading");
+    }
+    for (i, &heading) in headings_deg.iter().enumerate() {
+        if !heading.is_finite() {
+            bail!("--headings: {heading} is not a finite number of degrees");
+        }
+        if let Some(&earlier) = headings_deg[..i]
+            .iter()
+            .find(|&&earlier| (earlier - heading).rem_euclid(360.0) == 0.0)
+        {
+            bail!("--headings lists {earlier}° and {heading}°, the same direction: list each heading once");
+        }
+    }
+    Ok(())
 }
 
 fn evaluate_run_at(
@@ -200,7 +217,8 @@ fn evaluate_run_at(
     let mut policy = RunPolicy::open(dir, None, env, "evaluate")?;
     if let Some(heading) = heading_deg {
         let config = &mut policy.config;
-        config.env.settings = turned_settings(&config.env.name, &config.env.settings, heading)?;
+        config.env.settings = turned_settings(&config.env.name, &config.env.settings, heading)
+            .with_context(|| format!("cannot evaluate at heading {heading}°"))?;
         config.validate().map_err(|message| {
             anyhow::anyhow!(
                 "cannot evaluate {} at heading {heading}°: {message}",

@@ -376,8 +376,24 @@ fn act_and_eval_headings_reject_bad_input_clearly() {
         "{}",
         out.stderr
     );
+    assert_eq!(
+        out.stderr.matches("at heading").count(),
+        1,
+        "the heading is named once: {}",
+        out.stderr
+    );
     let out = cli_fails(&["eval", "--run", run_arg, "--headings", "0,north"]);
     assert!(out.stderr.contains("north"), "{}", out.stderr);
+    // The same direction twice (0 and 360, 90 and -270) is refused before anything is evaluated, as is a heading
+    // that is not a finite number.
+    for (list, needle) in [
+        ("0,90,360", "0° and 360°"),
+        ("90,-270", "90° and -270°"),
+        ("0,inf", "inf is not a finite number"),
+    ] {
+        let out = cli_fails(&["eval", "--run", run_arg, "--headings", list]);
+        assert!(out.stderr.contains(needle), "{list}: {}", out.stderr);
+    }
 
     // --save belongs to --headings; `table --headings` needs every run's headings.json and names the one without.
     let out = cli_fails(&["eval", "--run", run_arg, "--save"]);
