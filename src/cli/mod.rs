@@ -11,6 +11,7 @@ mod python_bench;
 mod regress;
 mod render;
 mod replay;
+mod reproduce;
 mod rollout;
 mod sweep;
 mod table;
@@ -50,6 +51,8 @@ enum Command {
     Act(train::ActArgs),
     /// Results table (the paper's Table 2 shape) from finished run directories.
     Table(table::TableArgs),
+    /// Train a finished run or record again from its own config and compare the new metrics.csv with its own.
+    Reproduce(reproduce::ReproduceArgs),
     /// Copy finished runs' records (config, command, build, metrics, summary; no checkpoints) into a directory.
     Archive(archive::ArchiveArgs),
     /// Train many runs from a sweep file (grid or random sample × seeds), locally or on Slurm.
@@ -80,6 +83,7 @@ pub fn run() -> anyhow::Result<()> {
         Command::Act(args) => train::act(args),
         Command::Table(args) => table::run(args),
         Command::Archive(args) => archive::run(args),
+        Command::Reproduce(args) => reproduce::run(args),
         Command::Sweep(args) => sweep::run(args),
         Command::Plot(args) => plot::run(args),
         Command::Regress(args) => regress::run(args),

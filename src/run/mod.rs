@@ -1,6 +1,7 @@
 //! One training run, from config to finished record: the training config and its `--set` overrides, the run
 //! directory and its lock, checkpoints, metrics (CSV + MCAP), progress, the training loop with resume and
-//! evaluation, a run's returns per target heading (`headings.json`), `act` (one forward pass on a given state) and `watch` (a policy's episodes, for `render`).
+//! evaluation, a run's returns per target heading (`headings.json`), `act` (one forward pass on a given state), `watch` (a policy's episodes, for `render`)
+//! and `reproduce` (a record trained again from its config and compared with it).
 //! Files that mark a run's state are written through `atomic_file`.
 //!
 //! This layer sits above `ppo` and may use every layer below it. It knows nothing of the layers that use it:
@@ -14,6 +15,7 @@ pub mod headings;
 pub mod metrics;
 pub mod overrides;
 pub mod progress;
+pub mod reproduce;
 pub mod run_dir;
 pub mod run_lock;
 pub mod train;
@@ -26,6 +28,7 @@ pub use headings::{HeadingReturns, HeadingsRecord, HEADINGS_JSON};
 pub use metrics::{MetricRow, MetricsError, MetricsLogger, RunMetadata};
 pub use overrides::{apply_override, apply_overrides, OverrideError};
 pub use progress::{Progress, ProgressUpdate};
+pub use reproduce::{compare_metrics, reproduce, MetricsComparison, Reproduction};
 pub use run_dir::{
     BuildRecord, CommandRecord, LoadedCheckpoint, Resume, RunDir, RunDirError, RunLocation,
 };

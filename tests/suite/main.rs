@@ -57,6 +57,7 @@ mod ppo_train;
 mod readme_tables;
 mod regress;
 mod render;
+mod reproduce_cli;
 mod sim;
 mod snapshot;
 mod stats_rliable;
