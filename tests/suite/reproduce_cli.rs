@@ -3,26 +3,16 @@
 
 use crate::common;
 
-use common::{cli_fails, cli_ok, train_config};
+use common::{cli_fails, cli_ok, train_config, TINY_TRAINING};
 
-/// Four iterations of 16 steps on two environments, evaluated every two.
-const FOUR_ITERATIONS: [&str; 16] = [
+/// Four iterations of 16 steps on two environments, evaluated every two: `TINY_TRAINING` with these after it.
+const FOUR_ITERATIONS: [&str; 6] = [
     "--set",
     "ppo.total_steps=128",
-    "--set",
-    "ppo.num_envs=2",
-    "--set",
-    "ppo.num_steps=16",
-    "--set",
-    "ppo.num_minibatches=2",
-    "--set",
-    "ppo.update_epochs=1",
     "--set",
     "run.eval_every=2",
     "--set",
     "run.final_eval_episodes=2",
-    "--set",
-    "env.settings.max_episode_steps=50",
 ];
 
 #[test]
@@ -33,8 +23,8 @@ fn a_record_reproduces_and_a_changed_value_is_found() {
         train_config(
             &format!("configs/{kind}/{env}.json"),
             &run,
-            &FOUR_ITERATIONS,
-            &["--set", "run.threads=1"],
+            &TINY_TRAINING,
+            &[&FOUR_ITERATIONS[..], &["--set", "run.threads=1"]].concat(),
         );
         let records = tmp.path().join("records");
         cli_ok(&[
@@ -91,8 +81,8 @@ fn a_record_reproduces_and_a_changed_value_is_found() {
         train_config(
             &format!("configs/{kind}/{env}.json"),
             &other,
-            &FOUR_ITERATIONS,
-            &["--set", "run.seed=9"],
+            &TINY_TRAINING,
+            &[&FOUR_ITERATIONS[..], &["--set", "run.seed=9"]].concat(),
         );
         let out = cli_fails(&["reproduce", record_arg, "--out", other.to_str().unwrap()]);
         assert!(
