@@ -2,8 +2,9 @@
 # The direction study (issue 20): MLP, NerveNet and CoordiGraph trained with a random target direction per
 # episode, the body starting turned to it (env.settings.direction=random, initial_yaw=match), on CentipedeFour and
 # CentipedeSix, seeds 0-2, 300k steps, at Table 2's settings (run_jobs.sh: the agents' configs, the benchmark
-# graph size); then each run evaluated at headings 0/90/180/270 (10 deterministic episodes each, the body turned
-# alike; `eval --headings --save` keeps the returns in the run's headings.json). The zero-shot view: Table 2's runs
+# graph size); each run evaluated at headings 0/90/180/270 as soon as it finishes (10 deterministic episodes each,
+# the body turned alike; `eval --headings --save` keeps the returns in the run's headings.json, which its record
+# gets at once, so a campaign stopped half-way loses no evaluation). The zero-shot view: Table 2's runs
 # of the same agents and seeds (trained at heading 0) evaluated the same way, where they exist (or, once their run
 # directories are gone, their records in TABLE2_ARCHIVE if those were completed with headings.json). Prints
 # `table --headings` over both, the study's runs labelled direction=random.
@@ -32,7 +33,7 @@ for seed in $seeds; do
         done
     done
 done
-scripts/experiments/run_jobs.sh "$jobs" "$out"
+AFTER_RUN=after_direction_run scripts/experiments/run_jobs.sh "$jobs" "$out"
 
 # shellcheck source=scripts/experiments/lib.sh
 source scripts/experiments/lib.sh

@@ -71,6 +71,13 @@ evaluate_headings() {
     fi
 }
 
+# after_direction_run RUN_DIR MODEL ENV SEED: the direction study's runs are evaluated at the four headings as each
+# finishes, so that a record archived before the campaign stops still has its headings.json (a record has no
+# checkpoint to evaluate later).
+after_direction_run() {
+    evaluate_headings "$1" "${ARCHIVE:-}"
+}
+
 # after_table2_run RUN_DIR MODEL ENV SEED: what Table 2's campaign keeps of a finished run beyond its record,
 # done as each run finishes so that it outlives the run directory: the direction study's zero-shot view
 # (CentipedeFour and CentipedeSix, seeds 0-2) evaluated at the four headings into the run and its record

@@ -38,7 +38,7 @@ run_line() { # NAME MODEL ENV SEED OVERRIDES...
         "$AFTER_RUN" "$out/$name" "$model" "$env" "$seed"
     fi
 }
-export -f run_line job_size benchmark_size train_run evaluate_headings after_table2_run
+export -f run_line job_size benchmark_size train_run evaluate_headings after_direction_run after_table2_run
 export out steps bin ARCHIVE AFTER_RUN GALLERY
 # Trailing blanks are stripped: `xargs -L` would join a line ending in a blank with the next one.
 grep -v '^\s*#' "$jobfile" | grep -v '^\s*$' | sed 's/[[:space:]]*$//' |

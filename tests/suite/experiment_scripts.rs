@@ -574,6 +574,34 @@ fn direction_trains_random_headings_evaluates_each_heading_and_tables_the_zero_s
     assert_eq!(script("direction.sh", &[&out], &vars), rerun);
 }
 
+/// A direction-study run is evaluated at the four headings as soon as it finishes and its record gets the
+/// evaluation at once: a record has no checkpoint, so a campaign that stops before its last job (here: a job
+/// that fails) must not leave the runs it finished without `headings.json`.
+#[test]
+fn direction_evaluates_each_run_as_it_finishes_so_a_stopped_campaign_keeps_its_evaluations() {
+    let tmp = tempfile::tempdir().unwrap();
+    let set = TINY_TRAINING[2..].join(" ");
+    let out = tmp.path().join("direction");
+    let records = tmp.path().join("records");
+    let vars = [
+        ("ENVS", "centipede_four"),
+        ("SEEDS", "0"),
+        ("STEPS", "32"),
+        ("SET", set.as_str()),
+        ("JOBS", "1"),
+        // No configs/no-such-model: its job fails after the MLP's has finished.
+        ("MODELS", "mlp no-such-model"),
+        ("ARCHIVE", records.to_str().unwrap()),
+        ("TABLE2", tmp.path().join("table2").to_str().unwrap()),
+    ];
+    let stopped = run_script("direction.sh", &[&out], &vars);
+    assert!(!stopped.status.success(), "{stopped:?}");
+    let name = "centipede_four-mlp-random-s0";
+    let headings = HeadingsRecord::load(&out.join(name)).unwrap();
+    assert_eq!(headings.degrees(), [0.0, 90.0, 180.0, 270.0]);
+    assert_eq!(HeadingsRecord::load(&records.join(name)).unwrap(), headings);
+}
+
 /// `xargs -L` joins a line that ends in a blank with the next one; the job runner strips trailing blanks, so
 /// each line is one run however it ends (table2.sh once wrote a blank after every line when SET was empty).
 /// A `STOP` file in the run directory stops it starting further jobs.
