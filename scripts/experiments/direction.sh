@@ -7,7 +7,9 @@
 # gets at once, so a campaign stopped half-way loses no evaluation). The zero-shot view: Table 2's runs
 # of the same agents and seeds (trained at heading 0) evaluated the same way, where they exist (or, once their run
 # directories are gone, their records in TABLE2_ARCHIVE if those were completed with headings.json). Prints
-# `table --headings` over both, the study's runs labelled direction=random.
+# `table --headings` over both, the study's runs labelled direction=random (a study run whose directory is gone
+# counts through its evaluated record in ARCHIVE; one that another campaign is still training is left out with a
+# note, never evaluated half-trained, so two campaigns can share the study's jobs).
 # Usage: scripts/experiments/direction.sh [OUT_DIR]   (default runs/studies/direction)
 # Environment: SEEDS (default "0 1 2"), ENVS (default "centipede_four centipede_six"), MODELS, STEPS, JOBS,
 # SET (as table2.sh), TABLE2 (Table 2's run directory, default runs/table2), ARCHIVE=DIR (each finished study
@@ -42,8 +44,17 @@ for seed in $seeds; do
     for env in $envs; do
         for model in $models; do
             run=$out/$env-$model-random-s$seed
-            evaluate_headings "$run" "${ARCHIVE:-}"
-            runs+=("$run")
+            study_record=${ARCHIVE:+$ARCHIVE/$env-$model-random-s$seed}
+            if [ -f "$run/summary.json" ]; then
+                evaluate_headings "$run" "${ARCHIVE:-}"
+                runs+=("$run")
+            elif [ -n "$study_record" ] && [ -f "$study_record/headings.json" ]; then
+                runs+=("$study_record") # evaluated as it finished, before its run directory went away
+            else
+                # Never evaluate an unfinished run: its newest checkpoint is not the trained policy.
+                echo "note: $run has not finished (another campaign is training it, or its training failed)," \
+                    "so no row for it" >&2
+            fi
             zero_shot=$table2/$env-$model-s$seed
             record=${TABLE2_ARCHIVE:+$TABLE2_ARCHIVE/$env-$model-s$seed}
             if [ -f "$zero_shot/summary.json" ]; then
@@ -58,4 +69,8 @@ for seed in $seeds; do
         done
     done
 done
+if [ ${#runs[@]} -eq 0 ]; then
+    echo "note: no finished run to table yet" >&2
+    exit 0
+fi
 "$bin" table "${runs[@]}" --headings --variant env.settings.direction

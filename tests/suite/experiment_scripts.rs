@@ -308,18 +308,13 @@ fn train_run_trains_skips_resumes_and_names_the_log_of_a_failed_run() {
     );
 }
 
-#[test]
-fn train_run_leaves_a_run_that_another_process_is_training_alone() {
-    // A run directory without a checkpoint yet whose lock another process holds (a campaign started twice): the
-    // second call must neither remove the directory nor train into it.
-    let tmp = tempfile::tempdir().unwrap();
-    let dir = tmp.path().join("run");
-    std::fs::create_dir(&dir).unwrap();
-    std::fs::write(dir.join("metrics.csv"), "the live run's\n").unwrap();
+/// Holds `dir/run.lock` as a training process does (another campaign's live run) until the returned process is
+/// killed.
+fn hold_run_lock(dir: &Path) -> std::process::Child {
     let lock = dir.join("run.lock");
     std::fs::write(&lock, "").unwrap();
     // `-o`: the lock stays with `flock` itself, not its `sleep`, so killing it releases the lock.
-    let mut holder = Command::new("flock")
+    let holder = Command::new("flock")
         .arg("-o")
         .arg(&lock)
         .args(["sleep", "60"])
@@ -340,6 +335,18 @@ fn train_run_leaves_a_run_that_another_process_is_training_alone() {
         assert!(start.elapsed().as_secs() < 10, "flock never took the lock");
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
+    holder
+}
+
+#[test]
+fn train_run_leaves_a_run_that_another_process_is_training_alone() {
+    // A run directory without a checkpoint yet whose lock another process holds (a campaign started twice): the
+    // second call must neither remove the directory nor train into it.
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("run");
+    std::fs::create_dir(&dir).unwrap();
+    std::fs::write(dir.join("metrics.csv"), "the live run's\n").unwrap();
+    let mut holder = hold_run_lock(&dir);
     let config = repo_path("configs/mlp/hopper.json");
     let mut args = vec!["--config", config.to_str().unwrap()];
     args.extend(TINY_TRAINING);
@@ -569,8 +576,11 @@ fn direction_trains_random_headings_evaluates_each_heading_and_tables_the_zero_s
         std::fs::metadata(&saved).unwrap().modified().unwrap(),
         before
     );
-    // Once Table 2's run directories are gone, their evaluated records give the same zero-shot rows.
+    // Once Table 2's run directories are gone, their evaluated records give the same zero-shot rows, and once
+    // the study's own are gone too, so do its records.
     std::fs::remove_dir_all(&table2).unwrap();
+    assert_eq!(script("direction.sh", &[&out], &vars), rerun);
+    std::fs::remove_dir_all(&out).unwrap();
     assert_eq!(script("direction.sh", &[&out], &vars), rerun);
 }
 
@@ -600,6 +610,27 @@ fn direction_evaluates_each_run_as_it_finishes_so_a_stopped_campaign_keeps_its_e
     let headings = HeadingsRecord::load(&out.join(name)).unwrap();
     assert_eq!(headings.degrees(), [0.0, 90.0, 180.0, 270.0]);
     assert_eq!(HeadingsRecord::load(&records.join(name)).unwrap(), headings);
+
+    // Two campaigns share the study's jobs: a run that another one is still training (its lock held, no
+    // summary yet) is neither trained again nor evaluated half-trained; the table leaves it out with a note.
+    let live = out.join("centipede_four-nervenet-random-s0");
+    std::fs::create_dir(&live).unwrap();
+    let mut holder = hold_run_lock(&live);
+    let mut vars = vars.to_vec();
+    vars.retain(|(key, _)| *key != "MODELS");
+    vars.push(("MODELS", "mlp nervenet"));
+    let shared = run_script("direction.sh", &[&out], &vars);
+    holder.kill().unwrap();
+    holder.wait().unwrap();
+    assert!(shared.status.success(), "{shared:?}");
+    let (table, notes) = (
+        String::from_utf8_lossy(&shared.stdout),
+        String::from_utf8_lossy(&shared.stderr),
+    );
+    assert!(table.contains("| centipede_four | MLP (direction=random) | s0 |"), "{table}");
+    assert!(!table.contains("Traditional graph"), "{table}");
+    assert!(notes.contains("has not finished"), "{notes}");
+    assert!(!live.join("headings.json").exists() && !live.join("config.json").exists());
 }
 
 /// `xargs -L` joins a line that ends in a blank with the next one; the job runner strips trailing blanks, so
