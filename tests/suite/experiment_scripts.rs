@@ -627,7 +627,10 @@ fn direction_evaluates_each_run_as_it_finishes_so_a_stopped_campaign_keeps_its_e
         String::from_utf8_lossy(&shared.stdout),
         String::from_utf8_lossy(&shared.stderr),
     );
-    assert!(table.contains("| centipede_four | MLP (direction=random) | s0 |"), "{table}");
+    assert!(
+        table.contains("| centipede_four | MLP (direction=random) | s0 |"),
+        "{table}"
+    );
     assert!(!table.contains("Traditional graph"), "{table}");
     assert!(notes.contains("has not finished"), "{notes}");
     assert!(!live.join("headings.json").exists() && !live.join("config.json").exists());
