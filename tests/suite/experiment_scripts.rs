@@ -593,6 +593,7 @@ fn direction_evaluates_each_run_as_it_finishes_so_a_stopped_campaign_keeps_its_e
     let set = TINY_TRAINING[2..].join(" ");
     let out = tmp.path().join("direction");
     let records = tmp.path().join("records");
+    let table2 = tmp.path().join("table2");
     let vars = [
         ("ENVS", "centipede_four"),
         ("SEEDS", "0"),
@@ -602,7 +603,7 @@ fn direction_evaluates_each_run_as_it_finishes_so_a_stopped_campaign_keeps_its_e
         // No configs/no-such-model: its job fails after the MLP's has finished.
         ("MODELS", "mlp no-such-model"),
         ("ARCHIVE", records.to_str().unwrap()),
-        ("TABLE2", tmp.path().join("table2").to_str().unwrap()),
+        ("TABLE2", table2.to_str().unwrap()),
     ];
     let stopped = run_script("direction.sh", &[&out], &vars);
     assert!(!stopped.status.success(), "{stopped:?}");
