@@ -40,32 +40,31 @@ AFTER_RUN=after_direction_run scripts/experiments/run_jobs.sh "$jobs" "$out"
 # shellcheck source=scripts/experiments/lib.sh
 source scripts/experiments/lib.sh
 runs=()
+# add_evaluated RUN ARCHIVE_DIR NOTE: a finished RUN is evaluated at the four headings (once; its record in
+# ARCHIVE_DIR completed) and tabled; once its directory is gone, its record in ARCHIVE_DIR is tabled if it was
+# evaluated; otherwise NOTE says why there is no row. An unfinished run (another campaign is training it, or its
+# training failed) is never evaluated: its newest checkpoint is not the trained policy.
+add_evaluated() {
+    local run=$1 archive=$2 note=$3
+    local record=${archive:+$archive/$(basename "$run")}
+    if [ -f "$run/summary.json" ]; then
+        evaluate_headings "$run" "$archive"
+        runs+=("$run")
+    elif [ -n "$record" ] && [ -f "$record/headings.json" ]; then
+        runs+=("$record")
+    else
+        echo "note: $note" >&2
+    fi
+}
 for seed in $seeds; do
     for env in $envs; do
         for model in $models; do
             run=$out/$env-$model-random-s$seed
-            study_record=${ARCHIVE:+$ARCHIVE/$env-$model-random-s$seed}
-            if [ -f "$run/summary.json" ]; then
-                evaluate_headings "$run" "${ARCHIVE:-}"
-                runs+=("$run")
-            elif [ -n "$study_record" ] && [ -f "$study_record/headings.json" ]; then
-                runs+=("$study_record") # evaluated as it finished, before its run directory went away
-            else
-                # Never evaluate an unfinished run: its newest checkpoint is not the trained policy.
-                echo "note: $run has not finished (another campaign is training it, or its training failed)," \
-                    "so no row for it" >&2
-            fi
+            add_evaluated "$run" "${ARCHIVE:-}" \
+                "$run has not finished (another campaign is training it, or its training failed), so no row for it"
             zero_shot=$table2/$env-$model-s$seed
-            record=${TABLE2_ARCHIVE:+$TABLE2_ARCHIVE/$env-$model-s$seed}
-            if [ -f "$zero_shot/summary.json" ]; then
-                evaluate_headings "$zero_shot" "${TABLE2_ARCHIVE:-}"
-                runs+=("$zero_shot")
-            elif [ -n "$record" ] && [ -f "$record/headings.json" ]; then
-                runs+=("$record") # evaluated before its run directory went away
-            else
-                echo "note: no Table 2 run $zero_shot (scripts/experiments/table2.sh) nor an evaluated record" \
-                    "of it, so no zero-shot row for it" >&2
-            fi
+            add_evaluated "$zero_shot" "${TABLE2_ARCHIVE:-}" \
+                "no Table 2 run $zero_shot (scripts/experiments/table2.sh) nor an evaluated record of it, so no zero-shot row for it"
         done
     done
 done
