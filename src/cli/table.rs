@@ -1,5 +1,5 @@
 //! `coordigraph table RUNS... [--format md|csv|json] [--paper] [--diagnostics] [--metric COLUMN ... [--last N]]
-//! [--stats [--bootstrap N] [--seed S]]`, and `coordigraph table RUNS... --headings [--variant KEY]`.
+//! [--no-runs] [--stats [--bootstrap N] [--seed S]]`, and `coordigraph table RUNS... --headings [--variant KEY]`.
 
 use std::path::PathBuf;
 
@@ -32,6 +32,10 @@ pub struct TableArgs {
     /// each run's column averaged over its training iterations, then over the cell's runs.
     #[arg(long = "metric", value_name = "COLUMN")]
     metrics: Vec<String>,
+    /// Leave out the row per run: each model keeps its mean ± std (with the number of runs it averages) and the
+    /// rows the other options add.
+    #[arg(long)]
+    no_runs: bool,
     /// Average the --metric columns over each run's last N iterations instead of all of them.
     #[arg(long, value_name = "N", requires = "metrics", value_parser = clap::value_parser!(u64).range(1..))]
     last: Option<u64>,
@@ -48,7 +52,7 @@ pub struct TableArgs {
     seed: u64,
     /// Instead of Table 2: each model's return at each target heading, read from the runs' headings.json
     /// (written by `eval --headings ... --save`), and its worst heading's return over its best.
-    #[arg(long, conflicts_with_all = ["paper", "diagnostics", "stats", "metrics"])]
+    #[arg(long, conflicts_with_all = ["paper", "diagnostics", "stats", "metrics", "no_runs"])]
     headings: bool,
 }
 
@@ -84,6 +88,7 @@ pub fn run(args: TableArgs) -> anyhow::Result<()> {
             columns: args.metrics,
             last: args.last.map(|n| n as usize),
         },
+        runs: !args.no_runs,
     };
     print!("{}", table_of(&dirs, &options, &args.variants)?);
     Ok(())

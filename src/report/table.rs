@@ -55,6 +55,8 @@ pub struct TableOptions {
     pub diagnostics: bool,
     /// Add a row for each of these metrics.csv columns.
     pub metrics: MetricRows,
+    /// A row per run (the default); without them each cell's mean row says how many runs it averages.
+    pub runs: bool,
 }
 
 impl TableOptions {
@@ -65,6 +67,7 @@ impl TableOptions {
             stats: None,
             diagnostics: false,
             metrics: MetricRows::default(),
+            runs: true,
         }
     }
 }
@@ -296,6 +299,12 @@ pub fn render_variants(
              table; use --format json (machine-readable) or md"
         );
     }
+    if !options.runs && options.format == TableFormat::Json {
+        bail!(
+            "--no-runs with --format json: the JSON table always lists every run (each cell's `seeds`); leave \
+             out --no-runs"
+        );
+    }
     let report = match &options.stats {
         Some(bootstrap) => Some(stats_report(summaries, variants, bootstrap)?),
         None => None,
@@ -338,15 +347,29 @@ pub fn render_variants(
                 .collect::<Vec<String>>()
         };
         let seeds = cells.values().map(|c| c.seeds.len()).max().unwrap_or(0);
-        for k in 0..seeds {
-            rows.push(row(format!("{name} run {}", k + 1), &|c| {
-                c.seeds.get(k).map(|(seed, r)| format!("{r:.1} (s{seed})"))
-            }));
+        if options.runs {
+            for k in 0..seeds {
+                rows.push(row(format!("{name} run {}", k + 1), &|c| {
+                    c.seeds.get(k).map(|(seed, r)| format!("{r:.1} (s{seed})"))
+                }));
+            }
         }
         if seeds > 0 {
-            rows.push(row(format!("{name} mean ± std"), &|c| {
-                Some(format!("{:.1} ± {:.1}", c.mean?, c.std?))
-            }));
+            if options.runs {
+                rows.push(row(format!("{name} mean ± std"), &|c| {
+                    Some(format!("{:.1} ± {:.1}", c.mean?, c.std?))
+                }));
+            } else {
+                // Without the run rows, the count is what tells a five-seed cell from a one-seed one.
+                rows.push(row(format!("{name} mean ± std (runs)"), &|c| {
+                    Some(format!(
+                        "{:.1} ± {:.1} ({})",
+                        c.mean?,
+                        c.std?,
+                        c.seeds.len()
+                    ))
+                }));
+            }
             if options.diagnostics {
                 rows.push(row(format!("{name} mean KL"), &|c| {
                     Some(format!("{:.4}", c.approx_kl?))

@@ -63,6 +63,65 @@ fn rows_per_seed_and_a_mean_row_per_model_columns_in_paper_order() {
 }
 
 #[test]
+fn without_run_rows_each_mean_says_how_many_runs_it_averages() {
+    let runs = [
+        summary("hopper", "coordigraph", 0, 100.0),
+        summary("hopper", "coordigraph", 1, 300.0),
+        summary("centipede_four", "coordigraph", 0, 50.0),
+        summary("hopper", "mlp", 3, 20.0),
+    ];
+    let options = TableOptions {
+        paper: true,
+        runs: false,
+        ..TableOptions::new(TableFormat::Md)
+    };
+    let md = render(&runs, &options).unwrap();
+    assert!(!md.contains(" run 1 "), "{md}");
+    let lines: Vec<&str> = md.lines().collect();
+    assert_eq!(
+        lines[2], "| CoordiGraph mean ± std (runs) | 50.0 ± 0.0 (1) | 200.0 ± 100.0 (2) |",
+        "{md}"
+    );
+    assert_eq!(
+        lines[3], "| CoordiGraph paper (mean of 5) | 5850 | 3599 |",
+        "{md}"
+    );
+    assert_eq!(
+        lines[4], "| CoordiGraph ours / paper | 0.01 | 0.06 |",
+        "{md}"
+    );
+    assert_eq!(
+        lines[5], "| Traditional graph paper (mean of 5) | 3969 | 2671 |",
+        "{md}"
+    );
+    assert_eq!(
+        lines[6], "| MLP mean ± std (runs) |  | 20.0 ± 0.0 (1) |",
+        "{md}"
+    );
+    assert_eq!(lines.len(), 7, "{md}");
+    let csv = render(
+        &runs,
+        &TableOptions {
+            format: TableFormat::Csv,
+            ..options.clone()
+        },
+    )
+    .unwrap();
+    assert_eq!(csv.lines().count(), 6, "{csv}");
+    // JSON always carries every run, so the option would be ignored there: it is refused instead.
+    let error = render(
+        &runs,
+        &TableOptions {
+            format: TableFormat::Json,
+            ..options
+        },
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(error.contains("--no-runs with --format json"), "{error}");
+}
+
+#[test]
 fn models_come_in_the_paper_order_with_a_row_per_seed() {
     let runs = [
         summary("hopper", "mlp", 0, 100.0),
