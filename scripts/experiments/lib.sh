@@ -80,12 +80,12 @@ after_direction_run() {
 
 # after_table2_run RUN_DIR MODEL ENV SEED: what Table 2's campaign keeps of a finished run beyond its record,
 # done as each run finishes so that it outlives the run directory: the direction study's zero-shot view
-# (CentipedeFour and CentipedeSix, seeds 0-2) evaluated at the four headings into the run and its record
+# (CentipedeFour and CentipedeSix, every seed) evaluated at the four headings into the run and its record
 # ($ARCHIVE), and with GALLERY=DIR each CoordiGraph seed-0 run rendered into the gallery (render_gallery.sh).
 after_table2_run() {
     local run=$1 model=$2 env=$3 seed=$4
     case "$env:$seed" in
-        centipede_four:[012] | centipede_six:[012]) evaluate_headings "$run" "${ARCHIVE:-}" ;;
+        centipede_four:* | centipede_six:*) evaluate_headings "$run" "${ARCHIVE:-}" ;;
     esac
     if [ -n "${GALLERY:-}" ] && [ "$model:$seed" = "coordigraph:0" ]; then
         COORDIGRAPH_BIN=$bin OUT=$GALLERY scripts/render_gallery.sh "$run" > /dev/null

@@ -13,7 +13,7 @@
 # archived into DIR, e.g. ARCHIVE=results/table2), SET="--set KEY=VALUE ..." (overrides after the configs and the
 # sizes, on every run), GALLERY=DIR (each CoordiGraph seed-0 run rendered to DIR/<run>.gif as it finishes, e.g.
 # GALLERY=docs/gallery), COORDIGRAPH_BIN (default target/release/coordigraph, built). As each CentipedeFour and
-# CentipedeSix run of seeds 0-2 finishes it is evaluated at the headings 0/90/180/270 (direction.sh's zero-shot view)
+# CentipedeSix run finishes it is evaluated at the headings 0/90/180/270 (direction.sh's zero-shot view)
 # and its record completed with headings.json, so the evaluation outlives the run directory.
 set -euo pipefail
 cd "$(dirname "$0")/../.."

@@ -503,22 +503,27 @@ fn direction_trains_random_headings_evaluates_each_heading_and_tables_the_zero_s
     ];
     let gallery = tmp.path().join("gallery");
     let mut vars = small.to_vec();
+    vars.retain(|(key, _)| *key != "SEEDS");
+    vars.push(("SEEDS", "0 3"));
     vars.push(("ARCHIVE", table2_records.to_str().unwrap()));
     vars.push(("GALLERY", gallery.to_str().unwrap()));
     script("table2.sh", &[&table2], &vars);
-    // Table 2's campaign evaluates each of these runs at the four headings as it finishes, into the run and its
-    // record, and renders CoordiGraph's seed-0 run into the gallery.
+    // Table 2's campaign evaluates each of these runs, of every seed, at the four headings as it finishes, into
+    // the run and its record, and renders CoordiGraph's seed-0 run (only) into the gallery.
     for model in ["coordigraph", "nervenet", "mlp"] {
-        let name = format!("centipede_four-{model}-s0");
-        let headings = HeadingsRecord::load(&table2.join(&name)).unwrap();
-        assert_eq!(headings.degrees(), [0.0, 90.0, 180.0, 270.0], "{model}");
-        assert_eq!(
-            HeadingsRecord::load(&table2_records.join(&name)).unwrap(),
-            headings
-        );
+        for seed in [0, 3] {
+            let name = format!("centipede_four-{model}-s{seed}");
+            let headings = HeadingsRecord::load(&table2.join(&name)).unwrap();
+            assert_eq!(headings.degrees(), [0.0, 90.0, 180.0, 270.0], "{name}");
+            assert_eq!(
+                HeadingsRecord::load(&table2_records.join(&name)).unwrap(),
+                headings
+            );
+        }
     }
     assert!(gallery.join("centipede_four-coordigraph-s0.gif").is_file());
     assert!(!gallery.join("centipede_four-nervenet-s0.gif").exists());
+    assert!(!gallery.join("centipede_four-coordigraph-s3.gif").exists());
 
     let out = tmp.path().join("direction");
     let records = tmp.path().join("records");
