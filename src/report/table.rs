@@ -355,21 +355,19 @@ pub fn render_variants(
             }
         }
         if seeds > 0 {
-            if options.runs {
-                rows.push(row(format!("{name} mean ± std"), &|c| {
-                    Some(format!("{:.1} ± {:.1}", c.mean?, c.std?))
-                }));
+            // Without the run rows, the count is what tells a five-seed cell from a one-seed one.
+            let label = if options.runs {
+                "mean ± std"
             } else {
-                // Without the run rows, the count is what tells a five-seed cell from a one-seed one.
-                rows.push(row(format!("{name} mean ± std (runs)"), &|c| {
-                    Some(format!(
-                        "{:.1} ± {:.1} ({})",
-                        c.mean?,
-                        c.std?,
-                        c.seeds.len()
-                    ))
-                }));
-            }
+                "mean ± std (runs)"
+            };
+            rows.push(row(format!("{name} {label}"), &|c| {
+                let text = format!("{:.1} ± {:.1}", c.mean?, c.std?);
+                Some(match options.runs {
+                    true => text,
+                    false => format!("{text} ({})", c.seeds.len()),
+                })
+            }));
             if options.diagnostics {
                 rows.push(row(format!("{name} mean KL"), &|c| {
                     Some(format!("{:.4}", c.approx_kl?))
