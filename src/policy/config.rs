@@ -341,6 +341,9 @@ impl Default for PolicyConfig {
 }
 
 impl PolicyConfig {
+    /// Every [`PolicyConfig::kind`], the values of a config's `policy.kind`.
+    pub const KINDS: [&'static str; 3] = ["mlp", "nervenet", "coordigraph"];
+
     pub fn validate(&self) -> Result<(), String> {
         match self {
             PolicyConfig::Mlp(config) => config.validate(),

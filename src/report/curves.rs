@@ -11,7 +11,7 @@ use anyhow::{bail, Context};
 use super::paper::{env_rank, model_rank};
 use super::stats::mean_std;
 use super::table::variant_name;
-use crate::run::config::TrainConfig;
+use crate::policy::config::PolicyConfig;
 use crate::run::metrics::{keys, read_metrics_csv, METRICS_CSV};
 use crate::run::run_dir::CONFIG_JSON;
 use crate::run::train::{load_summary, SUMMARY_JSON};
@@ -33,8 +33,7 @@ pub struct RunCurve {
 /// run's last point is its final evaluation (the table's number); other metrics are drawn at every iteration that
 /// logged a finite value.
 pub fn load_curve(dir: &Path, metric: &str) -> anyhow::Result<RunCurve> {
-    let config = TrainConfig::from_file(dir.join(CONFIG_JSON), &[])
-        .with_context(|| format!("{} is not a run directory", dir.display()))?;
+    let identity = RunIdentity::read(dir)?;
     let rows = read_metrics_csv(dir.join(METRICS_CSV))?;
     if !rows.iter().any(|row| row.keys().any(|key| key == metric)) {
         let mut columns: Vec<&str> = rows.iter().flat_map(|row| row.keys()).collect();
@@ -69,12 +68,65 @@ pub fn load_curve(dir: &Path, metric: &str) -> anyhow::Result<RunCurve> {
     }
     Ok(RunCurve {
         dir: dir.to_path_buf(),
-        env: config.env.name,
-        policy: config.policy.kind().to_string(),
-        seed: config.run.seed,
+        env: identity.env,
+        policy: identity.policy,
+        seed: identity.seed,
         variant: String::new(),
         points,
     })
+}
+
+/// What a curve is grouped by, read from a run's `config.json` as plain JSON: a record keeps the config it was
+/// trained with, which today's build may refuse to train (an earlier `matrix_embedding: 8`, say), and drawing its
+/// curve needs only its agent, model and seed.
+struct RunIdentity {
+    env: String,
+    policy: String,
+    seed: u64,
+}
+
+impl RunIdentity {
+    fn read(dir: &Path) -> anyhow::Result<RunIdentity> {
+        let path = dir.join(CONFIG_JSON);
+        let text = std::fs::read_to_string(&path).with_context(|| {
+            format!(
+                "{} is not a run directory: cannot read {}",
+                dir.display(),
+                path.display()
+            )
+        })?;
+        let config: serde_json::Value = serde_json::from_str(&text)
+            .with_context(|| format!("{} is not JSON", path.display()))?;
+        let field = |pointer: &str| {
+            config
+                .pointer(pointer)
+                .with_context(|| format!("{} has no {pointer}", path.display()))
+        };
+        let text_of = |pointer: &str| -> anyhow::Result<String> {
+            field(pointer)?
+                .as_str()
+                .map(str::to_string)
+                .with_context(|| format!("{}: {pointer} is not a string", path.display()))
+        };
+        let policy = text_of("/policy/kind")?;
+        if !PolicyConfig::KINDS.contains(&policy.as_str()) {
+            bail!(
+                "{}: /policy/kind is {policy:?}, not one of {:?}",
+                path.display(),
+                PolicyConfig::KINDS
+            );
+        }
+        Ok(RunIdentity {
+            env: text_of("/env/name")?,
+            policy,
+            seed: field("/run/seed")?.as_u64().with_context(|| {
+                format!(
+                    "{}: /run/seed is not a non-negative integer",
+                    path.display()
+                )
+            })?,
+        })
+    }
 }
 
 /// What the band around the mean shows.

@@ -234,3 +234,47 @@ fn profile_figures_show_profiles_and_aggregate_iqm() {
         "{error}"
     );
 }
+
+/// A record keeps the config it was trained with, which today's build may refuse to train: its curve is still
+/// drawn (by its agent, model and seed), and a config without those gets an error naming the key.
+#[test]
+fn records_whose_config_is_refused_today_are_still_drawn() {
+    let record = repo("results/evidence/hopper-coordigraph-s0");
+    let config = coordigraph::run::config::TrainConfig::from_file(record.join("config.json"), &[]);
+    let refused = format!(
+        "{:#}",
+        config.expect_err("this record's k = 8 is refused today")
+    );
+    assert!(refused.contains("matrix_embedding"), "{refused}");
+
+    let tmp = tempfile::tempdir().unwrap();
+    let svg = tmp.path().join("curves.svg");
+    let stdout = ok(&coordigraph(&[
+        "plot",
+        record.to_str().unwrap(),
+        "--out",
+        svg.to_str().unwrap(),
+    ]));
+    assert!(
+        stdout.contains("1 panel(s), 1 curve(s) from 1 run(s)"),
+        "{stdout}"
+    );
+    assert!(read(&svg).contains("CoordiGraph (1 seed)"));
+
+    let broken = tmp.path().join("broken");
+    std::fs::create_dir_all(&broken).unwrap();
+    for file in ["metrics.csv", "summary.json"] {
+        std::fs::copy(record.join(file), broken.join(file)).unwrap();
+    }
+    let mut config: serde_json::Value =
+        serde_json::from_str(&read(&record.join("config.json"))).unwrap();
+    config["policy"].as_object_mut().unwrap().remove("kind");
+    std::fs::write(broken.join("config.json"), config.to_string()).unwrap();
+    let error = fails(&coordigraph(&[
+        "plot",
+        broken.to_str().unwrap(),
+        "--out",
+        svg.to_str().unwrap(),
+    ]));
+    assert!(error.contains("has no /policy/kind"), "{error}");
+}
