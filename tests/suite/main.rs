@@ -31,6 +31,7 @@ mod coordigraph_reference;
 mod direction;
 mod direction_cli;
 mod direction_symmetry;
+mod docs_figures;
 mod docs_links;
 mod env_behaviour;
 mod experiment_scripts;
