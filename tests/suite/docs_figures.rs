@@ -5,9 +5,7 @@
 
 use crate::sweep_common;
 
-use std::process::Command;
-
-use sweep_common::{repo, BIN};
+use sweep_common::{repo, shell};
 
 /// The checked commands of `file`: (line number, command, the figure it names under docs/).
 fn figure_commands(file: &str, text: &str) -> Vec<(usize, String, String)> {
@@ -54,19 +52,11 @@ fn figures_are_what_their_commands_draw_from_the_records() {
         let text = std::fs::read_to_string(repo(file)).unwrap();
         for (line, command, figure) in figure_commands(file, &text) {
             let drawn = tmp.path().join(format!("{checked}.png"));
-            let script = command
-                .replacen("coordigraph ", "\"$COORDIGRAPH_BIN\" ", 1)
-                .replace(
-                    &format!("--out {figure}"),
-                    &format!("--out {}", drawn.display()),
-                );
-            let output = Command::new("bash")
-                .arg("-c")
-                .arg(&script)
-                .env("COORDIGRAPH_BIN", BIN)
-                .current_dir(repo(""))
-                .output()
-                .expect("run bash");
+            let redirected = command.replace(
+                &format!("--out {figure}"),
+                &format!("--out {}", drawn.display()),
+            );
+            let output = shell(&redirected);
             assert!(
                 output.status.success(),
                 "{file}:{line}: `{command}` failed:\n{}",

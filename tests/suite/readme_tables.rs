@@ -8,9 +8,7 @@
 
 use crate::sweep_common;
 
-use std::process::Command;
-
-use sweep_common::{repo, BIN};
+use sweep_common::{repo, shell};
 
 /// The files whose tables are checked (relative to the repository root); the files that hold checked commands
 /// must all be listed, so the test also fails if one of them has none.
@@ -132,18 +130,7 @@ fn joined(lines: &[&str]) -> String {
 
 /// Runs a claim's command from the repository root and compares the table it prints with the file's.
 fn check(file: &str, claim: &Claim) {
-    // The shell expands the command's globs and braces, as it does for a reader pasting it.
-    let script = match claim.command.strip_prefix("coordigraph ") {
-        Some(args) => format!("\"$COORDIGRAPH_BIN\" {args}"),
-        None => claim.command.clone(),
-    };
-    let output = Command::new("bash")
-        .arg("-c")
-        .arg(&script)
-        .env("COORDIGRAPH_BIN", BIN)
-        .current_dir(repo(""))
-        .output()
-        .expect("run bash");
+    let output = shell(&claim.command);
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(
         output.status.success(),

@@ -14,6 +14,22 @@ pub fn coordigraph(args: &[&str]) -> Output {
     command(args).output().expect("run coordigraph")
 }
 
+/// Runs a command as a reader pasting it from the docs would: through bash from the repository root (its globs and
+/// braces expanded), a leading `coordigraph` being the binary under test.
+pub fn shell(command: &str) -> Output {
+    let script = match command.strip_prefix("coordigraph ") {
+        Some(args) => format!("\"$COORDIGRAPH_BIN\" {args}"),
+        None => command.to_string(),
+    };
+    Command::new("bash")
+        .arg("-c")
+        .arg(&script)
+        .env("COORDIGRAPH_BIN", BIN)
+        .current_dir(repo(""))
+        .output()
+        .expect("run bash")
+}
+
 pub fn command(args: &[&str]) -> Command {
     let mut command = Command::new(BIN);
     command.args(args).current_dir(env!("CARGO_MANIFEST_DIR"));
