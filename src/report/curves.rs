@@ -10,7 +10,7 @@ use anyhow::{bail, Context};
 
 use super::paper::{env_rank, model_rank};
 use super::stats::mean_std;
-use super::table::variant_name;
+use super::table::{read_config_json, variant_name};
 use crate::policy::config::PolicyConfig;
 use crate::run::metrics::{keys, read_metrics_csv, METRICS_CSV};
 use crate::run::run_dir::CONFIG_JSON;
@@ -88,15 +88,8 @@ struct RunIdentity {
 impl RunIdentity {
     fn read(dir: &Path) -> anyhow::Result<RunIdentity> {
         let path = dir.join(CONFIG_JSON);
-        let text = std::fs::read_to_string(&path).with_context(|| {
-            format!(
-                "{} is not a run directory: cannot read {}",
-                dir.display(),
-                path.display()
-            )
-        })?;
-        let config: serde_json::Value = serde_json::from_str(&text)
-            .with_context(|| format!("{} is not JSON", path.display()))?;
+        let config = read_config_json(dir)
+            .with_context(|| format!("{} is not a run directory", dir.display()))?;
         let field = |pointer: &str| {
             config
                 .pointer(pointer)

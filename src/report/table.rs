@@ -426,6 +426,15 @@ pub fn variant_name(name: &str, variant: &str) -> String {
     }
 }
 
+/// A run's `config.json` as plain JSON, not as a [`crate::run::config::TrainConfig`]: a record keeps the config it
+/// was trained with, which today's build may refuse to train, and reports need only some of its keys.
+pub fn read_config_json(dir: &Path) -> anyhow::Result<serde_json::Value> {
+    let path = dir.join(CONFIG_JSON);
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))
+}
+
 /// Each run's variant label: `key=value` for each of `keys` (dotted config paths, labelled by their last part) that
 /// its `config.json` has, joined by ", ". A key no run has is an error (a typo would otherwise merge the rows).
 pub fn variant_labels(dirs: &[PathBuf], keys: &[String]) -> anyhow::Result<Vec<String>> {
@@ -435,12 +444,7 @@ pub fn variant_labels(dirs: &[PathBuf], keys: &[String]) -> anyhow::Result<Vec<S
     let mut labels = vec![Vec::new(); dirs.len()];
     let configs: Vec<serde_json::Value> = dirs
         .iter()
-        .map(|dir| {
-            let path = dir.join(CONFIG_JSON);
-            let text = std::fs::read_to_string(&path)
-                .with_context(|| format!("--variant: cannot read {}", path.display()))?;
-            serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))
-        })
+        .map(|dir| read_config_json(dir).context("--variant"))
         .collect::<anyhow::Result<_>>()?;
     for key in keys {
         let pointer = format!("/{}", key.replace('.', "/"));

@@ -5,7 +5,7 @@
 
 use crate::sweep_common;
 
-use sweep_common::{repo, shell};
+use sweep_common::{documents, repo, shell};
 
 /// The checked commands of `file`: (line number, command, the figure it names under docs/).
 fn figure_commands(file: &str, text: &str) -> Vec<(usize, String, String)> {
@@ -36,19 +36,9 @@ fn figure_commands(file: &str, text: &str) -> Vec<(usize, String, String)> {
 
 #[test]
 fn figures_are_what_their_commands_draw_from_the_records() {
-    let mut files = vec!["README.md".to_string()];
-    for entry in std::fs::read_dir(repo("docs")).unwrap() {
-        let path = entry.unwrap().path();
-        if path.extension().is_some_and(|e| e == "md") {
-            files.push(format!(
-                "docs/{}",
-                path.file_name().unwrap().to_str().unwrap()
-            ));
-        }
-    }
     let tmp = tempfile::tempdir().unwrap();
     let mut checked = 0;
-    for file in &files {
+    for file in &documents() {
         let text = std::fs::read_to_string(repo(file)).unwrap();
         for (line, command, figure) in figure_commands(file, &text) {
             let drawn = tmp.path().join(format!("{checked}.png"));

@@ -2,24 +2,9 @@
 //! Markdown file names one of its headings (as GitHub derives anchors from them). Links outside the repository
 //! (`http:`, `https:`, `mailto:`) are not followed.
 
-use std::path::{Path, PathBuf};
+use crate::sweep_common::{documents, repo};
 
-fn repo(relative: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join(relative)
-}
-
-/// README.md and the Markdown files in docs/, relative to the repository root.
-fn documents() -> Vec<String> {
-    let mut files = vec!["README.md".to_string()];
-    for entry in std::fs::read_dir(repo("docs")).unwrap() {
-        let name = entry.unwrap().file_name().into_string().unwrap();
-        if name.ends_with(".md") {
-            files.push(format!("docs/{name}"));
-        }
-    }
-    files.sort();
-    files
-}
+use std::path::Path;
 
 /// The lines of `text` outside fenced code blocks, with their line numbers (from 1).
 fn prose(text: &str) -> Vec<(usize, &str)> {

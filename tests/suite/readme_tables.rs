@@ -8,7 +8,7 @@
 
 use crate::sweep_common;
 
-use sweep_common::{repo, shell};
+use sweep_common::{documents, repo, shell};
 
 /// The files whose tables are checked (relative to the repository root); the files that hold checked commands
 /// must all be listed, so the test also fails if one of them has none.
@@ -206,14 +206,7 @@ fn markdown_tables(output: &str) -> Vec<String> {
 /// No file outside [`FILES`] holds a checked command (it would go unchecked): README and every doc are scanned.
 #[test]
 fn every_file_with_checked_commands_is_checked() {
-    let mut files = vec!["README.md".to_string()];
-    for entry in std::fs::read_dir(repo("docs")).unwrap() {
-        let name = entry.unwrap().file_name().into_string().unwrap();
-        if name.ends_with(".md") {
-            files.push(format!("docs/{name}"));
-        }
-    }
-    for file in files {
+    for file in documents() {
         let text = std::fs::read_to_string(repo(&file)).unwrap();
         assert!(
             claims(&file, &text).is_empty() || FILES.contains(&file.as_str()),

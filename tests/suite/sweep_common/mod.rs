@@ -14,6 +14,19 @@ pub fn coordigraph(args: &[&str]) -> Output {
     command(args).output().expect("run coordigraph")
 }
 
+/// README.md and the Markdown files in docs/, relative to the repository root, sorted.
+pub fn documents() -> Vec<String> {
+    let mut files = vec!["README.md".to_string()];
+    for entry in std::fs::read_dir(repo("docs")).unwrap() {
+        let name = entry.unwrap().file_name().into_string().unwrap();
+        if name.ends_with(".md") {
+            files.push(format!("docs/{name}"));
+        }
+    }
+    files.sort();
+    files
+}
+
 /// Runs a command as a reader pasting it from the docs would: through bash from the repository root (its globs and
 /// braces expanded), a leading `coordigraph` being the binary under test.
 pub fn shell(command: &str) -> Output {
