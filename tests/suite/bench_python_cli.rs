@@ -548,9 +548,17 @@ fn bench_policy_sends_the_coordigraph_config_and_prints_its_ratio() {
         .nth(1)
         .and_then(|rest| rest.trim().parse().ok())
         .unwrap_or_else(|| panic!("no CoordiGraph ratio in:\n{stdout}"));
+    // The ratio is 200 ms over our median, which the table prints to 0.01 ms: the true median is within half a
+    // unit of the printed one, so the ratio lies between 200 over its two ends (itself printed to 0.01). A fixed
+    // relative tolerance would not hold on a fast machine, where a median of 0.14 ms is rounded by up to 3.6%.
+    let low = 200.0 / (ours_ms + 0.005) - 0.005;
+    let high = match ours_ms > 0.005 {
+        true => 200.0 / (ours_ms - 0.005) + 0.005,
+        false => f64::INFINITY,
+    };
     assert!(
-        (ratio - 200.0 / ours_ms).abs() <= 0.01 + 0.02 * ratio,
-        "ratio {ratio}, ours {ours_ms} ms:\n{stdout}"
+        (low..=high).contains(&ratio),
+        "ratio {ratio} outside [{low}, {high}] for ours {ours_ms} ms:\n{stdout}"
     );
 }
 
