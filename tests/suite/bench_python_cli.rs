@@ -297,11 +297,7 @@ fn bench_policy_sends_our_graph_and_network_and_prints_the_ratio() {
         .nth(1)
         .and_then(|rest| rest.lines().next()?.trim().parse().ok())
         .unwrap_or_else(|| panic!("no ratio in:\n{stdout}"));
-    // Ours is printed to 0.01 ms and the ratio to 0.01: compare loosely.
-    assert!(
-        (ratio - 100.0 / ours).abs() <= 0.01 + 0.02 * ratio,
-        "ratio {ratio}, ours {ours} ms:\n{stdout}"
-    );
+    assert_ratio_of_printed_median(ratio, 100.0, ours, &stdout);
 }
 
 #[test]
@@ -548,18 +544,7 @@ fn bench_policy_sends_the_coordigraph_config_and_prints_its_ratio() {
         .nth(1)
         .and_then(|rest| rest.trim().parse().ok())
         .unwrap_or_else(|| panic!("no CoordiGraph ratio in:\n{stdout}"));
-    // The ratio is 200 ms over our median, which the table prints to 0.01 ms: the true median is within half a
-    // unit of the printed one, so the ratio lies between 200 over its two ends (itself printed to 0.01). A fixed
-    // relative tolerance would not hold on a fast machine, where a median of 0.14 ms is rounded by up to 3.6%.
-    let low = 200.0 / (ours_ms + 0.005) - 0.005;
-    let high = match ours_ms > 0.005 {
-        true => 200.0 / (ours_ms - 0.005) + 0.005,
-        false => f64::INFINITY,
-    };
-    assert!(
-        (low..=high).contains(&ratio),
-        "ratio {ratio} outside [{low}, {high}] for ours {ours_ms} ms:\n{stdout}"
-    );
+    assert_ratio_of_printed_median(ratio, 200.0, ours_ms, &stdout);
 }
 
 #[test]
@@ -762,4 +747,20 @@ fn pytorch_twin_computes_our_coordigraph() {
         assert!(diff <= 1e-10, "{env} {policy}: {diff}");
         println!("{env} {policy}: largest difference {diff:.1e}");
     }
+}
+
+/// A printed `PyTorch / ours` ratio is `torch_ms` (the stand-in's exact median) over our median, which the table
+/// prints to 0.01 ms: the true median is within half a unit of `ours_ms`, so the ratio lies between `torch_ms` over
+/// its two ends (itself printed to 0.01). A fixed relative tolerance would not hold on a fast machine, where a
+/// median of 0.14 ms is rounded by up to 3.6%.
+fn assert_ratio_of_printed_median(ratio: f64, torch_ms: f64, ours_ms: f64, stdout: &str) {
+    let low = torch_ms / (ours_ms + 0.005) - 0.005;
+    let high = match ours_ms > 0.005 {
+        true => torch_ms / (ours_ms - 0.005) + 0.005,
+        false => f64::INFINITY,
+    };
+    assert!(
+        (low..=high).contains(&ratio),
+        "ratio {ratio} outside [{low}, {high}] for ours {ours_ms} ms:\n{stdout}"
+    );
 }
