@@ -10,6 +10,9 @@ use crate::nn::input_grad::InputGrad;
 use crate::nn::scalar::Scalar;
 use crate::nn::scratch::Scratch;
 
+/// The entries of the symmetric 3 × 3 `S = Z'Z'ᵀ` that [`NormalizedGram::norms`] keeps, in its columns' order.
+const DUAL_ENTRIES: [(usize, usize); 6] = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)];
+
 /// Column of entry `(i, j)`, `i ≤ j`, in the upper-triangle packing: `j(j+1)/2 + i` (column after column of
 /// the triangle: (0,0), (0,1), (1,1), (0,2), …).
 pub fn packed_index(i: usize, j: usize) -> usize {
@@ -39,6 +42,8 @@ pub struct GramWorkspace<T> {
     scales: Scratch<T>,
     /// Backward: `Σ dQ_r ⊙ Q_r`, then the normalisation's correction coefficient.
     dots: Scratch<T>,
+    /// [`NormalizedGram::norms`]: the 6 entries on and above the diagonal of `S_r = Z'_r Z'_rᵀ` (3 × 3).
+    dual: Scratch<T>,
 }
 
 impl<T: Scalar> GramWorkspace<T> {
@@ -48,6 +53,7 @@ impl<T: Scalar> GramWorkspace<T> {
             norms: Scratch::new(max_rows, 1),
             scales: Scratch::new(max_rows, 1),
             dots: Scratch::new(max_rows, 1),
+            dual: Scratch::new(max_rows, 6),
         }
     }
 
@@ -116,6 +122,108 @@ impl NormalizedGram {
         ws: &mut GramWorkspace<T>,
     ) {
         self.products(z_prime, p, ws);
+    }
+
+    /// Only the norms `‖P_r‖_F` and scales `1/(‖P_r‖_F + 1)` of every row ([`GramWorkspace::norms`],
+    /// [`GramWorkspace::scales`]), from the 3 × 3 `S_r = Z'_r Z'_rᵀ`, whose Frobenius norm is that of
+    /// `P_r = Z'_rᵀ Z'_r` (both are `Σ σ⁴` over Z'_r's singular values): 6 entries of k products instead of
+    /// k(k+1)/2 of 3, for a caller that reads P through [`GramFold`](super::GramFold).
+    #[track_caller]
+    pub fn norms<T: Scalar>(&self, z_prime: MatRef<'_, T>, ws: &mut GramWorkspace<T>) {
+        let k = self.channels;
+        let rows = stack_rows(z_prime.nrows(), "NormalizedGram z_prime");
+        assert_eq!(z_prime.ncols(), k, "NormalizedGram: z_prime width");
+        ws.norms.resize(rows, 1);
+        ws.scales.resize(rows, 1);
+        ws.dual.resize(rows, 6);
+        let mut dual = ws.dual.view_mut();
+        dual.fill(T::ZERO);
+        for (e, (x, y)) in DUAL_ENTRIES.iter().enumerate() {
+            let out = &mut col_mut(dual.as_mut(), e)[..rows];
+            for i in 0..k {
+                let c = col(z_prime, i);
+                let (a, b) = (&c[x * rows..(x + 1) * rows], &c[y * rows..(y + 1) * rows]);
+                fastmath::vectorize(|| {
+                    for r in 0..rows {
+                        out[r] += a[r] * b[r];
+                    }
+                });
+            }
+        }
+        let dual = ws.dual.view();
+        let two = T::from_f64(2.0);
+        let norms = ws.norms.as_mut_slice();
+        for (r, n) in norms.iter_mut().enumerate() {
+            let s = |e: usize| dual[(r, e)];
+            let diagonal = s(0) * s(0) + s(3) * s(3) + s(5) * s(5);
+            let off = s(1) * s(1) + s(2) * s(2) + s(4) * s(4);
+            *n = (diagonal + two * off).sqrt();
+        }
+        for (s, &n) in ws.scales.as_mut_slice().iter_mut().zip(ws.norms.as_slice()) {
+            *s = T::ONE / (n + T::ONE);
+        }
+    }
+
+    /// Backward pass of the last [`NormalizedGram::norms`] on `ws`: `dz_prime += dL/dZ'` from `dscale = dL/ds`
+    /// per row, `s_r = 1/(‖P_r‖_F + 1)`: `dZ'_r += 2 c_r S_r Z'_r` with `c_r = −s_r² dscale_r / ‖P_r‖_F` (0 when
+    /// the norm is 0).
+    #[track_caller]
+    pub fn norms_backward<T: Scalar>(
+        &self,
+        z_prime: MatRef<'_, T>,
+        dscale: &[T],
+        ws: &mut GramWorkspace<T>,
+        mut dz_prime: MatMut<'_, T>,
+    ) {
+        let k = self.channels;
+        let rows = stack_rows(z_prime.nrows(), "NormalizedGram z_prime");
+        assert_eq!(z_prime.ncols(), k, "NormalizedGram: z_prime width");
+        assert_eq!(
+            dz_prime.shape(),
+            z_prime.shape(),
+            "NormalizedGram: dz_prime shape"
+        );
+        assert_eq!(dscale.len(), rows, "NormalizedGram: dscale length");
+        assert_eq!(
+            ws.dual.nrows(),
+            rows,
+            "NormalizedGram: backward rows differ from the forward pass"
+        );
+        ws.dots.resize(rows, 1);
+        let two = T::from_f64(2.0);
+        let (norms, scales) = (ws.norms.as_slice(), ws.scales.as_slice());
+        for (r, c) in ws.dots.as_mut_slice().iter_mut().enumerate() {
+            *c = if norms[r] > T::ZERO {
+                two * (-(scales[r] * scales[r] * dscale[r]) / norms[r])
+            } else {
+                T::ZERO
+            };
+        }
+        let (coef, dual) = (ws.dots.as_slice(), ws.dual.view());
+        // S as a full 3 × 3 matrix of columns.
+        let packed = |x: usize, y: usize| match (x.min(y), x.max(y)) {
+            (0, 0) => 0,
+            (0, 1) => 1,
+            (0, 2) => 2,
+            (1, 1) => 3,
+            (1, 2) => 4,
+            _ => 5,
+        };
+        let s: [[&[T]; 3]; 3] =
+            core::array::from_fn(|x| core::array::from_fn(|y| &col(dual, packed(x, y))[..rows]));
+        for i in 0..k {
+            let (zx, zy, zz) = xyz(col(z_prime, i), rows);
+            let out = col_mut(dz_prime.as_mut(), i);
+            for x in 0..3 {
+                let [s0, s1, s2] = s[x];
+                let o = &mut out[x * rows..(x + 1) * rows];
+                fastmath::vectorize(|| {
+                    for r in 0..rows {
+                        o[r] += coef[r] * (s0[r] * zx[r] + s1[r] * zy[r] + s2[r] * zz[r]);
+                    }
+                });
+            }
+        }
     }
 
     /// `out = vech(P_r)`, the norms and the scales; returns the rows.

@@ -15,11 +15,13 @@
 
 pub mod axis_torque;
 mod blocked;
+pub mod fold;
 pub mod gram;
 pub mod mix;
 pub mod update;
 
 pub use axis_torque::AxisTorque;
+pub use fold::{GramFold, GramFoldWorkspace};
 pub use gram::{packed_index, GramWorkspace, NormalizedGram};
 pub use mix::ChannelMix;
 pub use update::{EquivariantUpdate, EquivariantUpdateWorkspace};

@@ -1,5 +1,6 @@
 //! The backward pass of [`CoordigraphPolicy`]: heads, then the layers in reverse, then the input networks.
 
+use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
 
 use super::profile::{self, Part, Pass, StepProfile};
@@ -7,6 +8,7 @@ use super::workspace::{CoordigraphWorkspace, TorqueCache};
 use super::{CoordigraphPolicy, Torque};
 use crate::graph::{JOINT_AXIS_CHANNEL, NUM_VECTOR_CHANNELS, SHAPE_DIM};
 use crate::nn::graph::block_rows;
+use crate::nn::linear::affine_backward;
 use crate::nn::{fastmath, InputGrad, ParamBuf, Scalar};
 use crate::policy::config::GramNorm;
 use crate::policy::traits::OutputGrads;
@@ -43,6 +45,7 @@ impl CoordigraphPolicy {
         let CoordigraphWorkspace {
             inputs,
             input_nets,
+            globals,
             shape,
             states,
             vectors,
@@ -50,6 +53,12 @@ impl CoordigraphPolicy {
             invariant_input,
             dinvariant_input,
             gram,
+            fold,
+            dfolded_weight,
+            dfold_matrix,
+            head_input,
+            dhead_input,
+            head_gram,
             dgram_scale,
             message,
             torque,
@@ -83,7 +92,8 @@ impl CoordigraphPolicy {
             dz_prime.resize(3 * rows, self.config.matrix_embedding);
             dz_prime.view_mut().fill(T::ZERO);
         }
-        dinvariant_input.resize(rows, q + h + SHAPE_DIM);
+        let fw = self.fold_width();
+        dinvariant_input.resize(rows, fw + h + SHAPE_DIM);
         lap(profile, Part::Other);
 
         // Value and torque heads: dL/dh^τ into dh_next (and dL/dQ, dL/dZ' of the last layer).
@@ -101,7 +111,7 @@ impl CoordigraphPolicy {
         }
         lap(profile, Part::ValueHead);
         let last = states[tau].view();
-        let mut head_dq_pending = false;
+        let raw_gram = self.config.gram_norm == GramNorm::Output;
         // `torque_scale: gram`, μ = s·y: dL/dy = s dL/dμ into the head, dL/ds = dL/dμ · y into `dgram_scale`,
         // which the last layer (the first below) starts from instead of zero before its Gram backward.
         let dmean = match torque_scale.as_mut() {
@@ -128,23 +138,35 @@ impl CoordigraphPolicy {
         };
         match (&self.torque, torque) {
             (Torque::Invariant(heads), TorqueCache::Invariant(hws)) => {
-                // The forward left [vech(Q), h^τ] in the invariant input; the root's rows get no head gradient.
-                let mut dx = dinvariant_input.view_mut();
+                // The root's rows get no head gradient.
+                dhead_input.resize(rows, q + h);
+                let mut dx = dhead_input.view_mut();
                 dx.as_mut().subrows_mut(0, b).fill(T::ZERO);
                 heads.backward(
                     params,
                     grads,
                     hws,
-                    invariant_input.view().subcols(0, q + h),
+                    head_input.view(),
                     dmean,
                     b,
-                    InputGrad::Write(dx.as_mut().subcols_mut(0, q + h)),
+                    InputGrad::Write(dx.as_mut()),
                     par,
                 );
-                add_into(dh_next.view_mut(), dx.as_ref().subcols(q, h));
-                // Keep dL/dQ for the last layer, which adds its own.
-                dx.subcols_mut(q, h + SHAPE_DIM).fill(T::ZERO);
-                head_dq_pending = q > 0;
+                add_into(dh_next.view_mut(), dhead_input.view().subcols(q, h));
+                if subeq {
+                    // dL/dZ' of the last layer through the head's vech(Q), before that layer adds its own.
+                    let z_prime = layers[tau - 1].z_prime.view();
+                    let (p, dp) = (
+                        head_input.view().subcols(0, q),
+                        dhead_input.view().subcols(0, q),
+                    );
+                    let dz = InputGrad::Add(dz_prime.view_mut());
+                    if raw_gram {
+                        self.gram.backward_raw(z_prime, p, dp, None, head_gram, dz);
+                    } else {
+                        self.gram.backward(z_prime, p, dp, head_gram, dz);
+                    }
+                }
             }
             (
                 Torque::Axis { nets, head },
@@ -195,24 +217,26 @@ impl CoordigraphPolicy {
         lap(profile, Part::TorqueHead);
 
         // Layers in reverse: dh_next = dL/dh^{l+1}, dz_next = dL/dZ^{l+1} on entry.
-        let raw_gram = self.config.gram_norm == GramNorm::Output;
         for l in (0..tau).rev() {
             let (layer, cache) = (&self.layers[l], &mut layers[l]);
-            // Recompute this layer's [vech(Q), h, s] (the forward pass keeps only the last one), which also
-            // restores the layer's norms and scales in `gram`.
+            // Recompute this layer's [vech(R), h, s] (the forward pass keeps only the last one), which also
+            // restores the layer's norms and scales in `gram` and its Y in `fold`.
             let mut x = invariant_input.view_mut();
-            if subeq {
-                let vech = x.as_mut().subcols_mut(0, q);
-                if raw_gram {
-                    self.gram.forward_raw(cache.z_prime.view(), vech, gram);
-                } else {
-                    self.gram.forward(cache.z_prime.view(), vech, gram);
-                }
+            if let Some(fold_op) = &self.fold {
+                let z_prime = cache.z_prime.view();
+                self.gram.norms(z_prime, gram);
+                fold_op.features(
+                    vectors[l].view(),
+                    globals.view(),
+                    (!raw_gram).then(|| gram.scales()),
+                    x.as_mut().subcols_mut(0, fw),
+                    fold,
+                );
                 lap(profile, Part::Gram);
             }
-            x.as_mut().subcols_mut(q, h).copy_from(states[l].view());
-            x.subcols_mut(q + h, SHAPE_DIM).copy_from(shape.view());
-            if raw_gram {
+            x.as_mut().subcols_mut(fw, h).copy_from(states[l].view());
+            x.subcols_mut(fw + h, SHAPE_DIM).copy_from(shape.view());
+            if subeq {
                 // The last layer keeps the torque scale's dL/ds (written above, same shape).
                 dgram_scale.resize(rows, 1);
                 if torque_scale.is_none() || l + 1 < tau {
@@ -325,52 +349,104 @@ impl CoordigraphPolicy {
             self.act
                 .backward_in_place(cache.invariants.view(), dinvariants.view_mut());
 
-            let accum = if head_dq_pending && l + 1 == tau {
-                Accum::Add
-            } else {
-                Accum::Replace
+            let (Some(mix), Some(fold_op)) = (&layer.mix, &self.fold) else {
+                layer.invariant.backward(
+                    params,
+                    grads,
+                    invariant_input.view(),
+                    dinvariants.view(),
+                    InputGrad::Write(dinvariant_input.view_mut()),
+                    par,
+                );
+                add_into(dh_cur.view_mut(), dinvariant_input.view().subcols(fw, h));
+                lap(profile, Part::Invariant);
+                core::mem::swap(&mut dh_next, &mut dh_cur);
+                core::mem::swap(&mut dz_next, &mut dz_cur);
+                continue;
             };
-            layer.invariant.backward(
-                params,
-                grads,
+            // The folded weight [L W_P; W_h; W_s]: its gradient, then W_a's rows and, through L, W_z's.
+            let (weight, bias) = (
+                layer.invariant.weight(),
+                layer
+                    .invariant
+                    .bias()
+                    .expect("the invariant layer has a bias"),
+            );
+            dfolded_weight.resize(fw + h + SHAPE_DIM, self.config.node_hidden);
+            dfolded_weight.view_mut().fill(T::ZERO);
+            affine_backward(
                 invariant_input.view(),
+                cache.folded_weight.view(),
                 dinvariants.view(),
-                InputGrad::new(dinvariant_input.view_mut(), accum),
+                dfolded_weight.view_mut(),
+                Some(grads.slice_mut(bias)),
+                InputGrad::Write(dinvariant_input.view_mut()),
                 par,
             );
+            let dfw = dfolded_weight.view();
+            let w = params.view(weight);
+            {
+                let mut dw = grads.view_mut(weight);
+                add_into(
+                    dw.as_mut().subrows_mut(q, h + SHAPE_DIM),
+                    dfw.subrows(fw, h + SHAPE_DIM),
+                );
+                matmul(
+                    dw.subrows_mut(0, q),
+                    Accum::Add,
+                    cache.fold_matrix.view().transpose(),
+                    dfw.subrows(0, fw),
+                    T::ONE,
+                    par,
+                );
+            }
+            dfold_matrix.resize(fw, q);
+            matmul(
+                dfold_matrix.view_mut(),
+                Accum::Replace,
+                dfw.subrows(0, fw),
+                w.subrows(0, q).transpose(),
+                T::ONE,
+                par,
+            );
+            fold_op.fold_matrix_backward(
+                params.view(mix.weight()),
+                dfold_matrix.view(),
+                grads.view_mut(mix.weight()),
+                fold,
+            );
             let dx = dinvariant_input.view();
-            add_into(dh_cur.view_mut(), dx.subcols(q, h));
+            add_into(dh_cur.view_mut(), dx.subcols(fw, h));
             lap(profile, Part::Invariant);
 
-            if let Some(mix) = &layer.mix {
-                if raw_gram {
-                    self.gram.backward_raw(
-                        cache.z_prime.view(),
-                        invariant_input.view().subcols(0, q),
-                        dx.subcols(0, q),
-                        Some(dgram_scale.as_slice()),
-                        gram,
-                        InputGrad::Add(dz_prime.view_mut()),
-                    );
-                } else {
-                    self.gram.backward(
-                        cache.z_prime.view(),
-                        invariant_input.view().subcols(0, q),
-                        dx.subcols(0, q),
-                        gram,
-                        InputGrad::Add(dz_prime.view_mut()),
-                    );
-                }
-                lap(profile, Part::Gram);
-                let dz = match (l > 0, dz_cur_written) {
-                    (false, _) => InputGrad::Skip,
-                    (true, true) => InputGrad::Add(dz_cur.view_mut()),
-                    (true, false) => InputGrad::Write(dz_cur.view_mut()),
-                };
-                mix.backward(params, grads, vectors[l].view(), dz_prime.view(), dz, par);
-                dz_prime.view_mut().fill(T::ZERO);
-                lap(profile, Part::ChannelMix);
-            }
+            // vech(R) → dL/dZ directly, and (`gram_norm: input`) dL/ds; then s → Z' (both modes).
+            let dz = match (l > 0, dz_cur_written) {
+                (false, _) => InputGrad::Skip,
+                (true, true) => InputGrad::Add(dz_cur.view_mut()),
+                (true, false) => InputGrad::Write(dz_cur.view_mut()),
+            };
+            fold_op.features_backward(
+                (!raw_gram).then(|| gram.scales()),
+                dx.subcols(0, fw),
+                dz,
+                (!raw_gram).then(|| dgram_scale.as_mut_slice()),
+                fold,
+            );
+            self.gram.norms_backward(
+                cache.z_prime.view(),
+                dgram_scale.as_slice(),
+                gram,
+                dz_prime.view_mut(),
+            );
+            lap(profile, Part::Gram);
+            let dz = if l > 0 {
+                InputGrad::Add(dz_cur.view_mut())
+            } else {
+                InputGrad::Skip
+            };
+            mix.backward(params, grads, vectors[l].view(), dz_prime.view(), dz, par);
+            dz_prime.view_mut().fill(T::ZERO);
+            lap(profile, Part::ChannelMix);
             core::mem::swap(&mut dh_next, &mut dh_cur);
             core::mem::swap(&mut dz_next, &mut dz_cur);
         }

@@ -2,7 +2,8 @@
 
 use std::sync::Arc;
 
-use faer::{MatRef, Par};
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatRef, Par};
 use rand::Rng;
 
 use super::profile::{self, Part, Pass, StepProfile};
@@ -10,6 +11,7 @@ use super::workspace::{CoordigraphWorkspace, TorqueCache};
 use super::{CoordigraphPolicy, Torque, COORDIGRAPH_KIND};
 use crate::graph::{JOINT_AXIS_CHANNEL, NUM_VECTOR_CHANNELS, SHAPE_DIM};
 use crate::nn::graph::block_rows;
+use crate::nn::linear::affine_forward;
 use crate::nn::{fastmath, Param, ParamBuf, ParamLayout, Scalar};
 use crate::policy::checkpoint::PolicySpec;
 use crate::policy::config::GramNorm;
@@ -174,6 +176,9 @@ impl CoordigraphPolicy {
             layers,
             invariant_input,
             gram,
+            fold,
+            head_input,
+            head_gram,
             gram_norm_means,
             message,
             torque,
@@ -220,12 +225,13 @@ impl CoordigraphPolicy {
         }
         lap(profile, Part::InputNets);
 
-        invariant_input.resize(rows, q + h + SHAPE_DIM);
+        let fw = self.fold_width();
+        invariant_input.resize(rows, fw + h + SHAPE_DIM);
         for (l, (layer, cache)) in self.layers.iter().zip(layers.iter_mut()).enumerate() {
             let (done, next) = states.split_at_mut(l + 1);
             let state = done[l].view();
             let mut x = invariant_input.view_mut();
-            if let Some(mix) = &layer.mix {
+            if let (Some(mix), Some(fold_op)) = (&layer.mix, &self.fold) {
                 cache.z_prime.resize(3 * rows, self.config.matrix_embedding);
                 mix.forward(
                     params,
@@ -235,27 +241,64 @@ impl CoordigraphPolicy {
                     par,
                 );
                 lap(profile, Part::ChannelMix);
-                let vech = x.as_mut().subcols_mut(0, q);
-                if raw_gram {
-                    self.gram.forward_raw(cache.z_prime.view(), vech, gram);
-                } else {
-                    self.gram.forward(cache.z_prime.view(), vech, gram);
-                }
+                self.gram.norms(cache.z_prime.view(), gram);
                 gram_norm_means[l] = gram.mean_norm();
+                fold_op.features(
+                    vectors[l].view(),
+                    globals.view(),
+                    (!raw_gram).then(|| gram.scales()),
+                    x.as_mut().subcols_mut(0, fw),
+                    fold,
+                );
                 lap(profile, Part::Gram);
             }
-            x.as_mut().subcols_mut(q, h).copy_from(state);
+            x.as_mut().subcols_mut(fw, h).copy_from(state);
             x.as_mut()
-                .subcols_mut(q + h, SHAPE_DIM)
+                .subcols_mut(fw + h, SHAPE_DIM)
                 .copy_from(shape.view());
 
             cache.invariants.resize(rows, self.config.node_hidden);
-            layer.invariant.forward(
-                params,
-                invariant_input.view(),
-                cache.invariants.view_mut(),
-                par,
-            );
+            match (&layer.mix, &self.fold) {
+                (Some(mix), Some(fold_op)) => {
+                    // a = act([s·vech(R), h, s] [L W_P; W_h; W_s] + b_a): the same as [vech(Q), h, s] W_a.
+                    let w = params.view(layer.invariant.weight());
+                    cache.fold_matrix.resize(fw, self.gram.output());
+                    fold_op.fold_matrix(
+                        params.view(mix.weight()),
+                        cache.fold_matrix.view_mut(),
+                        fold,
+                    );
+                    cache
+                        .folded_weight
+                        .resize(fw + h + SHAPE_DIM, self.config.node_hidden);
+                    let mut fwt = cache.folded_weight.view_mut();
+                    matmul(
+                        fwt.as_mut().subrows_mut(0, fw),
+                        Accum::Replace,
+                        cache.fold_matrix.view(),
+                        w.subrows(0, q),
+                        T::ONE,
+                        par,
+                    );
+                    fwt.subrows_mut(fw, h + SHAPE_DIM)
+                        .copy_from(w.subrows(q, h + SHAPE_DIM));
+                    let bias = layer.invariant.bias().map(|b| params.slice(b));
+                    affine_forward(
+                        invariant_input.view(),
+                        cache.folded_weight.view(),
+                        bias,
+                        cache.invariants.view_mut(),
+                        Accum::Replace,
+                        par,
+                    );
+                }
+                _ => layer.invariant.forward(
+                    params,
+                    invariant_input.view(),
+                    cache.invariants.view_mut(),
+                    par,
+                ),
+            }
             self.act.forward_in_place(cache.invariants.view_mut());
             lap(profile, Part::Invariant);
 
@@ -312,16 +355,19 @@ impl CoordigraphPolicy {
         let last = states[tau].view();
         match (&self.torque, &mut *torque) {
             (Torque::Invariant(heads), TorqueCache::Invariant(hws)) => {
-                // The head reads [vech(Q), h^τ] (vech(P) with `gram_norm: output`): the last layer's is still in the
-                // invariant input.
-                invariant_input.view_mut().subcols_mut(q, h).copy_from(last);
-                heads.forward(
-                    params,
-                    hws,
-                    invariant_input.view().subcols(0, q + h),
-                    b,
-                    par,
-                );
+                // The head reads [vech(Q), h^τ] of the last layer (vech(P) with `gram_norm: output`).
+                head_input.resize(rows, q + h);
+                if self.config.subequivariant {
+                    let vech = head_input.view_mut().subcols_mut(0, q);
+                    let z_prime = layers[tau - 1].z_prime.view();
+                    if raw_gram {
+                        self.gram.forward_raw(z_prime, vech, head_gram);
+                    } else {
+                        self.gram.forward(z_prime, vech, head_gram);
+                    }
+                }
+                head_input.view_mut().subcols_mut(q, h).copy_from(last);
+                heads.forward(params, hws, head_input.view(), b, par);
             }
             (
                 Torque::Axis { nets, head },

@@ -62,7 +62,9 @@ use super::graph_common::{check_spec_fits, output_heads, value_head, GraphIndex}
 use super::type_log_std::TypeLogStd;
 use crate::graph::{Morphology, NUM_VECTOR_CHANNELS, SHAPE_DIM};
 use crate::nn::graph::{GroupedMlp, NodeHeads, PooledHead};
-use crate::nn::subequivariant::{AxisTorque, ChannelMix, EquivariantUpdate, NormalizedGram};
+use crate::nn::subequivariant::{
+    AxisTorque, ChannelMix, EquivariantUpdate, GramFold, NormalizedGram,
+};
 use crate::nn::{
     Activation, Gru, LayerNorm, Linear, Mlp, MlpConfig, ParamBuf, ParamLayout, Scalar,
 };
@@ -136,6 +138,8 @@ pub struct CoordigraphPolicy {
     input_nets: Vec<Mlp>,
     layers: Vec<Layer>,
     gram: NormalizedGram,
+    /// `vech(P) W_a = vech(R) (L W_a)` for the invariant layers (subequivariant only).
+    fold: Option<GramFold>,
     torque: Torque,
     /// The value head on this trunk (none on the actor of a separate critic).
     value: Option<PooledHead>,
@@ -303,6 +307,7 @@ impl CoordigraphPolicy {
             input_nets,
             layers,
             gram,
+            fold: subequivariant.then(|| GramFold::new(NUM_VECTOR_CHANNELS, k, globals)),
             torque,
             value,
             log_std,
@@ -339,6 +344,12 @@ impl CoordigraphPolicy {
         } else {
             0
         }
+    }
+
+    /// Width of the Gram block the invariant layers' GEMM reads: `vech(R)`, d(d+1)/2 with d = 7 + |G| (0 without
+    /// `subequivariant`).
+    fn fold_width(&self) -> usize {
+        self.fold.map_or(0, |f| f.width())
     }
 
     fn init<T: Scalar>(&self, params: &mut ParamBuf<T>, rng: &mut impl Rng) {

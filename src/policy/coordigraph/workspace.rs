@@ -4,7 +4,9 @@ use faer::MatRef;
 
 use crate::graph::{NUM_VECTOR_CHANNELS, SHAPE_DIM};
 use crate::nn::graph::{GroupedMlpWorkspace, NodeHeadsWorkspace, PooledHeadWorkspace};
-use crate::nn::subequivariant::{EquivariantUpdateWorkspace, GramWorkspace};
+use crate::nn::subequivariant::{
+    EquivariantUpdateWorkspace, GramFold, GramFoldWorkspace, GramWorkspace,
+};
 use crate::nn::{GruWorkspace, LayerNormWorkspace, MlpWorkspace, Scalar, Scratch};
 
 use super::messages::MessageScratch;
@@ -17,6 +19,10 @@ use crate::policy::config::TorqueScale;
 pub(super) struct LayerCache<T> {
     /// `Z'` (`3·rows × k`; empty without `subequivariant`).
     pub(super) z_prime: Scratch<T>,
+    /// The fold matrix `L(W_z)` (`d(d+1)/2 × k(k+1)/2`) and the folded invariant weight `[L W_P; W_h; W_s]`
+    /// (`(d(d+1)/2 + H + 9) × node_hidden`) of the last forward pass (subequivariant only).
+    pub(super) fold_matrix: Scratch<T>,
+    pub(super) folded_weight: Scratch<T>,
     /// The invariants `a` (`rows × node_hidden`).
     pub(super) invariants: Scratch<T>,
     /// Per-edge messages after the activation (`(edges · batch) × H`).
@@ -89,10 +95,21 @@ pub struct CoordigraphWorkspace<T> {
     /// Vector stacks Z⁰ … Z^{τ−1} (`3·rows × 7`; none without `subequivariant`).
     pub(super) vectors: Vec<Scratch<T>>,
     pub(super) layers: Vec<LayerCache<T>>,
-    /// `[vech(Q), h, s]` of the layer being computed (`rows × (q + H + 9)`), and its gradient.
+    /// `[vech(R), h, s]` of the layer being computed (`rows × (d(d+1)/2 + H + 9)`, vech(R) scaled by s with
+    /// `gram_norm: input`), and its gradient.
     pub(super) invariant_input: Scratch<T>,
     pub(super) dinvariant_input: Scratch<T>,
+    /// The layer's norms and scales (from `Z'Z'ᵀ`, [`NormalizedGram::norms`](crate::nn::subequivariant::NormalizedGram::norms)).
     pub(super) gram: GramWorkspace<T>,
+    pub(super) fold: GramFoldWorkspace<T>,
+    /// Backward: dL/d of the folded weight and of the fold matrix.
+    pub(super) dfolded_weight: Scratch<T>,
+    pub(super) dfold_matrix: Scratch<T>,
+    /// `torque: invariant`: the head's input `[vech(Q^τ), h^τ]` (`rows × (q + H)`, vech(P^τ) with
+    /// `gram_norm: output`), its gradient, and the head's own Gram norms.
+    pub(super) head_input: Scratch<T>,
+    pub(super) dhead_input: Scratch<T>,
+    pub(super) head_gram: GramWorkspace<T>,
     /// Mean ‖P‖_F over the rows of each layer in the last forward pass (τ; empty without `subequivariant`).
     pub(super) gram_norm_means: Vec<f64>,
     /// Backward, `gram_norm: output`: dL/ds of the layer's scale s = 1/(‖P‖_F + 1) per row.
@@ -127,11 +144,14 @@ impl<T: Scalar> CoordigraphWorkspace<T> {
         let groups = &p.index.groups;
         let edge_rows = p.layers.first().map_or(0, |l| l.messages.num_edges()) * max_batch;
         let m = NUM_VECTOR_CHANNELS;
+        let (q, fold_width) = (p.q_width(), p.fold_width());
         let layers = p
             .layers
             .iter()
             .map(|l| LayerCache {
                 z_prime: Scratch::new(k_rows, k),
+                fold_matrix: Scratch::new(fold_width, q),
+                folded_weight: Scratch::new(fold_width + h + SHAPE_DIM, nh),
                 invariants: Scratch::new(rows, nh),
                 messages: Scratch::new(edge_rows, h),
                 aggregated: Scratch::new(rows, h),
@@ -166,7 +186,12 @@ impl<T: Scalar> CoordigraphWorkspace<T> {
             mean: Scratch::new(max_batch, actions),
             dmean: Scratch::new(max_batch, actions),
         });
-        let x_width = p.q_width() + h + SHAPE_DIM;
+        let x_width = fold_width + h + SHAPE_DIM;
+        let head_rows = if matches!(p.torque, Torque::Invariant(_)) {
+            rows
+        } else {
+            0
+        };
         Self {
             batch: 0,
             inputs: (0..groups.num_groups())
@@ -195,6 +220,15 @@ impl<T: Scalar> CoordigraphWorkspace<T> {
             invariant_input: Scratch::new(rows, x_width),
             dinvariant_input: Scratch::new(rows, x_width),
             gram: GramWorkspace::new(rows),
+            fold: match &p.fold {
+                Some(f) => GramFoldWorkspace::new(f, rows),
+                None => GramFoldWorkspace::new(&GramFold::new(m, 1, 0), 0),
+            },
+            dfolded_weight: Scratch::new(fold_width + h + SHAPE_DIM, nh),
+            dfold_matrix: Scratch::new(fold_width, q),
+            head_input: Scratch::new(head_rows, q + h),
+            dhead_input: Scratch::new(head_rows, q + h),
+            head_gram: GramWorkspace::new(head_rows),
             gram_norm_means: vec![0.0; vector_stacks],
             dgram_scale: Scratch::new(if subeq { rows } else { 0 }, 1),
             message: MessageScratch::new(rows, edge_rows, h),

@@ -1,0 +1,315 @@
+//! The Gram matrix read by a linear layer at the rank of its vectors: `vech(P) W = vech(R) (L W)`.
+//!
+//! With `Z' = [Z W_z, G]` (`3 × k` per row) write `Y = [Z, G]` (`3 × d`, d = m + |G| input channels) and
+//! `M = [[W_z, 0], [0, I]]` (`d × k`), so that `Z' = Y M` and `P = Z'ᵀZ' = Mᵀ R M` with `R = YᵀY` (`d × d`).
+//! Every entry of P is linear in R: `vech(P) = vech(R) L` for the `d(d+1)/2 × k(k+1)/2` matrix
+//!
+//! `L[(a,b), (i,j)] = M_ai M_bj + M_bi M_aj` for a < b, `M_ai M_aj` for a = b
+//!
+//! (rows and columns packed as [`packed_index`]). A layer that reads `vech(P) W` (k(k+1)/2 inputs per row) can
+//! therefore read `vech(R)` (d(d+1)/2 inputs) through the folded weight `L W`, which depends on the parameters
+//! only and is formed once per pass: at k = 32 and d = 9 the layer's GEMM reads 45 Gram inputs instead of 528,
+//! and the per-row products shrink from 528 entries to 45. It is the same function (the tests compare it with
+//! the literal `vech(P) W` in f64); the parameters stay `W_z` and `W`.
+
+use faer::{MatMut, MatRef};
+
+use super::gram::packed_index;
+use super::{col, col_mut, stack_rows, xyz};
+use crate::nn::fastmath;
+use crate::nn::input_grad::InputGrad;
+use crate::nn::scalar::Scalar;
+use crate::nn::scratch::Scratch;
+
+/// The fold of the Gram matrix of `Z' = [Z W_z, G]` (`channels` = m input channels, `globals` = |G|, `k`
+/// output channels) into the Gram matrix of `Y = [Z, G]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct GramFold {
+    channels: usize,
+    globals: usize,
+    k: usize,
+}
+
+/// `Y = [Z, G]` of the last [`GramFold::features`] and the matrices `M` and `dL/dM` of the fold.
+#[derive(Clone, Debug)]
+pub struct GramFoldWorkspace<T> {
+    /// `3·rows × d`.
+    y: Scratch<T>,
+    /// `M`, `d × k`.
+    m: Scratch<T>,
+    /// `dL/dM`, `d × k`.
+    dm: Scratch<T>,
+}
+
+impl<T: Scalar> GramFoldWorkspace<T> {
+    /// Buffers for stacks of up to `max_rows` rows.
+    pub fn new(fold: &GramFold, max_rows: usize) -> Self {
+        let d = fold.inputs();
+        Self {
+            y: Scratch::new(3 * max_rows, d),
+            m: Scratch::new(d, fold.k),
+            dm: Scratch::new(d, fold.k),
+        }
+    }
+}
+
+impl GramFold {
+    /// The fold for `Z' = [Z W_z, G]` with `channels` columns in Z, `globals` in G and `k` in Z'.
+    ///
+    /// # Panics
+    /// If `k <= globals` (no mixed channel).
+    #[track_caller]
+    pub fn new(channels: usize, k: usize, globals: usize) -> Self {
+        assert!(
+            k > globals,
+            "GramFold: {k} channels leave no room for mixing after {globals} globals"
+        );
+        Self {
+            channels,
+            globals,
+            k,
+        }
+    }
+
+    /// d = m + |G|, the columns of Y.
+    pub fn inputs(&self) -> usize {
+        self.channels + self.globals
+    }
+    /// Width of `vech(R)`: d(d+1)/2.
+    pub fn width(&self) -> usize {
+        let d = self.inputs();
+        d * (d + 1) / 2
+    }
+    /// Width of `vech(P)`: k(k+1)/2.
+    pub fn gram_width(&self) -> usize {
+        self.k * (self.k + 1) / 2
+    }
+
+    /// `M` from `W_z` (`channels × (k − globals)`) into the workspace.
+    fn load_m<T: Scalar>(&self, wz: MatRef<'_, T>, ws: &mut GramFoldWorkspace<T>) {
+        let (m, g, k) = (self.channels, self.globals, self.k);
+        assert_eq!(wz.shape(), (m, k - g), "GramFold: W_z shape");
+        ws.m.resize(m + g, k);
+        let mut mm = ws.m.view_mut();
+        mm.fill(T::ZERO);
+        mm.as_mut().submatrix_mut(0, 0, m, k - g).copy_from(wz);
+        for t in 0..g {
+            mm[(m + t, k - g + t)] = T::ONE;
+        }
+    }
+
+    /// `l = L(W_z)` (`d(d+1)/2 × k(k+1)/2`, contiguous columns) for the mixing weight `wz`.
+    #[track_caller]
+    pub fn fold_matrix<T: Scalar>(
+        &self,
+        wz: MatRef<'_, T>,
+        mut l: MatMut<'_, T>,
+        ws: &mut GramFoldWorkspace<T>,
+    ) {
+        let (d, k) = (self.inputs(), self.k);
+        assert_eq!(
+            l.shape(),
+            (self.width(), self.gram_width()),
+            "GramFold: L shape"
+        );
+        self.load_m(wz, ws);
+        let mm = ws.m.as_slice();
+        for j in 0..k {
+            let mj = &mm[j * d..(j + 1) * d];
+            for i in 0..=j {
+                let mi = &mm[i * d..(i + 1) * d];
+                let out = col_mut(l.as_mut(), packed_index(i, j));
+                for b in 0..d {
+                    let (mbi, mbj) = (mi[b], mj[b]);
+                    let base = b * (b + 1) / 2;
+                    for a in 0..b {
+                        out[base + a] = mi[a] * mbj + mbi * mj[a];
+                    }
+                    out[base + b] = mbi * mbj;
+                }
+            }
+        }
+    }
+
+    /// `dwz += ∂⟨dl, L(W_z)⟩/∂W_z` at the mixing weight `wz`.
+    #[track_caller]
+    pub fn fold_matrix_backward<T: Scalar>(
+        &self,
+        wz: MatRef<'_, T>,
+        dl: MatRef<'_, T>,
+        mut dwz: MatMut<'_, T>,
+        ws: &mut GramFoldWorkspace<T>,
+    ) {
+        let (d, k, m, g) = (self.inputs(), self.k, self.channels, self.globals);
+        assert_eq!(
+            dl.shape(),
+            (self.width(), self.gram_width()),
+            "GramFold: dL shape"
+        );
+        assert_eq!(dwz.shape(), (m, k - g), "GramFold: dW_z shape");
+        self.load_m(wz, ws);
+        ws.dm.resize(d, k);
+        let dm = ws.dm.as_mut_slice();
+        dm.fill(T::ZERO);
+        let mm = ws.m.as_slice();
+        for j in 0..k {
+            for i in 0..=j {
+                let e = col(dl, packed_index(i, j));
+                for b in 0..d {
+                    let base = b * (b + 1) / 2;
+                    let (mbi, mbj) = (mm[i * d + b], mm[j * d + b]);
+                    // L = M_ai M_bj + M_bi M_aj for a < b: each factor's derivative is the other's value.
+                    let (mut dbj, mut dbi) = (T::ZERO, T::ZERO);
+                    for a in 0..b {
+                        let e = e[base + a];
+                        let (mai, maj) = (mm[i * d + a], mm[j * d + a]);
+                        dm[i * d + a] += e * mbj;
+                        dm[j * d + a] += e * mbi;
+                        dbj += e * mai;
+                        dbi += e * maj;
+                    }
+                    // L = M_bi M_bj on the diagonal.
+                    let e = e[base + b];
+                    dm[j * d + b] += dbj + e * mbi;
+                    dm[i * d + b] += dbi + e * mbj;
+                }
+            }
+        }
+        let dm = ws.dm.view();
+        faer::zip!(dwz.as_mut(), dm.submatrix(0, 0, m, k - g))
+            .for_each(|faer::unzip!(w, d)| *w += *d);
+    }
+
+    /// `out[r] = s_r vech(R_r)` per row (`rows × d(d+1)/2`, contiguous columns), `R_r = Y_rᵀ Y_r` with
+    /// `Y_r = [Z_r, G_s]` for `z` (`3·rows × channels`) and `globals` (`3·batch × globals`, broadcast to every
+    /// node of a node-major batch); `s_r = scales[r]`, or 1 without scales. Keeps Y for the backward pass.
+    #[track_caller]
+    pub fn features<T: Scalar>(
+        &self,
+        z: MatRef<'_, T>,
+        globals: MatRef<'_, T>,
+        scales: Option<&[T]>,
+        mut out: MatMut<'_, T>,
+        ws: &mut GramFoldWorkspace<T>,
+    ) {
+        let (m, g, d) = (self.channels, self.globals, self.inputs());
+        let rows = stack_rows(z.nrows(), "GramFold z");
+        let batch = stack_rows(globals.nrows(), "GramFold globals");
+        assert_eq!(z.ncols(), m, "GramFold: z width");
+        assert_eq!(globals.ncols(), g, "GramFold: globals width");
+        assert!(
+            batch > 0 && rows % batch == 0,
+            "GramFold: {rows} rows are not whole nodes of a batch of {batch}"
+        );
+        assert_eq!(out.shape(), (rows, self.width()), "GramFold: out shape");
+        if let Some(s) = scales {
+            assert_eq!(s.len(), rows, "GramFold: scales length");
+        }
+        ws.y.resize(3 * rows, d);
+        let mut y = ws.y.view_mut();
+        y.as_mut().subcols_mut(0, m).copy_from(z);
+        for t in 0..g {
+            let src = col(globals, t);
+            let dst = col_mut(y.as_mut(), m + t);
+            for a in 0..3 {
+                let block = &src[a * batch..(a + 1) * batch];
+                for n in 0..rows / batch {
+                    let start = a * rows + n * batch;
+                    dst[start..start + batch].copy_from_slice(block);
+                }
+            }
+        }
+        let y = ws.y.view();
+        for b in 0..d {
+            let (xb, yb, zb) = xyz(col(y, b), rows);
+            for a in 0..=b {
+                let (xa, ya, za) = xyz(col(y, a), rows);
+                let dst = &mut col_mut(out.as_mut(), packed_index(a, b))[..rows];
+                fastmath::vectorize(|| match scales {
+                    Some(s) => {
+                        for r in 0..rows {
+                            dst[r] = s[r] * (xa[r] * xb[r] + ya[r] * yb[r] + za[r] * zb[r]);
+                        }
+                    }
+                    None => {
+                        for r in 0..rows {
+                            dst[r] = xa[r] * xb[r] + ya[r] * yb[r] + za[r] * zb[r];
+                        }
+                    }
+                });
+            }
+        }
+    }
+
+    /// Backward pass of the last [`GramFold::features`] on `ws` with the same `scales`: `dz (=|+=) dL/dZ` from
+    /// `dout = dL/d(out)`, and `dscale[r] += Σ_c dout_rc vech(R_r)_c` (dL/ds) when given. G gets no gradient.
+    #[track_caller]
+    pub fn features_backward<T: Scalar>(
+        &self,
+        scales: Option<&[T]>,
+        dout: MatRef<'_, T>,
+        dz: InputGrad<'_, T>,
+        dscale: Option<&mut [T]>,
+        ws: &GramFoldWorkspace<T>,
+    ) {
+        let (m, d) = (self.channels, self.inputs());
+        let y = ws.y.view();
+        let rows = stack_rows(y.nrows(), "GramFold Y");
+        assert_eq!(dout.shape(), (rows, self.width()), "GramFold: dout shape");
+        if let Some(s) = scales {
+            assert_eq!(s.len(), rows, "GramFold: scales length");
+        }
+        if let Some(ds) = dscale {
+            assert_eq!(ds.len(), rows, "GramFold: dscale length");
+            for b in 0..d {
+                let (xb, yb, zb) = xyz(col(y, b), rows);
+                for a in 0..=b {
+                    let (xa, ya, za) = xyz(col(y, a), rows);
+                    let g = &col(dout, packed_index(a, b))[..rows];
+                    fastmath::vectorize(|| {
+                        for r in 0..rows {
+                            ds[r] += g[r] * (xa[r] * xb[r] + ya[r] * yb[r] + za[r] * zb[r]);
+                        }
+                    });
+                }
+            }
+        }
+        let Some((mut dz, accum)) = dz.into_parts() else {
+            return;
+        };
+        assert_eq!(dz.shape(), (3 * rows, m), "GramFold: dz shape");
+        if accum == faer::Accum::Replace {
+            dz.fill(T::ZERO);
+        }
+        let two = T::from_f64(2.0);
+        // dL/dY_a = s (Σ_{b≠a} g_ab Y_b + 2 g_aa Y_a), g_ab the gradient of the packed entry (min, max).
+        for a in 0..m {
+            let out = col_mut(dz.as_mut(), a);
+            let (ox, rest) = out[..3 * rows].split_at_mut(rows);
+            let (oy, oz) = rest.split_at_mut(rows);
+            for b in 0..d {
+                let (xb, yb, zb) = xyz(col(y, b), rows);
+                let g = &col(dout, packed_index(a.min(b), a.max(b)))[..rows];
+                let factor = if a == b { two } else { T::ONE };
+                fastmath::vectorize(|| match scales {
+                    Some(s) => {
+                        for r in 0..rows {
+                            let c = factor * s[r] * g[r];
+                            ox[r] += c * xb[r];
+                            oy[r] += c * yb[r];
+                            oz[r] += c * zb[r];
+                        }
+                    }
+                    None => {
+                        for r in 0..rows {
+                            let c = factor * g[r];
+                            ox[r] += c * xb[r];
+                            oy[r] += c * yb[r];
+                            oz[r] += c * zb[r];
+                        }
+                    }
+                });
+            }
+        }
+    }
+}
