@@ -205,13 +205,16 @@ fn map2<T: Scalar>(mut out: MatMut<'_, T>, y: MatRef<'_, T>, f: impl Fn(T, T) ->
     match (out.as_mut().try_as_col_major_mut(), y.try_as_col_major()) {
         (Some(o), Some(y)) => {
             assert_same_shape(o.nrows(), o.ncols(), y.nrows(), y.ncols());
-            fastmath::vectorize(|| {
-                for (o, y) in o.col_iter_mut().zip(y.col_iter()) {
-                    for (o, &y) in o.as_slice_mut().iter_mut().zip(y.as_slice()) {
-                        *o = f(*o, y);
+            fastmath::vectorize(
+                #[inline(always)]
+                || {
+                    for (o, y) in o.col_iter_mut().zip(y.col_iter()) {
+                        for (o, &y) in o.as_slice_mut().iter_mut().zip(y.as_slice()) {
+                            *o = f(*o, y);
+                        }
                     }
-                }
-            })
+                },
+            )
         }
         _ => zip!(out, y).for_each(|unzip!(o, y)| *o = f(*o, *y)),
     }
@@ -234,14 +237,17 @@ fn map3<T: Scalar>(
         (Some(o), Some(y), Some(dy)) => {
             assert_same_shape(o.nrows(), o.ncols(), y.nrows(), y.ncols());
             assert_same_shape(o.nrows(), o.ncols(), dy.nrows(), dy.ncols());
-            fastmath::vectorize(|| {
-                for ((o, y), dy) in o.col_iter_mut().zip(y.col_iter()).zip(dy.col_iter()) {
-                    let (y, dy) = (y.as_slice(), dy.as_slice());
-                    for ((o, &y), &g) in o.as_slice_mut().iter_mut().zip(y).zip(dy) {
-                        *o = f(*o, y, g);
+            fastmath::vectorize(
+                #[inline(always)]
+                || {
+                    for ((o, y), dy) in o.col_iter_mut().zip(y.col_iter()).zip(dy.col_iter()) {
+                        let (y, dy) = (y.as_slice(), dy.as_slice());
+                        for ((o, &y), &g) in o.as_slice_mut().iter_mut().zip(y).zip(dy) {
+                            *o = f(*o, y, g);
+                        }
                     }
-                }
-            })
+                },
+            )
         }
         _ => zip!(out, y, dy).for_each(|unzip!(o, y, g)| *o = f(*o, *y, *g)),
     }

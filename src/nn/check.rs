@@ -39,16 +39,19 @@ pub fn check_params_and_grads<T: Scalar>(
 /// and NaN otherwise, summed in independent lanes).
 pub fn all_finite<T: Scalar>(xs: &[T]) -> bool {
     const LANES: usize = 16;
-    super::fastmath::vectorize(|| {
-        let mut acc = [T::ZERO; LANES];
-        let chunks = xs.chunks_exact(LANES);
-        let tail = chunks.remainder();
-        for chunk in chunks {
-            for (a, &v) in acc.iter_mut().zip(chunk) {
-                *a += v * T::ZERO;
+    super::fastmath::vectorize(
+        #[inline(always)]
+        || {
+            let mut acc = [T::ZERO; LANES];
+            let chunks = xs.chunks_exact(LANES);
+            let tail = chunks.remainder();
+            for chunk in chunks {
+                for (a, &v) in acc.iter_mut().zip(chunk) {
+                    *a += v * T::ZERO;
+                }
             }
-        }
-        let tail = tail.iter().fold(T::ZERO, |s, &v| s + v * T::ZERO);
-        acc.iter().fold(tail, |s, &a| s + a) == T::ZERO
-    })
+            let tail = tail.iter().fold(T::ZERO, |s, &v| s + v * T::ZERO);
+            acc.iter().fold(tail, |s, &a| s + a) == T::ZERO
+        },
+    )
 }

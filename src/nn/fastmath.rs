@@ -169,9 +169,11 @@ pub fn elu(x: f32, alpha: f32) -> f32 {
 /// Runs `f` compiled for the best instruction set this CPU has (AVX2 + FMA if present, else the build's
 /// baseline), so that plain loops inside it are auto-vectorised at that width.
 ///
-/// `f` is inlined into a function carrying the detected target features; the detection is a cached flag, so
-/// the call costs a few nanoseconds. Keep `f` a simple loop: anything it calls that is not inlined runs at the
-/// baseline width.
+/// `f` runs inside a function carrying the detected target features; the detection is a cached flag, so the
+/// call costs a few nanoseconds. Write the closure as `vectorize(#[inline(always)] || …)`: a closure body LLVM
+/// chooses not to inline is compiled as a function of its own, without those features, and runs at the
+/// baseline's 4 lanes (most of CoordiGraph's elementwise loops did, until issue 23's profile showed only `xmm`
+/// registers in them). Anything `f` calls that is not inlined runs at the baseline width likewise.
 #[inline]
 pub fn vectorize<R>(f: impl FnOnce() -> R) -> R {
     pulp::Arch::new().dispatch(Vectorized(f))

@@ -132,11 +132,14 @@ impl Gru {
         let (rz, n) = ws.gates.as_mut_slice().split_at_mut(2 * bh);
         let gh = ws.gh.as_slice();
         let (gh_rz, gh_n) = gh.split_at(2 * bh);
-        fastmath::vectorize(|| {
-            for (x, &g) in rz.iter_mut().zip(gh_rz) {
-                *x = (*x + g).sigmoid();
-            }
-        });
+        fastmath::vectorize(
+            #[inline(always)]
+            || {
+                for (x, &g) in rz.iter_mut().zip(gh_rz) {
+                    *x = (*x + g).sigmoid();
+                }
+            },
+        );
         let (r, z) = rz.split_at(bh);
         let out = ws.out.as_mut_slice();
         let columns = out
@@ -154,13 +157,16 @@ impl Gru {
             let (o, n, r, z, g) = (&mut o[..b], &mut n[..b], &r[..b], &z[..b], &g[..b]);
             macro_rules! update {
                 ($h:expr) => {
-                    fastmath::vectorize(|| {
-                        for k in 0..b {
-                            let nv = (n[k] + r[k] * g[k]).tanh();
-                            n[k] = nv;
-                            o[k] = nv + z[k] * ($h[k] - nv);
-                        }
-                    })
+                    fastmath::vectorize(
+                        #[inline(always)]
+                        || {
+                            for k in 0..b {
+                                let nv = (n[k] + r[k] * g[k]).tanh();
+                                n[k] = nv;
+                                o[k] = nv + z[k] * ($h[k] - nv);
+                            }
+                        },
+                    )
                 };
             }
             match hc {
@@ -399,22 +405,25 @@ fn gate_gradients<T: Scalar>(
         // loops differ only in where dL/dh' is read from.
         macro_rules! gate_loop {
             ($g:expr) => {
-                fastmath::vectorize(|| {
-                    for k in 0..b {
-                        let (g, r, z, n) = ($g[k], r[k], z[k], n[k]);
-                        let dn_pre = g * (one - z) * (one - n * n);
-                        let dz_pre = g * (hv[k] - n) * z * (one - z);
-                        let dr_pre = dn_pre * gh_n[k] * r * (one - r);
-                        di_r[k] = dr_pre;
-                        di_z[k] = dz_pre;
-                        di_n[k] = dn_pre;
-                        dh_r[k] = dr_pre;
-                        dh_z[k] = dz_pre;
-                        dh_n[k] = dn_pre * r;
-                        // What remains in `direct` is the path h → h' through z ⊙ h.
-                        direct[k] = g * z;
-                    }
-                })
+                fastmath::vectorize(
+                    #[inline(always)]
+                    || {
+                        for k in 0..b {
+                            let (g, r, z, n) = ($g[k], r[k], z[k], n[k]);
+                            let dn_pre = g * (one - z) * (one - n * n);
+                            let dz_pre = g * (hv[k] - n) * z * (one - z);
+                            let dr_pre = dn_pre * gh_n[k] * r * (one - r);
+                            di_r[k] = dr_pre;
+                            di_z[k] = dz_pre;
+                            di_n[k] = dn_pre;
+                            dh_r[k] = dr_pre;
+                            dh_z[k] = dz_pre;
+                            dh_n[k] = dn_pre * r;
+                            // What remains in `direct` is the path h → h' through z ⊙ h.
+                            direct[k] = g * z;
+                        }
+                    },
+                )
             };
         }
         match dh_col {

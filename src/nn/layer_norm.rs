@@ -146,34 +146,40 @@ impl LayerNorm {
         let data = ws.normalized.as_mut_slice();
         let mean = ws.sum_a.as_mut_slice();
         let var = ws.inv_std.as_mut_slice();
-        fastmath::vectorize(|| {
-            mean.fill(T::ZERO);
-            for column in data.chunks_exact(rows) {
-                for (m, &v) in mean.iter_mut().zip(column) {
-                    *m += v;
+        fastmath::vectorize(
+            #[inline(always)]
+            || {
+                mean.fill(T::ZERO);
+                for column in data.chunks_exact(rows) {
+                    for (m, &v) in mean.iter_mut().zip(column) {
+                        *m += v;
+                    }
                 }
-            }
-            for m in mean.iter_mut() {
-                *m *= inv_w;
-            }
-            var.fill(T::ZERO);
-            for column in data.chunks_exact_mut(rows) {
-                for ((s, v), &m) in var.iter_mut().zip(column.iter_mut()).zip(mean.iter()) {
-                    *v -= m;
-                    *s += *v * *v;
+                for m in mean.iter_mut() {
+                    *m *= inv_w;
                 }
-            }
-        });
+                var.fill(T::ZERO);
+                for column in data.chunks_exact_mut(rows) {
+                    for ((s, v), &m) in var.iter_mut().zip(column.iter_mut()).zip(mean.iter()) {
+                        *v -= m;
+                        *s += *v * *v;
+                    }
+                }
+            },
+        );
         for s in var.iter_mut() {
             *s = T::ONE / (*s * inv_w + eps).sqrt();
         }
-        fastmath::vectorize(|| {
-            for column in data.chunks_exact_mut(rows) {
-                for (v, &r) in column.iter_mut().zip(var.iter()) {
-                    *v *= r;
+        fastmath::vectorize(
+            #[inline(always)]
+            || {
+                for column in data.chunks_exact_mut(rows) {
+                    for (v, &r) in column.iter_mut().zip(var.iter()) {
+                        *v *= r;
+                    }
                 }
-            }
-        });
+            },
+        );
     }
 
     /// `y = γ ⊙ x̂ + β`.
@@ -258,37 +264,42 @@ impl LayerNorm {
         let inv_w = T::ONE / T::from_f64(w as f64);
         let (a, b) = (ws.sum_a.as_mut_slice(), ws.sum_b.as_mut_slice());
         let inv_std = ws.inv_std.as_slice();
-        fastmath::vectorize(|| {
-            a.fill(T::ZERO);
-            b.fill(T::ZERO);
-            for (c, (gc, xc)) in g
-                .chunks_exact_mut(rows)
-                .zip(xhat.chunks_exact(rows))
-                .enumerate()
-            {
-                let gamma = gain[c];
-                for (((v, &x), a), b) in gc.iter_mut().zip(xc).zip(a.iter_mut()).zip(b.iter_mut()) {
-                    *v *= gamma;
-                    *a += *v;
-                    *b += *v * x;
-                }
-            }
-            for (a, b) in a.iter_mut().zip(b.iter_mut()) {
-                *a *= inv_w;
-                *b *= inv_w;
-            }
-            for (gc, xc) in g.chunks_exact_mut(rows).zip(xhat.chunks_exact(rows)) {
-                for ((((v, &x), &a), &b), &r) in gc
-                    .iter_mut()
-                    .zip(xc)
-                    .zip(a.iter())
-                    .zip(b.iter())
-                    .zip(inv_std)
+        fastmath::vectorize(
+            #[inline(always)]
+            || {
+                a.fill(T::ZERO);
+                b.fill(T::ZERO);
+                for (c, (gc, xc)) in g
+                    .chunks_exact_mut(rows)
+                    .zip(xhat.chunks_exact(rows))
+                    .enumerate()
                 {
-                    *v = r * (*v - a - x * b);
+                    let gamma = gain[c];
+                    for (((v, &x), a), b) in
+                        gc.iter_mut().zip(xc).zip(a.iter_mut()).zip(b.iter_mut())
+                    {
+                        *v *= gamma;
+                        *a += *v;
+                        *b += *v * x;
+                    }
                 }
-            }
-        });
+                for (a, b) in a.iter_mut().zip(b.iter_mut()) {
+                    *a *= inv_w;
+                    *b *= inv_w;
+                }
+                for (gc, xc) in g.chunks_exact_mut(rows).zip(xhat.chunks_exact(rows)) {
+                    for ((((v, &x), &a), &b), &r) in gc
+                        .iter_mut()
+                        .zip(xc)
+                        .zip(a.iter())
+                        .zip(b.iter())
+                        .zip(inv_std)
+                    {
+                        *v = r * (*v - a - x * b);
+                    }
+                }
+            },
+        );
     }
 }
 

@@ -1,12 +1,12 @@
 //! Multi-layer perceptron: a stack of [`Linear`] layers with an activation between them.
 
-use faer::{MatRef, Par};
+use faer::{MatMut, MatRef, Par};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::activation::Activation;
 use super::input_grad::InputGrad;
-use super::linear::Linear;
+use super::linear::{affine_backward, affine_forward, Linear};
 use super::params::{ParamBuf, ParamLayout};
 use super::scalar::Scalar;
 use super::scratch::Scratch;
@@ -159,12 +159,53 @@ impl Mlp {
         par: Par,
     ) -> MatRef<'w, T> {
         assert_eq!(x.ncols(), self.input(), "Mlp: input width");
+        self.forward_impl(params, ws, x, None, par)
+    }
+
+    /// [`Mlp::forward`] with `first` (`x`'s width × the first layer's output) in place of the first layer's
+    /// weight, e.g. a weight folded with a linear map of the input (the bias stays the parameter's).
+    #[track_caller]
+    pub fn forward_with_first<'w, T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        ws: &'w mut MlpWorkspace<T>,
+        x: MatRef<'_, T>,
+        first: MatRef<'_, T>,
+        par: Par,
+    ) -> MatRef<'w, T> {
+        assert_eq!(
+            x.ncols(),
+            first.nrows(),
+            "Mlp: input width of the first weight"
+        );
+        assert_eq!(
+            first.ncols(),
+            self.layers[0].output(),
+            "Mlp: output width of the first weight"
+        );
+        self.forward_impl(params, ws, x, Some(first), par)
+    }
+
+    fn forward_impl<'w, T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        ws: &'w mut MlpWorkspace<T>,
+        x: MatRef<'_, T>,
+        first: Option<MatRef<'_, T>>,
+        par: Par,
+    ) -> MatRef<'w, T> {
         ws.prepare(self, x.nrows());
         for (l, layer) in self.layers.iter().enumerate() {
             let (done, rest) = ws.outputs.split_at_mut(l);
             let input = if l == 0 { x } else { done[l - 1].view() };
             let mut y = rest[0].view_mut();
-            layer.forward(params, input, y.as_mut(), par);
+            match first.filter(|_| l == 0) {
+                Some(w) => {
+                    let b = layer.bias().map(|b| params.slice(b));
+                    affine_forward(input, w, b, y.as_mut(), faer::Accum::Replace, par);
+                }
+                None => layer.forward(params, input, y.as_mut(), par),
+            }
             self.activation_of(l).forward_in_place(y);
         }
         ws.outputs[self.layers.len() - 1].view()
@@ -186,13 +227,51 @@ impl Mlp {
         dx: InputGrad<'_, T>,
         par: Par,
     ) {
+        assert_eq!(x.ncols(), self.input(), "Mlp: input width");
+        self.backward_impl(params, grads, ws, x, dy, dx, None, par);
+    }
+
+    /// Backward pass of [`Mlp::forward_with_first`] with the same `first`: the first layer's weight gradient is
+    /// added to `dfirst` (its bias gradient to `grads`), every other as in [`Mlp::backward`].
+    #[allow(clippy::too_many_arguments)]
+    #[track_caller]
+    pub fn backward_with_first<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        grads: &mut ParamBuf<T>,
+        ws: &mut MlpWorkspace<T>,
+        x: MatRef<'_, T>,
+        dy: MatRef<'_, T>,
+        dx: InputGrad<'_, T>,
+        first: (MatRef<'_, T>, MatMut<'_, T>),
+        par: Par,
+    ) {
+        assert_eq!(
+            x.ncols(),
+            first.0.nrows(),
+            "Mlp: input width of the first weight"
+        );
+        self.backward_impl(params, grads, ws, x, dy, dx, Some(first), par);
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn backward_impl<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        grads: &mut ParamBuf<T>,
+        ws: &mut MlpWorkspace<T>,
+        x: MatRef<'_, T>,
+        dy: MatRef<'_, T>,
+        dx: InputGrad<'_, T>,
+        mut first: Option<(MatRef<'_, T>, MatMut<'_, T>)>,
+        par: Par,
+    ) {
         let batch = ws.batch;
         assert_eq!(
             x.nrows(),
             batch,
             "Mlp: x rows differ from the forward batch"
         );
-        assert_eq!(x.ncols(), self.input(), "Mlp: input width");
         assert_eq!(
             dy.nrows(),
             batch,
@@ -218,7 +297,13 @@ impl Mlp {
                 .backward_in_place(outputs[l].view(), cur.view_mut());
             if l == 0 {
                 let dx = dx.take().expect("first layer reached once");
-                layer.backward(params, grads, x, cur.view(), dx, par);
+                match first.take() {
+                    Some((w, dw)) => {
+                        let db = layer.bias().map(|b| grads.slice_mut(b));
+                        affine_backward(x, w, cur.view(), dw, db, dx, par);
+                    }
+                    None => layer.backward(params, grads, x, cur.view(), dx, par),
+                }
             } else {
                 next.resize(batch, layer.input());
                 layer.backward(

@@ -26,52 +26,58 @@ pub fn add_column_sums<T: Scalar>(dst: &mut [T], m: MatRef<'_, T>) {
 
 /// `Σ xs` in [`LANES`] partial sums (see [`add_column_sums`]).
 pub fn sum_slice<T: Scalar>(xs: &[T]) -> T {
-    fastmath::vectorize(|| {
-        let mut acc = [T::ZERO; LANES];
-        let chunks = xs.chunks_exact(LANES);
-        let tail = chunks.remainder();
-        for chunk in chunks {
-            for (a, &v) in acc.iter_mut().zip(chunk) {
-                *a += v;
+    fastmath::vectorize(
+        #[inline(always)]
+        || {
+            let mut acc = [T::ZERO; LANES];
+            let chunks = xs.chunks_exact(LANES);
+            let tail = chunks.remainder();
+            for chunk in chunks {
+                for (a, &v) in acc.iter_mut().zip(chunk) {
+                    *a += v;
+                }
             }
-        }
-        let mut width = LANES;
-        while width > 1 {
-            width /= 2;
-            for l in 0..width {
-                acc[l] += acc[l + width];
+            let mut width = LANES;
+            while width > 1 {
+                width /= 2;
+                for l in 0..width {
+                    acc[l] += acc[l + width];
+                }
             }
-        }
-        tail.iter().fold(acc[0], |s, &v| s + v)
-    })
+            tail.iter().fold(acc[0], |s, &v| s + v)
+        },
+    )
 }
 
 /// `Σ xs[i]²` accumulated in f64, in [`LANES`] partial sums combined in a fixed order (a gradient norm's sum:
 /// f32 squares are exact in f64, and the lanes let the loop run at the vector width instead of one dependent
 /// add at a time).
 pub fn sum_squares<T: Scalar>(xs: &[T]) -> f64 {
-    fastmath::vectorize(|| {
-        let mut acc = [0.0f64; LANES];
-        let chunks = xs.chunks_exact(LANES);
-        let tail = chunks.remainder();
-        for chunk in chunks {
-            for (a, &v) in acc.iter_mut().zip(chunk) {
+    fastmath::vectorize(
+        #[inline(always)]
+        || {
+            let mut acc = [0.0f64; LANES];
+            let chunks = xs.chunks_exact(LANES);
+            let tail = chunks.remainder();
+            for chunk in chunks {
+                for (a, &v) in acc.iter_mut().zip(chunk) {
+                    let v = v.to_f64();
+                    *a += v * v;
+                }
+            }
+            let mut width = LANES;
+            while width > 1 {
+                width /= 2;
+                for l in 0..width {
+                    acc[l] += acc[l + width];
+                }
+            }
+            tail.iter().fold(acc[0], |s, &v| {
                 let v = v.to_f64();
-                *a += v * v;
-            }
-        }
-        let mut width = LANES;
-        while width > 1 {
-            width /= 2;
-            for l in 0..width {
-                acc[l] += acc[l + width];
-            }
-        }
-        tail.iter().fold(acc[0], |s, &v| {
-            let v = v.to_f64();
-            s + v * v
-        })
-    })
+                s + v * v
+            })
+        },
+    )
 }
 
 #[cfg(test)]

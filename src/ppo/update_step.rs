@@ -84,11 +84,14 @@ pub fn sum_chunks(
         dst.fill(0.0);
         for &(g, w) in chunks {
             let src = &g[offset..offset + dst.len()];
-            fastmath::vectorize(|| {
-                for (d, &s) in dst.iter_mut().zip(src) {
-                    *d += s * w;
-                }
-            });
+            fastmath::vectorize(
+                #[inline(always)]
+                || {
+                    for (d, &s) in dst.iter_mut().zip(src) {
+                        *d += s * w;
+                    }
+                },
+            );
         }
         let mut sums = [0.0; 2];
         for (start, end, p) in pieces(b, len, critic) {

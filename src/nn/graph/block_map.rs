@@ -326,24 +326,27 @@ fn run_column<T: Scalar>(
             dst[block * batch..][..batch].fill(T::ZERO);
         }
     }
-    fastmath::vectorize(|| {
-        for (k, (from, to, w)) in terms.enumerate() {
-            let w = T::from_f64(w);
-            let (s, d) = (
-                &src[from * batch..][..batch],
-                &mut dst[to * batch..][..batch],
-            );
-            if replace && plan.first[k] {
-                for (d, &s) in d.iter_mut().zip(s) {
-                    *d = T::ZERO + w * s;
-                }
-            } else {
-                for (d, &s) in d.iter_mut().zip(s) {
-                    *d += w * s;
+    fastmath::vectorize(
+        #[inline(always)]
+        || {
+            for (k, (from, to, w)) in terms.enumerate() {
+                let w = T::from_f64(w);
+                let (s, d) = (
+                    &src[from * batch..][..batch],
+                    &mut dst[to * batch..][..batch],
+                );
+                if replace && plan.first[k] {
+                    for (d, &s) in d.iter_mut().zip(s) {
+                        *d = T::ZERO + w * s;
+                    }
+                } else {
+                    for (d, &s) in d.iter_mut().zip(s) {
+                        *d += w * s;
+                    }
                 }
             }
-        }
-    });
+        },
+    );
 }
 
 /// Per-edge weight `1 / in-degree(receiver)`: with [`BlockMap::scatter`] (or node-to-node terms) the receiver

@@ -12,6 +12,7 @@ use crate::nn::input_grad::InputGrad;
 use crate::nn::mlp::{Mlp, MlpWorkspace};
 use crate::nn::params::ParamBuf;
 use crate::nn::scalar::Scalar;
+use crate::nn::scratch::Scratch;
 
 /// Checks that `ranges` are disjoint and inside `0..num_slots`.
 #[track_caller]
@@ -87,6 +88,10 @@ fn split_grad<'a, T>(
     }
 }
 
+/// Per network, a weight used in place of its first layer's and that weight's gradient
+/// ([`GroupedMlp::backward_with_first`]).
+pub type FirstWeights<'a, T> = (&'a [Scratch<T>], &'a mut [Scratch<T>]);
+
 /// One [`Mlp`] per group of slots (e.g. per node type), all with the same input and output widths.
 ///
 /// Slots covered by no network are left alone: their output rows and input-gradient rows are not touched.
@@ -154,6 +159,38 @@ impl GroupedMlp {
         batch: usize,
         par: Par,
     ) {
+        self.forward_impl(params, ws, x, batch, None, par);
+    }
+
+    /// [`GroupedMlp::forward`] with `firsts[g]` (`x`'s width × the first layer's output) in place of network
+    /// `g`'s first-layer weight ([`Mlp::forward_with_first`]).
+    #[track_caller]
+    pub fn forward_with_first<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        ws: &mut GroupedMlpWorkspace<T>,
+        x: MatRef<'_, T>,
+        batch: usize,
+        firsts: &[Scratch<T>],
+        par: Par,
+    ) {
+        assert_eq!(
+            firsts.len(),
+            self.groups.members.len(),
+            "GroupedMlp: one first-layer weight per network"
+        );
+        self.forward_impl(params, ws, x, batch, Some(firsts), par);
+    }
+
+    fn forward_impl<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        ws: &mut GroupedMlpWorkspace<T>,
+        x: MatRef<'_, T>,
+        batch: usize,
+        firsts: Option<&[Scratch<T>]>,
+        par: Par,
+    ) {
         assert_eq!(
             x.nrows(),
             self.groups.num_slots * batch,
@@ -164,10 +201,14 @@ impl GroupedMlp {
             self.groups.members.len(),
             "GroupedMlp: workspace of another network"
         );
-        for ((net, slots), w) in self.groups.iter().zip(&mut ws.nets) {
+        for (g, ((net, slots), w)) in self.groups.iter().zip(&mut ws.nets).enumerate() {
             if !slots.is_empty() {
                 let rows = block_rows(slots, batch);
-                net.forward(params, w, x.subrows(rows.start, rows.len()), par);
+                let x = x.subrows(rows.start, rows.len());
+                match firsts {
+                    Some(f) => net.forward_with_first(params, w, x, f[g].view(), par),
+                    None => net.forward(params, w, x, par),
+                };
             }
         }
     }
@@ -215,6 +256,46 @@ impl GroupedMlp {
         dx: InputGrad<'_, T>,
         par: Par,
     ) {
+        self.backward_impl(params, grads, ws, x, dy, batch, dx, None, par);
+    }
+
+    /// Backward pass of [`GroupedMlp::forward_with_first`] with the same `firsts`: network `g`'s first-layer
+    /// weight gradient is added to `dfirsts[g]` ([`Mlp::backward_with_first`]).
+    #[allow(clippy::too_many_arguments)]
+    #[track_caller]
+    pub fn backward_with_first<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        grads: &mut ParamBuf<T>,
+        ws: &mut GroupedMlpWorkspace<T>,
+        x: MatRef<'_, T>,
+        dy: MatRef<'_, T>,
+        batch: usize,
+        dx: InputGrad<'_, T>,
+        firsts: FirstWeights<'_, T>,
+        par: Par,
+    ) {
+        let n = self.groups.members.len();
+        assert!(
+            firsts.0.len() == n && firsts.1.len() == n,
+            "GroupedMlp: one first-layer weight and gradient per network"
+        );
+        self.backward_impl(params, grads, ws, x, dy, batch, dx, Some(firsts), par);
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn backward_impl<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        grads: &mut ParamBuf<T>,
+        ws: &mut GroupedMlpWorkspace<T>,
+        x: MatRef<'_, T>,
+        dy: MatRef<'_, T>,
+        batch: usize,
+        dx: InputGrad<'_, T>,
+        mut firsts: Option<FirstWeights<'_, T>>,
+        par: Par,
+    ) {
         assert_eq!(
             x.nrows(),
             self.groups.num_slots * batch,
@@ -226,20 +307,23 @@ impl GroupedMlp {
             "GroupedMlp: dy rows"
         );
         let mut dx = dx.into_parts();
-        for ((net, slots), w) in self.groups.iter().zip(&mut ws.nets) {
+        for (g, ((net, slots), w)) in self.groups.iter().zip(&mut ws.nets).enumerate() {
             if slots.is_empty() {
                 continue;
             }
             let rows = block_rows(slots, batch);
-            net.backward(
-                params,
-                grads,
-                w,
+            let (x, dy) = (
                 x.subrows(rows.start, rows.len()),
                 dy.subrows(rows.start, rows.len()),
-                split_grad(&mut dx, rows),
-                par,
             );
+            let dx = split_grad(&mut dx, rows);
+            match firsts.as_mut() {
+                Some((f, df)) => {
+                    let first = (f[g].view(), df[g].view_mut());
+                    net.backward_with_first(params, grads, w, x, dy, dx, first, par);
+                }
+                None => net.backward(params, grads, w, x, dy, dx, par),
+            }
         }
     }
 }

@@ -4,7 +4,7 @@
 use faer::{Accum, MatMut, MatRef, Par};
 use rand::Rng;
 
-use super::grouped::{GroupedMlp, GroupedMlpWorkspace};
+use super::grouped::{FirstWeights, GroupedMlp, GroupedMlpWorkspace};
 use crate::nn::input_grad::InputGrad;
 use crate::nn::mlp::{Mlp, MlpWorkspace};
 use crate::nn::params::ParamBuf;
@@ -102,6 +102,31 @@ impl NodeHeads {
         par: Par,
     ) -> MatRef<'w, T> {
         self.nets.forward(params, &mut ws.nets, x, batch, par);
+        self.gather_outputs(ws, batch)
+    }
+
+    /// [`NodeHeads::forward`] with `firsts[g]` in place of network `g`'s first-layer weight
+    /// ([`GroupedMlp::forward_with_first`]).
+    #[track_caller]
+    pub fn forward_with_first<'w, T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        ws: &'w mut NodeHeadsWorkspace<T>,
+        x: MatRef<'_, T>,
+        batch: usize,
+        firsts: &[Scratch<T>],
+        par: Par,
+    ) -> MatRef<'w, T> {
+        self.nets
+            .forward_with_first(params, &mut ws.nets, x, batch, firsts, par);
+        self.gather_outputs(ws, batch)
+    }
+
+    fn gather_outputs<'w, T: Scalar>(
+        &self,
+        ws: &'w mut NodeHeadsWorkspace<T>,
+        batch: usize,
+    ) -> MatRef<'w, T> {
         ws.out.resize(batch, self.action_dim);
         let mut out = ws.out.view_mut();
         for g in 0..self.nets.nets().len() {
@@ -132,12 +157,53 @@ impl NodeHeads {
         dx: InputGrad<'_, T>,
         par: Par,
     ) {
+        self.scatter_dout(ws, dout, batch);
+        self.nets
+            .backward(params, grads, &mut ws.nets, x, ws.dy.view(), batch, dx, par);
+    }
+
+    /// Backward pass of [`NodeHeads::forward_with_first`] with the same `firsts`: network `g`'s first-layer
+    /// weight gradient is added to `dfirsts[g]`.
+    #[allow(clippy::too_many_arguments)]
+    #[track_caller]
+    pub fn backward_with_first<T: Scalar>(
+        &self,
+        params: &ParamBuf<T>,
+        grads: &mut ParamBuf<T>,
+        ws: &mut NodeHeadsWorkspace<T>,
+        x: MatRef<'_, T>,
+        dout: MatRef<'_, T>,
+        batch: usize,
+        dx: InputGrad<'_, T>,
+        firsts: FirstWeights<'_, T>,
+        par: Par,
+    ) {
+        self.scatter_dout(ws, dout, batch);
+        self.nets.backward_with_first(
+            params,
+            grads,
+            &mut ws.nets,
+            x,
+            ws.dy.view(),
+            batch,
+            dx,
+            firsts,
+            par,
+        );
+    }
+
+    /// dL/d(per-node output) in node-major order into `ws.dy`; uncovered rows are never read.
+    fn scatter_dout<T: Scalar>(
+        &self,
+        ws: &mut NodeHeadsWorkspace<T>,
+        dout: MatRef<'_, T>,
+        batch: usize,
+    ) {
         assert_eq!(
             dout.shape(),
             (batch, self.action_dim),
             "NodeHeads: dout shape"
         );
-        // dL/d(per-node output) in node-major order; uncovered rows are never read.
         ws.dy.resize(self.nets.num_slots() * batch, 1);
         let mut dy = ws.dy.view_mut();
         for (s, a) in self.action_of_slot.iter().enumerate() {
@@ -148,8 +214,6 @@ impl NodeHeads {
                     .copy_from(dout.col(*a));
             }
         }
-        self.nets
-            .backward(params, grads, &mut ws.nets, x, ws.dy.view(), batch, dx, par);
     }
 }
 

@@ -68,15 +68,18 @@ impl AxisTorque {
         let out = &mut col_mut(torque.as_mut(), 0)[..n];
         out.fill(T::ZERO);
         let (ax, ay, az) = axis_blocks(axis, total, &rows);
-        fastmath::vectorize(|| {
-            for i in 0..self.channels {
-                let (xi, yi, zi) = stack_blocks(z_prime, i, total, &rows);
-                let wi = &col(w, i)[..n];
-                for r in 0..n {
-                    out[r] += wi[r] * (xi[r] * ax[r] + yi[r] * ay[r] + zi[r] * az[r]);
+        fastmath::vectorize(
+            #[inline(always)]
+            || {
+                for i in 0..self.channels {
+                    let (xi, yi, zi) = stack_blocks(z_prime, i, total, &rows);
+                    let wi = &col(w, i)[..n];
+                    for r in 0..n {
+                        out[r] += wi[r] * (xi[r] * ax[r] + yi[r] * ay[r] + zi[r] * az[r]);
+                    }
                 }
-            }
-        });
+            },
+        );
     }
 
     /// Backward pass given `dtorque` (`rows.len() × 1`): `dw (=|+=) dtorque_r ⟨Z'_r,i, axis_r⟩` and
@@ -105,34 +108,40 @@ impl AxisTorque {
             if accum == faer::Accum::Replace {
                 dw.fill(T::ZERO);
             }
-            fastmath::vectorize(|| {
-                for i in 0..self.channels {
-                    let (xi, yi, zi) = stack_blocks(z_prime, i, total, &rows);
-                    let out = &mut col_mut(dw.as_mut(), i)[..n];
-                    for r in 0..n {
-                        out[r] += g[r] * (xi[r] * ax[r] + yi[r] * ay[r] + zi[r] * az[r]);
+            fastmath::vectorize(
+                #[inline(always)]
+                || {
+                    for i in 0..self.channels {
+                        let (xi, yi, zi) = stack_blocks(z_prime, i, total, &rows);
+                        let out = &mut col_mut(dw.as_mut(), i)[..n];
+                        for r in 0..n {
+                            out[r] += g[r] * (xi[r] * ax[r] + yi[r] * ay[r] + zi[r] * az[r]);
+                        }
                     }
-                }
-            });
+                },
+            );
         }
         if let Some((mut dz, accum)) = dz_prime.into_parts() {
             assert_eq!(dz.shape(), z_prime.shape(), "AxisTorque: dz_prime shape");
             if accum == faer::Accum::Replace {
                 dz.fill(T::ZERO);
             }
-            fastmath::vectorize(|| {
-                for i in 0..self.channels {
-                    let wi = &col(w, i)[..n];
-                    let column = col_mut(dz.as_mut(), i);
-                    for (a, axis_a) in [ax, ay, az].into_iter().enumerate() {
-                        let start = a * total + rows.start;
-                        let out = &mut column[start..start + n];
-                        for r in 0..n {
-                            out[r] += g[r] * wi[r] * axis_a[r];
+            fastmath::vectorize(
+                #[inline(always)]
+                || {
+                    for i in 0..self.channels {
+                        let wi = &col(w, i)[..n];
+                        let column = col_mut(dz.as_mut(), i);
+                        for (a, axis_a) in [ax, ay, az].into_iter().enumerate() {
+                            let start = a * total + rows.start;
+                            let out = &mut column[start..start + n];
+                            for r in 0..n {
+                                out[r] += g[r] * wi[r] * axis_a[r];
+                            }
                         }
                     }
-                }
-            });
+                },
+            );
         }
     }
 }

@@ -225,18 +225,21 @@ impl GramFold {
             for a in 0..=b {
                 let (xa, ya, za) = xyz(col(y, a), rows);
                 let dst = &mut col_mut(out.as_mut(), packed_index(a, b))[..rows];
-                fastmath::vectorize(|| match scales {
-                    Some(s) => {
-                        for r in 0..rows {
-                            dst[r] = s[r] * (xa[r] * xb[r] + ya[r] * yb[r] + za[r] * zb[r]);
+                fastmath::vectorize(
+                    #[inline(always)]
+                    || match scales {
+                        Some(s) => {
+                            for r in 0..rows {
+                                dst[r] = s[r] * (xa[r] * xb[r] + ya[r] * yb[r] + za[r] * zb[r]);
+                            }
                         }
-                    }
-                    None => {
-                        for r in 0..rows {
-                            dst[r] = xa[r] * xb[r] + ya[r] * yb[r] + za[r] * zb[r];
+                        None => {
+                            for r in 0..rows {
+                                dst[r] = xa[r] * xb[r] + ya[r] * yb[r] + za[r] * zb[r];
+                            }
                         }
-                    }
-                });
+                    },
+                );
             }
         }
     }
@@ -266,11 +269,14 @@ impl GramFold {
                 for a in 0..=b {
                     let (xa, ya, za) = xyz(col(y, a), rows);
                     let g = &col(dout, packed_index(a, b))[..rows];
-                    fastmath::vectorize(|| {
-                        for r in 0..rows {
-                            ds[r] += g[r] * (xa[r] * xb[r] + ya[r] * yb[r] + za[r] * zb[r]);
-                        }
-                    });
+                    fastmath::vectorize(
+                        #[inline(always)]
+                        || {
+                            for r in 0..rows {
+                                ds[r] += g[r] * (xa[r] * xb[r] + ya[r] * yb[r] + za[r] * zb[r]);
+                            }
+                        },
+                    );
                 }
             }
         }
@@ -291,24 +297,27 @@ impl GramFold {
                 let (xb, yb, zb) = xyz(col(y, b), rows);
                 let g = &col(dout, packed_index(a.min(b), a.max(b)))[..rows];
                 let factor = if a == b { two } else { T::ONE };
-                fastmath::vectorize(|| match scales {
-                    Some(s) => {
-                        for r in 0..rows {
-                            let c = factor * s[r] * g[r];
-                            ox[r] += c * xb[r];
-                            oy[r] += c * yb[r];
-                            oz[r] += c * zb[r];
+                fastmath::vectorize(
+                    #[inline(always)]
+                    || match scales {
+                        Some(s) => {
+                            for r in 0..rows {
+                                let c = factor * s[r] * g[r];
+                                ox[r] += c * xb[r];
+                                oy[r] += c * yb[r];
+                                oz[r] += c * zb[r];
+                            }
                         }
-                    }
-                    None => {
-                        for r in 0..rows {
-                            let c = factor * g[r];
-                            ox[r] += c * xb[r];
-                            oy[r] += c * yb[r];
-                            oz[r] += c * zb[r];
+                        None => {
+                            for r in 0..rows {
+                                let c = factor * g[r];
+                                ox[r] += c * xb[r];
+                                oy[r] += c * yb[r];
+                                oz[r] += c * zb[r];
+                            }
                         }
-                    }
-                });
+                    },
+                );
             }
         }
     }

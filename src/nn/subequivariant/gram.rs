@@ -101,14 +101,17 @@ impl NormalizedGram {
     ) {
         let rows = self.products(z_prime, q.as_mut(), ws);
         let scales = ws.scales.as_slice();
-        fastmath::vectorize(|| {
-            for c in 0..self.output() {
-                let out = &mut col_mut(q.as_mut(), c)[..rows];
-                for (v, &s) in out.iter_mut().zip(scales) {
-                    *v *= s;
+        fastmath::vectorize(
+            #[inline(always)]
+            || {
+                for c in 0..self.output() {
+                    let out = &mut col_mut(q.as_mut(), c)[..rows];
+                    for (v, &s) in out.iter_mut().zip(scales) {
+                        *v *= s;
+                    }
                 }
-            }
-        });
+            },
+        );
     }
 
     /// The raw Gram matrix: `p = P_r`'s upper triangle per row (`rows × k(k+1)/2`, not normalised), for
@@ -143,11 +146,14 @@ impl NormalizedGram {
             for i in 0..k {
                 let c = col(z_prime, i);
                 let (a, b) = (&c[x * rows..(x + 1) * rows], &c[y * rows..(y + 1) * rows]);
-                fastmath::vectorize(|| {
-                    for r in 0..rows {
-                        out[r] += a[r] * b[r];
-                    }
-                });
+                fastmath::vectorize(
+                    #[inline(always)]
+                    || {
+                        for r in 0..rows {
+                            out[r] += a[r] * b[r];
+                        }
+                    },
+                );
             }
         }
         let dual = ws.dual.view();
@@ -217,11 +223,14 @@ impl NormalizedGram {
             for x in 0..3 {
                 let [s0, s1, s2] = s[x];
                 let o = &mut out[x * rows..(x + 1) * rows];
-                fastmath::vectorize(|| {
-                    for r in 0..rows {
-                        o[r] += coef[r] * (s0[r] * zx[r] + s1[r] * zy[r] + s2[r] * zz[r]);
-                    }
-                });
+                fastmath::vectorize(
+                    #[inline(always)]
+                    || {
+                        for r in 0..rows {
+                            o[r] += coef[r] * (s0[r] * zx[r] + s1[r] * zy[r] + s2[r] * zz[r]);
+                        }
+                    },
+                );
             }
         }
     }
@@ -266,22 +275,25 @@ impl NormalizedGram {
     ) {
         let k = self.channels;
         let rows = norms.len();
-        fastmath::vectorize(|| {
-            // ‖P_r‖²: off-diagonal entries count twice.
-            for j in 0..k {
-                let (xj, yj, zj) = xyz(col(z_prime, j), rows);
-                for i in 0..=j {
-                    let (xi, yi, zi) = xyz(col(z_prime, i), rows);
-                    let out = &mut col_mut(q.as_mut(), packed_index(i, j))[..rows];
-                    let weight = if i == j { T::ONE } else { two };
-                    for r in 0..rows {
-                        let p = xi[r] * xj[r] + yi[r] * yj[r] + zi[r] * zj[r];
-                        out[r] = p;
-                        norms[r] += weight * p * p;
+        fastmath::vectorize(
+            #[inline(always)]
+            || {
+                // ‖P_r‖²: off-diagonal entries count twice.
+                for j in 0..k {
+                    let (xj, yj, zj) = xyz(col(z_prime, j), rows);
+                    for i in 0..=j {
+                        let (xi, yi, zi) = xyz(col(z_prime, i), rows);
+                        let out = &mut col_mut(q.as_mut(), packed_index(i, j))[..rows];
+                        let weight = if i == j { T::ONE } else { two };
+                        for r in 0..rows {
+                            let p = xi[r] * xj[r] + yi[r] * yj[r] + zi[r] * zj[r];
+                            out[r] = p;
+                            norms[r] += weight * p * p;
+                        }
                     }
                 }
-            }
-        });
+            },
+        );
     }
 
     /// Backward pass for the last forward on `ws`: `dz_prime (=|+=) dL/dZ'` from `dq = dL/dq`. `z_prime` and `q`
@@ -327,14 +339,17 @@ impl NormalizedGram {
         ws.dots.resize(rows, 1);
         let dots = ws.dots.as_mut_slice();
         dots.fill(T::ZERO);
-        fastmath::vectorize(|| {
-            for c in 0..self.output() {
-                let (qc, dqc) = (&col(q, c)[..rows], &col(dq, c)[..rows]);
-                for r in 0..rows {
-                    dots[r] += qc[r] * dqc[r];
+        fastmath::vectorize(
+            #[inline(always)]
+            || {
+                for c in 0..self.output() {
+                    let (qc, dqc) = (&col(q, c)[..rows], &col(dq, c)[..rows]);
+                    for r in 0..rows {
+                        dots[r] += qc[r] * dqc[r];
+                    }
                 }
-            }
-        });
+            },
+        );
         // dots ← the correction coefficient c of each row.
         for (d, &n) in dots.iter_mut().zip(ws.norms.as_slice()) {
             *d = if n > T::ZERO {
@@ -354,26 +369,29 @@ impl NormalizedGram {
             blocked::accumulate(z_prime, q, dq, coef, scales, k, rows, dz, s);
             return;
         }
-        fastmath::vectorize(|| {
-            for i in 0..k {
-                let out = col_mut(dz.as_mut(), i);
-                let (ox, rest) = out[..3 * rows].split_at_mut(rows);
-                let (oy, oz) = rest.split_at_mut(rows);
-                for j in 0..k {
-                    let (xj, yj, zj) = xyz(col(z_prime, j), rows);
-                    let c = packed_index(i.min(j), i.max(j));
-                    let (qij, dqij) = (&col(q, c)[..rows], &col(dq, c)[..rows]);
-                    // s_ij = a·(dq − b·c·q)/(n + 1): (a, b) = (2, 1) on the diagonal, (1, 2) off it.
-                    let (a, b) = if i == j { (two, T::ONE) } else { (T::ONE, two) };
-                    for r in 0..rows {
-                        let s = a * scales[r] * (dqij[r] - b * coef[r] * qij[r]);
-                        ox[r] += s * xj[r];
-                        oy[r] += s * yj[r];
-                        oz[r] += s * zj[r];
+        fastmath::vectorize(
+            #[inline(always)]
+            || {
+                for i in 0..k {
+                    let out = col_mut(dz.as_mut(), i);
+                    let (ox, rest) = out[..3 * rows].split_at_mut(rows);
+                    let (oy, oz) = rest.split_at_mut(rows);
+                    for j in 0..k {
+                        let (xj, yj, zj) = xyz(col(z_prime, j), rows);
+                        let c = packed_index(i.min(j), i.max(j));
+                        let (qij, dqij) = (&col(q, c)[..rows], &col(dq, c)[..rows]);
+                        // s_ij = a·(dq − b·c·q)/(n + 1): (a, b) = (2, 1) on the diagonal, (1, 2) off it.
+                        let (a, b) = if i == j { (two, T::ONE) } else { (T::ONE, two) };
+                        for r in 0..rows {
+                            let s = a * scales[r] * (dqij[r] - b * coef[r] * qij[r]);
+                            ox[r] += s * xj[r];
+                            oy[r] += s * yj[r];
+                            oz[r] += s * zj[r];
+                        }
                     }
                 }
-            }
-        });
+            },
+        );
     }
 
     /// Backward pass for the last [`NormalizedGram::forward_raw`] on `ws`: `dz_prime (=|+=) dL/dZ'` from
@@ -445,25 +463,28 @@ impl NormalizedGram {
             blocked::accumulate(z_prime, p, dp, coef, scales, k, rows, dz, s);
             return;
         }
-        fastmath::vectorize(|| {
-            for i in 0..k {
-                let out = col_mut(dz.as_mut(), i);
-                let (ox, rest) = out[..3 * rows].split_at_mut(rows);
-                let (oy, oz) = rest.split_at_mut(rows);
-                for j in 0..k {
-                    let (xj, yj, zj) = xyz(col(z_prime, j), rows);
-                    let c = packed_index(i.min(j), i.max(j));
-                    let (pij, dpij) = (&col(p, c)[..rows], &col(dp, c)[..rows]);
-                    // s_ij = a·(dp + b·c·p): (a, b) = (2, 1) on the diagonal, (1, 2) off it.
-                    let (a, b) = if i == j { (two, T::ONE) } else { (T::ONE, two) };
-                    for r in 0..rows {
-                        let s = a * (dpij[r] + b * coef[r] * pij[r]);
-                        ox[r] += s * xj[r];
-                        oy[r] += s * yj[r];
-                        oz[r] += s * zj[r];
+        fastmath::vectorize(
+            #[inline(always)]
+            || {
+                for i in 0..k {
+                    let out = col_mut(dz.as_mut(), i);
+                    let (ox, rest) = out[..3 * rows].split_at_mut(rows);
+                    let (oy, oz) = rest.split_at_mut(rows);
+                    for j in 0..k {
+                        let (xj, yj, zj) = xyz(col(z_prime, j), rows);
+                        let c = packed_index(i.min(j), i.max(j));
+                        let (pij, dpij) = (&col(p, c)[..rows], &col(dp, c)[..rows]);
+                        // s_ij = a·(dp + b·c·p): (a, b) = (2, 1) on the diagonal, (1, 2) off it.
+                        let (a, b) = if i == j { (two, T::ONE) } else { (T::ONE, two) };
+                        for r in 0..rows {
+                            let s = a * (dpij[r] + b * coef[r] * pij[r]);
+                            ox[r] += s * xj[r];
+                            oy[r] += s * yj[r];
+                            oz[r] += s * zj[r];
+                        }
                     }
                 }
-            }
-        });
+            },
+        );
     }
 }

@@ -184,22 +184,25 @@ impl EquivariantUpdate {
         );
         z_out.copy_from(z);
         let coefficients = ws.coefficients.view();
-        fastmath::vectorize(|| {
-            for c in 0..m {
-                let out = col_mut(z_out.as_mut(), c);
-                let (ox, rest) = out[..3 * rows].split_at_mut(rows);
-                let (oy, oz) = rest.split_at_mut(rows);
-                for i in 0..k {
-                    let (xi, yi, zi) = xyz(col(z_prime, i), rows);
-                    let ci = &col(coefficients, c * k + i)[..rows];
-                    for r in 0..rows {
-                        ox[r] += xi[r] * ci[r];
-                        oy[r] += yi[r] * ci[r];
-                        oz[r] += zi[r] * ci[r];
+        fastmath::vectorize(
+            #[inline(always)]
+            || {
+                for c in 0..m {
+                    let out = col_mut(z_out.as_mut(), c);
+                    let (ox, rest) = out[..3 * rows].split_at_mut(rows);
+                    let (oy, oz) = rest.split_at_mut(rows);
+                    for i in 0..k {
+                        let (xi, yi, zi) = xyz(col(z_prime, i), rows);
+                        let ci = &col(coefficients, c * k + i)[..rows];
+                        for r in 0..rows {
+                            ox[r] += xi[r] * ci[r];
+                            oy[r] += yi[r] * ci[r];
+                            oz[r] += zi[r] * ci[r];
+                        }
                     }
                 }
-            }
-        });
+            },
+        );
     }
 
     /// Backward pass for the last forward on `ws`, given `dz_out = dL/dz_out`: accumulates the coefficient map's
@@ -281,18 +284,21 @@ impl EquivariantUpdate {
         );
         ws.dcoefficients.resize(rows, k * m);
         let mut dcoefficients = ws.dcoefficients.view_mut();
-        fastmath::vectorize(|| {
-            for c in 0..m {
-                let (gx, gy, gz) = xyz(col(dz_out, c), rows);
-                for i in 0..k {
-                    let (xi, yi, zi) = xyz(col(z_prime, i), rows);
-                    let out = &mut col_mut(dcoefficients.as_mut(), c * k + i)[..rows];
-                    for r in 0..rows {
-                        out[r] = gx[r] * xi[r] + gy[r] * yi[r] + gz[r] * zi[r];
+        fastmath::vectorize(
+            #[inline(always)]
+            || {
+                for c in 0..m {
+                    let (gx, gy, gz) = xyz(col(dz_out, c), rows);
+                    for i in 0..k {
+                        let (xi, yi, zi) = xyz(col(z_prime, i), rows);
+                        let out = &mut col_mut(dcoefficients.as_mut(), c * k + i)[..rows];
+                        for r in 0..rows {
+                            out[r] = gx[r] * xi[r] + gy[r] * yi[r] + gz[r] * zi[r];
+                        }
                     }
                 }
-            }
-        });
+            },
+        );
         if let Some((mut dzp, accum)) = dz_prime.into_parts() {
             assert_eq!(
                 dzp.shape(),
@@ -303,22 +309,25 @@ impl EquivariantUpdate {
                 dzp.fill(T::ZERO);
             }
             let coefficients = ws.coefficients.view();
-            fastmath::vectorize(|| {
-                for i in 0..k {
-                    let out = col_mut(dzp.as_mut(), i);
-                    let (ox, rest) = out[..3 * rows].split_at_mut(rows);
-                    let (oy, oz) = rest.split_at_mut(rows);
-                    for c in 0..m {
-                        let (gx, gy, gz) = xyz(col(dz_out, c), rows);
-                        let ci = &col(coefficients, c * k + i)[..rows];
-                        for r in 0..rows {
-                            ox[r] += gx[r] * ci[r];
-                            oy[r] += gy[r] * ci[r];
-                            oz[r] += gz[r] * ci[r];
+            fastmath::vectorize(
+                #[inline(always)]
+                || {
+                    for i in 0..k {
+                        let out = col_mut(dzp.as_mut(), i);
+                        let (ox, rest) = out[..3 * rows].split_at_mut(rows);
+                        let (oy, oz) = rest.split_at_mut(rows);
+                        for c in 0..m {
+                            let (gx, gy, gz) = xyz(col(dz_out, c), rows);
+                            let ci = &col(coefficients, c * k + i)[..rows];
+                            for r in 0..rows {
+                                ox[r] += gx[r] * ci[r];
+                                oy[r] += gy[r] * ci[r];
+                                oz[r] += gz[r] * ci[r];
+                            }
                         }
                     }
-                }
-            });
+                },
+            );
         }
         if let Some((mut dz, accum)) = dz.into_parts() {
             assert_eq!(dz.shape(), dz_out.shape(), "EquivariantUpdate: dz shape");
@@ -332,15 +341,18 @@ impl EquivariantUpdate {
             assert_eq!(dscale.len(), rows, "EquivariantUpdate: dscale length");
             // C = s·C_raw: dL/ds = Σ dC ⊙ C / s, and dL/dC_raw = s·dC.
             let (c, dc) = (ws.coefficients.as_slice(), ws.dcoefficients.as_mut_slice());
-            fastmath::vectorize(|| {
-                for (cc, dcc) in c.chunks_exact(rows).zip(dc.chunks_exact(rows)) {
-                    for ((d, (&cv, &dv)), &sv) in
-                        dscale.iter_mut().zip(cc.iter().zip(dcc)).zip(scale)
-                    {
-                        *d += dv * cv / sv;
+            fastmath::vectorize(
+                #[inline(always)]
+                || {
+                    for (cc, dcc) in c.chunks_exact(rows).zip(dc.chunks_exact(rows)) {
+                        for ((d, (&cv, &dv)), &sv) in
+                            dscale.iter_mut().zip(cc.iter().zip(dcc)).zip(scale)
+                        {
+                            *d += dv * cv / sv;
+                        }
                     }
-                }
-            });
+                },
+            );
             scale_rows(dc, rows, scale);
         }
     }
@@ -367,11 +379,14 @@ fn scale_rows<T: Scalar>(data: &mut [T], rows: usize, scale: &[T]) {
     if rows == 0 {
         return;
     }
-    fastmath::vectorize(|| {
-        for column in data.chunks_exact_mut(rows) {
-            for (v, &s) in column.iter_mut().zip(scale) {
-                *v *= s;
+    fastmath::vectorize(
+        #[inline(always)]
+        || {
+            for column in data.chunks_exact_mut(rows) {
+                for (v, &s) in column.iter_mut().zip(scale) {
+                    *v *= s;
+                }
             }
-        }
-    });
+        },
+    );
 }

@@ -56,9 +56,10 @@ impl CoordigraphPolicy {
             fold,
             dfolded_weight,
             dfold_matrix,
-            head_input,
+            head_weights,
+            dhead_weights,
             dhead_input,
-            head_gram,
+            dhead_fold_matrix,
             dgram_scale,
             message,
             torque,
@@ -138,33 +139,82 @@ impl CoordigraphPolicy {
         };
         match (&self.torque, torque) {
             (Torque::Invariant(heads), TorqueCache::Invariant(hws)) => {
-                // The root's rows get no head gradient.
-                dhead_input.resize(rows, q + h);
-                let mut dx = dhead_input.view_mut();
-                dx.as_mut().subrows_mut(0, b).fill(T::ZERO);
-                heads.backward(
-                    params,
-                    grads,
-                    hws,
-                    head_input.view(),
-                    dmean,
-                    b,
-                    InputGrad::Write(dx.as_mut()),
-                    par,
-                );
-                add_into(dh_next.view_mut(), dhead_input.view().subcols(q, h));
-                if subeq {
-                    // dL/dZ' of the last layer through the head's vech(Q), before that layer adds its own.
-                    let z_prime = layers[tau - 1].z_prime.view();
-                    let (p, dp) = (
-                        head_input.view().subcols(0, q),
-                        dhead_input.view().subcols(0, q),
-                    );
-                    let dz = InputGrad::Add(dz_prime.view_mut());
-                    if raw_gram {
-                        self.gram.backward_raw(z_prime, p, dp, None, head_gram, dz);
-                    } else {
-                        self.gram.backward(z_prime, p, dp, head_gram, dz);
+                // The forward left the head's input [vech(R^τ), h^τ] in the invariant input.
+                let x = invariant_input.view().subcols(0, fw + h);
+                match (&self.fold, self.layers[tau - 1].mix.as_ref()) {
+                    (Some(fold_op), Some(mix)) => {
+                        // The root's rows get no head gradient; dL/dvech(R^τ) waits for the last layer.
+                        dhead_input.resize(rows, fw + h);
+                        let mut dx = dhead_input.view_mut();
+                        dx.as_mut().subrows_mut(0, b).fill(T::ZERO);
+                        for d in dhead_weights.iter_mut() {
+                            d.view_mut().fill(T::ZERO);
+                        }
+                        heads.backward_with_first(
+                            params,
+                            grads,
+                            hws,
+                            x,
+                            dmean,
+                            b,
+                            InputGrad::Write(dx),
+                            (head_weights, dhead_weights),
+                            par,
+                        );
+                        add_into(dh_next.view_mut(), dhead_input.view().subcols(fw, h));
+                        // The folded weights' gradients into the heads' first weights and, through L, W_z^{τ−1}.
+                        let l = layers[tau - 1].fold_matrix.view();
+                        dhead_fold_matrix.resize(fw, q);
+                        for (g, (net, dfw)) in heads
+                            .nets()
+                            .nets()
+                            .iter()
+                            .zip(dhead_weights.iter())
+                            .enumerate()
+                        {
+                            let weight = net.layers()[0].weight();
+                            let dfw = dfw.view();
+                            let w = params.view(weight);
+                            let mut dw = grads.view_mut(weight);
+                            add_into(dw.as_mut().subrows_mut(q, h), dfw.subrows(fw, h));
+                            matmul(
+                                dw.subrows_mut(0, q),
+                                Accum::Add,
+                                l.transpose(),
+                                dfw.subrows(0, fw),
+                                T::ONE,
+                                par,
+                            );
+                            matmul(
+                                dhead_fold_matrix.view_mut(),
+                                if g == 0 { Accum::Replace } else { Accum::Add },
+                                dfw.subrows(0, fw),
+                                w.subrows(0, q).transpose(),
+                                T::ONE,
+                                par,
+                            );
+                        }
+                        fold_op.fold_matrix_backward(
+                            params.view(mix.weight()),
+                            dhead_fold_matrix.view(),
+                            grads.view_mut(mix.weight()),
+                            fold,
+                        );
+                    }
+                    _ => {
+                        let mut dx = dinvariant_input.view_mut();
+                        dx.as_mut().subrows_mut(0, b).fill(T::ZERO);
+                        heads.backward(
+                            params,
+                            grads,
+                            hws,
+                            x,
+                            dmean,
+                            b,
+                            InputGrad::Write(dx.as_mut().subcols_mut(0, h)),
+                            par,
+                        );
+                        add_into(dh_next.view_mut(), dx.as_ref().subcols(0, h));
                     }
                 }
             }
@@ -294,14 +344,17 @@ impl CoordigraphPolicy {
                         .try_as_col_major()
                         .expect("a GRU workspace's output has contiguous columns")
                         .as_slice();
-                    fastmath::vectorize(|| {
-                        for ((((du, &g), &o), d), &s) in
-                            du.iter_mut().zip(g).zip(old).zip(ds.iter_mut()).zip(scales)
-                        {
-                            *d += *du * (g - o);
-                            *du *= s;
-                        }
-                    });
+                    fastmath::vectorize(
+                        #[inline(always)]
+                        || {
+                            for ((((du, &g), &o), d), &s) in
+                                du.iter_mut().zip(g).zip(old).zip(ds.iter_mut()).zip(scales)
+                            {
+                                *d += *du * (g - o);
+                                *du *= s;
+                            }
+                        },
+                    );
                 }
             }
 
@@ -319,17 +372,20 @@ impl CoordigraphPolicy {
             );
             if layer.norm.is_some() {
                 let norms = gram.norms();
-                fastmath::vectorize(|| {
-                    for (d, dg) in dh_cur
-                        .as_mut_slice()
-                        .chunks_exact_mut(rows)
-                        .zip(dh_next.as_slice().chunks_exact(rows))
-                    {
-                        for ((d, &dg), &n) in d.iter_mut().zip(dg).zip(norms) {
-                            *d += n * dg;
+                fastmath::vectorize(
+                    #[inline(always)]
+                    || {
+                        for (d, dg) in dh_cur
+                            .as_mut_slice()
+                            .chunks_exact_mut(rows)
+                            .zip(dh_next.as_slice().chunks_exact(rows))
+                        {
+                            for ((d, &dg), &n) in d.iter_mut().zip(dg).zip(norms) {
+                                *d += n * dg;
+                            }
                         }
-                    }
-                });
+                    },
+                );
             }
             lap(profile, Part::ScalarUpdate);
 
@@ -415,6 +471,13 @@ impl CoordigraphPolicy {
                 grads.view_mut(mix.weight()),
                 fold,
             );
+            if l + 1 == tau && matches!(self.torque, Torque::Invariant(_)) {
+                // The torque heads read this layer's vech(R) too.
+                add_into(
+                    dinvariant_input.view_mut().subcols_mut(0, fw),
+                    dhead_input.view().subcols(0, fw),
+                );
+            }
             let dx = dinvariant_input.view();
             add_into(dh_cur.view_mut(), dx.subcols(fw, h));
             lap(profile, Part::Invariant);

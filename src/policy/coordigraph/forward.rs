@@ -177,8 +177,7 @@ impl CoordigraphPolicy {
             invariant_input,
             gram,
             fold,
-            head_input,
-            head_gram,
+            head_weights,
             gram_norm_means,
             message,
             torque,
@@ -322,17 +321,20 @@ impl CoordigraphPolicy {
                 // h ← LayerNorm(h + s (GRU(m, h) − h)), s = 1/(‖P‖_F + 1) per row.
                 let scales = gram.scales();
                 let old = done[l].as_slice();
-                fastmath::vectorize(|| {
-                    for (new, old) in next[0]
-                        .as_mut_slice()
-                        .chunks_exact_mut(rows)
-                        .zip(old.chunks_exact(rows))
-                    {
-                        for ((n, &o), &s) in new.iter_mut().zip(old).zip(scales) {
-                            *n = o + s * (*n - o);
+                fastmath::vectorize(
+                    #[inline(always)]
+                    || {
+                        for (new, old) in next[0]
+                            .as_mut_slice()
+                            .chunks_exact_mut(rows)
+                            .zip(old.chunks_exact(rows))
+                        {
+                            for ((n, &o), &s) in new.iter_mut().zip(old).zip(scales) {
+                                *n = o + s * (*n - o);
+                            }
                         }
-                    }
-                });
+                    },
+                );
                 norm.forward_in_place(params, nws, next[0].view_mut());
             }
             lap(profile, Part::ScalarUpdate);
@@ -355,19 +357,39 @@ impl CoordigraphPolicy {
         let last = states[tau].view();
         match (&self.torque, &mut *torque) {
             (Torque::Invariant(heads), TorqueCache::Invariant(hws)) => {
-                // The head reads [vech(Q), h^τ] of the last layer (vech(P) with `gram_norm: output`).
-                head_input.resize(rows, q + h);
-                if self.config.subequivariant {
-                    let vech = head_input.view_mut().subcols_mut(0, q);
-                    let z_prime = layers[tau - 1].z_prime.view();
-                    if raw_gram {
-                        self.gram.forward_raw(z_prime, vech, head_gram);
-                    } else {
-                        self.gram.forward(z_prime, vech, head_gram);
+                // The head reads [vech(Q), h^τ] of the last layer (vech(P) with `gram_norm: output`): the last
+                // layer's [vech(R), h] is still in the invariant input, and each network's first weight is
+                // folded as the invariant layers' are.
+                let x_width = fw + h;
+                invariant_input
+                    .view_mut()
+                    .subcols_mut(fw, h)
+                    .copy_from(last);
+                let x = invariant_input.view().subcols(0, x_width);
+                match &self.fold {
+                    Some(_) => {
+                        let l = layers[tau - 1].fold_matrix.view();
+                        for (net, folded) in heads.nets().nets().iter().zip(head_weights.iter_mut())
+                        {
+                            let w = params.view(net.layers()[0].weight());
+                            folded.resize(x_width, w.ncols());
+                            let mut f = folded.view_mut();
+                            matmul(
+                                f.as_mut().subrows_mut(0, fw),
+                                Accum::Replace,
+                                l,
+                                w.subrows(0, q),
+                                T::ONE,
+                                par,
+                            );
+                            f.subrows_mut(fw, h).copy_from(w.subrows(q, h));
+                        }
+                        heads.forward_with_first(params, hws, x, b, head_weights, par);
+                    }
+                    None => {
+                        heads.forward(params, hws, x, b, par);
                     }
                 }
-                head_input.view_mut().subcols_mut(q, h).copy_from(last);
-                heads.forward(params, hws, head_input.view(), b, par);
             }
             (
                 Torque::Axis { nets, head },

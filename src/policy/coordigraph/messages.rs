@@ -123,21 +123,24 @@ impl Messages {
                 &projections[(h + j) * rows..][..rows],
             );
             let b = bias[j];
-            fastmath::vectorize(|| {
-                // Both gathers list their terms in edge order (term e fills edge block e).
-                for (m, (se, re)) in msg
-                    .chunks_exact_mut(batch)
-                    .zip(self.senders.entries().iter().zip(self.receivers.entries()))
-                {
-                    let (s, r) = (
-                        &s[se.from * batch..][..batch],
-                        &r[re.from * batch..][..batch],
-                    );
-                    for ((m, &s), &r) in m.iter_mut().zip(s).zip(r) {
-                        *m = ((T::ZERO + s) + r) + b;
+            fastmath::vectorize(
+                #[inline(always)]
+                || {
+                    // Both gathers list their terms in edge order (term e fills edge block e).
+                    for (m, (se, re)) in msg
+                        .chunks_exact_mut(batch)
+                        .zip(self.senders.entries().iter().zip(self.receivers.entries()))
+                    {
+                        let (s, r) = (
+                            &s[se.from * batch..][..batch],
+                            &r[re.from * batch..][..batch],
+                        );
+                        for ((m, &s), &r) in m.iter_mut().zip(s).zip(r) {
+                            *m = ((T::ZERO + s) + r) + b;
+                        }
                     }
-                }
-            });
+                },
+            );
             self.activation.forward_slice(msg);
             if fused {
                 let o = out
@@ -195,16 +198,19 @@ impl Messages {
             let y = y
                 .try_as_col_major()
                 .expect("Messages::backward: the messages have contiguous columns");
-            fastmath::vectorize(|| {
-                // Each edge block `term.from` has exactly one term, from its receiver `term.to`.
-                for term in self.aggregate.entries() {
-                    let w = T::from_f64(term.weight);
-                    let g = &mut g[term.from * batch..][..batch];
-                    for (g, &d) in g.iter_mut().zip(&dm[term.to * batch..][..batch]) {
-                        *g = T::ZERO + w * d;
+            fastmath::vectorize(
+                #[inline(always)]
+                || {
+                    // Each edge block `term.from` has exactly one term, from its receiver `term.to`.
+                    for term in self.aggregate.entries() {
+                        let w = T::from_f64(term.weight);
+                        let g = &mut g[term.from * batch..][..batch];
+                        for (g, &d) in g.iter_mut().zip(&dm[term.to * batch..][..batch]) {
+                            *g = T::ZERO + w * d;
+                        }
                     }
-                }
-            });
+                },
+            );
             self.activation.backward_slice(y.as_slice(), g);
             bias_grad[j] += sum_slice(g);
             let (ds, dr) = (

@@ -105,11 +105,13 @@ pub struct CoordigraphWorkspace<T> {
     /// Backward: dL/d of the folded weight and of the fold matrix.
     pub(super) dfolded_weight: Scratch<T>,
     pub(super) dfold_matrix: Scratch<T>,
-    /// `torque: invariant`: the head's input `[vech(Q^τ), h^τ]` (`rows × (q + H)`, vech(P^τ) with
-    /// `gram_norm: output`), its gradient, and the head's own Gram norms.
-    pub(super) head_input: Scratch<T>,
+    /// `torque: invariant` (subequivariant): per head network, its first weight folded like the invariant
+    /// layers' (`(d(d+1)/2 + H) × width`) and that weight's gradient; the gradient of the head's inputs
+    /// `[vech(R^τ), h^τ]` (`rows × (d(d+1)/2 + H)`) and of the last layer's fold matrix through the heads.
+    pub(super) head_weights: Vec<Scratch<T>>,
+    pub(super) dhead_weights: Vec<Scratch<T>>,
     pub(super) dhead_input: Scratch<T>,
-    pub(super) head_gram: GramWorkspace<T>,
+    pub(super) dhead_fold_matrix: Scratch<T>,
     /// Mean ‖P‖_F over the rows of each layer in the last forward pass (τ; empty without `subequivariant`).
     pub(super) gram_norm_means: Vec<f64>,
     /// Backward, `gram_norm: output`: dL/ds of the layer's scale s = 1/(‖P‖_F + 1) per row.
@@ -187,10 +189,23 @@ impl<T: Scalar> CoordigraphWorkspace<T> {
             dmean: Scratch::new(max_batch, actions),
         });
         let x_width = fold_width + h + SHAPE_DIM;
-        let head_rows = if matches!(p.torque, Torque::Invariant(_)) {
-            rows
-        } else {
-            0
+        let (head_rows, head_widths) = match (&p.torque, p.fold.is_some()) {
+            (Torque::Invariant(heads), true) => (
+                rows,
+                heads
+                    .nets()
+                    .nets()
+                    .iter()
+                    .map(|n| n.layers()[0].output())
+                    .collect(),
+            ),
+            _ => (0, Vec::new()),
+        };
+        let head_scratch = |widths: &[usize]| -> Vec<Scratch<T>> {
+            widths
+                .iter()
+                .map(|&w| Scratch::new(fold_width + h, w))
+                .collect()
         };
         Self {
             batch: 0,
@@ -226,9 +241,10 @@ impl<T: Scalar> CoordigraphWorkspace<T> {
             },
             dfolded_weight: Scratch::new(fold_width + h + SHAPE_DIM, nh),
             dfold_matrix: Scratch::new(fold_width, q),
-            head_input: Scratch::new(head_rows, q + h),
-            dhead_input: Scratch::new(head_rows, q + h),
-            head_gram: GramWorkspace::new(head_rows),
+            head_weights: head_scratch(&head_widths),
+            dhead_weights: head_scratch(&head_widths),
+            dhead_input: Scratch::new(head_rows, fold_width + h),
+            dhead_fold_matrix: Scratch::new(if head_rows > 0 { fold_width } else { 0 }, q),
             gram_norm_means: vec![0.0; vector_stacks],
             dgram_scale: Scratch::new(if subeq { rows } else { 0 }, 1),
             message: MessageScratch::new(rows, edge_rows, h),
