@@ -21,6 +21,24 @@ use crate::nn::input_grad::InputGrad;
 use crate::nn::scalar::Scalar;
 use crate::nn::scratch::Scratch;
 
+/// `Σ x_i y_i` over 8 partial sums (lane l takes i ≡ l mod 8, then the tail, then the lanes in order): a fixed
+/// order that the compiler can vectorise, which a single running sum is not (it may not reassociate).
+#[inline(always)]
+fn dot8<T: Scalar>(x: &[T], y: &[T]) -> T {
+    let n = x.len() / 8 * 8;
+    let mut lanes = [T::ZERO; 8];
+    for (xs, ys) in x[..n].chunks_exact(8).zip(y[..n].chunks_exact(8)) {
+        for l in 0..8 {
+            lanes[l] += xs[l] * ys[l];
+        }
+    }
+    let tail = x[n..]
+        .iter()
+        .zip(&y[n..])
+        .fold(T::ZERO, |s, (&a, &b)| s + a * b);
+    lanes.iter().fold(tail, |s, &l| s + l)
+}
+
 /// The fold of the Gram matrix of `Z' = [Z W_z, G]` (`channels` = m input channels, `globals` = |G|, `k`
 /// output channels) into the Gram matrix of `Y = [Z, G]`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -30,14 +48,14 @@ pub struct GramFold {
     k: usize,
 }
 
-/// `Y = [Z, G]` of the last [`GramFold::features`] and the matrices `M` and `dL/dM` of the fold.
+/// `Y = [Z, G]` of the last [`GramFold::features`] and the matrices `Mᵀ` and `dL/dMᵀ` of the fold.
 #[derive(Clone, Debug)]
 pub struct GramFoldWorkspace<T> {
     /// `3·rows × d`.
     y: Scratch<T>,
-    /// `M`, `d × k`.
+    /// `Mᵀ`, `k × d`.
     m: Scratch<T>,
-    /// `dL/dM`, `d × k`.
+    /// `dL/dMᵀ`, `k × d`.
     dm: Scratch<T>,
 }
 
@@ -47,8 +65,8 @@ impl<T: Scalar> GramFoldWorkspace<T> {
         let d = fold.inputs();
         Self {
             y: Scratch::new(3 * max_rows, d),
-            m: Scratch::new(d, fold.k),
-            dm: Scratch::new(d, fold.k),
+            m: Scratch::new(fold.k, d),
+            dm: Scratch::new(fold.k, d),
         }
     }
 }
@@ -85,98 +103,138 @@ impl GramFold {
         self.k * (self.k + 1) / 2
     }
 
-    /// `M` from `W_z` (`channels × (k − globals)`) into the workspace.
+    /// `Mᵀ` (`k × d`: column a is row a of M) from `W_z` (`channels × (k − globals)`) into the workspace.
     fn load_m<T: Scalar>(&self, wz: MatRef<'_, T>, ws: &mut GramFoldWorkspace<T>) {
         let (m, g, k) = (self.channels, self.globals, self.k);
         assert_eq!(wz.shape(), (m, k - g), "GramFold: W_z shape");
-        ws.m.resize(m + g, k);
-        let mut mm = ws.m.view_mut();
-        mm.fill(T::ZERO);
-        mm.as_mut().submatrix_mut(0, 0, m, k - g).copy_from(wz);
+        ws.m.resize(k, m + g);
+        let mut mt = ws.m.view_mut();
+        mt.fill(T::ZERO);
+        mt.as_mut()
+            .submatrix_mut(0, 0, k - g, m)
+            .copy_from(wz.transpose());
         for t in 0..g {
-            mm[(m + t, k - g + t)] = T::ONE;
+            mt[(k - g + t, m + t)] = T::ONE;
         }
     }
 
-    /// `l = L(W_z)` (`d(d+1)/2 × k(k+1)/2`, contiguous columns) for the mixing weight `wz`.
+    /// `lt = L(W_z)ᵀ` (`k(k+1)/2 × d(d+1)/2`, contiguous columns) for the mixing weight `wz`: column (a, b) holds
+    /// `M_ai M_bj + M_bi M_aj` (a < b) or `M_ai M_aj` (a = b) at row (i, j), so each triangle column j of it is
+    /// an `axpy` of two rows of M.
     #[track_caller]
     pub fn fold_matrix<T: Scalar>(
         &self,
         wz: MatRef<'_, T>,
-        mut l: MatMut<'_, T>,
+        mut lt: MatMut<'_, T>,
         ws: &mut GramFoldWorkspace<T>,
     ) {
         let (d, k) = (self.inputs(), self.k);
         assert_eq!(
-            l.shape(),
-            (self.width(), self.gram_width()),
-            "GramFold: L shape"
+            lt.shape(),
+            (self.gram_width(), self.width()),
+            "GramFold: Lᵀ shape"
         );
         self.load_m(wz, ws);
-        let mm = ws.m.as_slice();
-        for j in 0..k {
-            let mj = &mm[j * d..(j + 1) * d];
-            for i in 0..=j {
-                let mi = &mm[i * d..(i + 1) * d];
-                let out = col_mut(l.as_mut(), packed_index(i, j));
-                for b in 0..d {
-                    let (mbi, mbj) = (mi[b], mj[b]);
-                    let base = b * (b + 1) / 2;
-                    for a in 0..b {
-                        out[base + a] = mi[a] * mbj + mbi * mj[a];
-                    }
-                    out[base + b] = mbi * mbj;
-                }
+        let mt = ws.m.as_slice();
+        let row = |a: usize| &mt[a * k..(a + 1) * k];
+        for b in 0..d {
+            let mb = row(b);
+            for a in 0..=b {
+                let ma = row(a);
+                let out = col_mut(lt.as_mut(), packed_index(a, b));
+                fastmath::vectorize(
+                    #[inline(always)]
+                    || {
+                        for j in 0..k {
+                            let o = &mut out[j * (j + 1) / 2..][..j + 1];
+                            let (mai, mbi) = (&ma[..=j], &mb[..=j]);
+                            let (maj, mbj) = (ma[j], mb[j]);
+                            if a == b {
+                                for (o, &x) in o.iter_mut().zip(mai) {
+                                    *o = x * maj;
+                                }
+                            } else {
+                                for ((o, &x), &y) in o.iter_mut().zip(mai).zip(mbi) {
+                                    *o = x * mbj + y * maj;
+                                }
+                            }
+                        }
+                    },
+                );
             }
         }
     }
 
-    /// `dwz += ∂⟨dl, L(W_z)⟩/∂W_z` at the mixing weight `wz`.
+    /// `dwz += ∂⟨dlt, L(W_z)ᵀ⟩/∂W_z` at the mixing weight `wz` (`dlt` shaped as [`GramFold::fold_matrix`]'s
+    /// output).
     #[track_caller]
     pub fn fold_matrix_backward<T: Scalar>(
         &self,
         wz: MatRef<'_, T>,
-        dl: MatRef<'_, T>,
+        dlt: MatRef<'_, T>,
         mut dwz: MatMut<'_, T>,
         ws: &mut GramFoldWorkspace<T>,
     ) {
         let (d, k, m, g) = (self.inputs(), self.k, self.channels, self.globals);
         assert_eq!(
-            dl.shape(),
-            (self.width(), self.gram_width()),
-            "GramFold: dL shape"
+            dlt.shape(),
+            (self.gram_width(), self.width()),
+            "GramFold: dLᵀ shape"
         );
         assert_eq!(dwz.shape(), (m, k - g), "GramFold: dW_z shape");
         self.load_m(wz, ws);
-        ws.dm.resize(d, k);
-        let dm = ws.dm.as_mut_slice();
-        dm.fill(T::ZERO);
-        let mm = ws.m.as_slice();
-        for j in 0..k {
-            for i in 0..=j {
-                let e = col(dl, packed_index(i, j));
-                for b in 0..d {
-                    let base = b * (b + 1) / 2;
-                    let (mbi, mbj) = (mm[i * d + b], mm[j * d + b]);
-                    // L = M_ai M_bj + M_bi M_aj for a < b: each factor's derivative is the other's value.
-                    let (mut dbj, mut dbi) = (T::ZERO, T::ZERO);
-                    for a in 0..b {
-                        let e = e[base + a];
-                        let (mai, maj) = (mm[i * d + a], mm[j * d + a]);
-                        dm[i * d + a] += e * mbj;
-                        dm[j * d + a] += e * mbi;
-                        dbj += e * mai;
-                        dbi += e * maj;
-                    }
-                    // L = M_bi M_bj on the diagonal.
-                    let e = e[base + b];
-                    dm[j * d + b] += dbj + e * mbi;
-                    dm[i * d + b] += dbi + e * mbj;
+        ws.dm.resize(k, d);
+        let dmt = ws.dm.as_mut_slice();
+        dmt.fill(T::ZERO);
+        let mt = ws.m.as_slice();
+        for b in 0..d {
+            for a in 0..=b {
+                let e = col(dlt, packed_index(a, b));
+                let (ma, mb) = (&mt[a * k..(a + 1) * k], &mt[b * k..(b + 1) * k]);
+                // With e_ij the entry (i, j) of this column: for a < b the column is Σ e_ij (M_ai M_bj + M_bi M_aj),
+                // so dM_ai += Σ_j e_ij M_bj (an axpy of triangle column j into rows 0..=j), dM_bj += Σ_i e_ij M_ai
+                // (a dot product), and the same with a and b swapped; for a = b it is Σ e_ij M_ai M_aj.
+                if a == b {
+                    let da = &mut dmt[a * k..(a + 1) * k];
+                    fastmath::vectorize(
+                        #[inline(always)]
+                        || {
+                            for j in 0..k {
+                                let e = &e[j * (j + 1) / 2..][..j + 1];
+                                let maj = ma[j];
+                                let dot = dot8(e, &ma[..=j]);
+                                for (d, &x) in da[..=j].iter_mut().zip(e) {
+                                    *d += x * maj;
+                                }
+                                da[j] += dot;
+                            }
+                        },
+                    );
+                } else {
+                    let (lo, hi) = dmt.split_at_mut(b * k);
+                    let (da, db) = (&mut lo[a * k..(a + 1) * k], &mut hi[..k]);
+                    fastmath::vectorize(
+                        #[inline(always)]
+                        || {
+                            for j in 0..k {
+                                let e = &e[j * (j + 1) / 2..][..j + 1];
+                                let (maj, mbj) = (ma[j], mb[j]);
+                                let (dot_a, dot_b) = (dot8(e, &ma[..=j]), dot8(e, &mb[..=j]));
+                                for ((da, db), &x) in da[..=j].iter_mut().zip(&mut db[..=j]).zip(e)
+                                {
+                                    *da += x * mbj;
+                                    *db += x * maj;
+                                }
+                                db[j] += dot_a;
+                                da[j] += dot_b;
+                            }
+                        },
+                    );
                 }
             }
         }
-        let dm = ws.dm.view();
-        faer::zip!(dwz.as_mut(), dm.submatrix(0, 0, m, k - g))
+        let dmt = ws.dm.view();
+        faer::zip!(dwz.as_mut(), dmt.submatrix(0, 0, k - g, m).transpose())
             .for_each(|faer::unzip!(w, d)| *w += *d);
     }
 

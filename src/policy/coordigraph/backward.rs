@@ -163,8 +163,8 @@ impl CoordigraphPolicy {
                         );
                         add_into(dh_next.view_mut(), dhead_input.view().subcols(fw, h));
                         // The folded weights' gradients into the heads' first weights and, through L, W_z^{τ−1}.
-                        let l = layers[tau - 1].fold_matrix.view();
-                        dhead_fold_matrix.resize(fw, q);
+                        let lt = layers[tau - 1].fold_matrix.view();
+                        dhead_fold_matrix.resize(q, fw);
                         for (g, (net, dfw)) in heads
                             .nets()
                             .nets()
@@ -180,7 +180,7 @@ impl CoordigraphPolicy {
                             matmul(
                                 dw.subrows_mut(0, q),
                                 Accum::Add,
-                                l.transpose(),
+                                lt,
                                 dfw.subrows(0, fw),
                                 T::ONE,
                                 par,
@@ -188,8 +188,8 @@ impl CoordigraphPolicy {
                             matmul(
                                 dhead_fold_matrix.view_mut(),
                                 if g == 0 { Accum::Replace } else { Accum::Add },
-                                dfw.subrows(0, fw),
-                                w.subrows(0, q).transpose(),
+                                w.subrows(0, q),
+                                dfw.subrows(0, fw).transpose(),
                                 T::ONE,
                                 par,
                             );
@@ -450,18 +450,18 @@ impl CoordigraphPolicy {
                 matmul(
                     dw.subrows_mut(0, q),
                     Accum::Add,
-                    cache.fold_matrix.view().transpose(),
+                    cache.fold_matrix.view(),
                     dfw.subrows(0, fw),
                     T::ONE,
                     par,
                 );
             }
-            dfold_matrix.resize(fw, q);
+            dfold_matrix.resize(q, fw);
             matmul(
                 dfold_matrix.view_mut(),
                 Accum::Replace,
-                dfw.subrows(0, fw),
-                w.subrows(0, q).transpose(),
+                w.subrows(0, q),
+                dfw.subrows(0, fw).transpose(),
                 T::ONE,
                 par,
             );

@@ -261,7 +261,7 @@ impl CoordigraphPolicy {
                 (Some(mix), Some(fold_op)) => {
                     // a = act([s·vech(R), h, s] [L W_P; W_h; W_s] + b_a): the same as [vech(Q), h, s] W_a.
                     let w = params.view(layer.invariant.weight());
-                    cache.fold_matrix.resize(fw, self.gram.output());
+                    cache.fold_matrix.resize(q, fw);
                     fold_op.fold_matrix(
                         params.view(mix.weight()),
                         cache.fold_matrix.view_mut(),
@@ -274,7 +274,7 @@ impl CoordigraphPolicy {
                     matmul(
                         fwt.as_mut().subrows_mut(0, fw),
                         Accum::Replace,
-                        cache.fold_matrix.view(),
+                        cache.fold_matrix.view().transpose(),
                         w.subrows(0, q),
                         T::ONE,
                         par,
@@ -368,7 +368,7 @@ impl CoordigraphPolicy {
                 let x = invariant_input.view().subcols(0, x_width);
                 match &self.fold {
                     Some(_) => {
-                        let l = layers[tau - 1].fold_matrix.view();
+                        let lt = layers[tau - 1].fold_matrix.view();
                         for (net, folded) in heads.nets().nets().iter().zip(head_weights.iter_mut())
                         {
                             let w = params.view(net.layers()[0].weight());
@@ -377,7 +377,7 @@ impl CoordigraphPolicy {
                             matmul(
                                 f.as_mut().subrows_mut(0, fw),
                                 Accum::Replace,
-                                l,
+                                lt.transpose(),
                                 w.subrows(0, q),
                                 T::ONE,
                                 par,

@@ -38,8 +38,11 @@
 //!
 //! Node-major rows (`slot · batch + sample`, slots grouped by node type, `nn::graph`); vectors as stacks
 //! `3·rows × channels` (`nn::subequivariant`), so channel mixing is one GEMM per layer and the Gram matrices,
-//! vector updates and torques are tight loops over contiguous columns. The backward pass recomputes each
-//! layer's `[vech(Q), h, s]` rather than keeping τ copies of that `rows × (k(k+1)/2 + H + 9)` matrix.
+//! vector updates and torques are tight loops over contiguous columns. The invariant layers and the invariant
+//! torque heads read the Gram matrix at the rank of its vectors: `vech(P) W = vech(R) (L(W_z) W)` with `R = YᵀY`,
+//! `Y = [Z, G]` (`nn::subequivariant::fold`; docs/graph-policies.md, "Evaluation order"). The backward pass
+//! recomputes each layer's `[vech(R), h, s]` rather than keeping τ copies of that `rows × (d(d+1)/2 + H + 9)`
+//! matrix.
 
 mod backward;
 mod forward;

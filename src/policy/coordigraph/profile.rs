@@ -18,9 +18,11 @@ pub enum Part {
     InputNets,
     /// `Z' = [Z W_z, G]`.
     ChannelMix,
-    /// `vech(Q)` (or `vech(P)`), the norms and scales.
+    /// The Gram inputs `vech(R)` of `Y = [Z, G]` (scaled by s with `gram_norm: input`), the norms `‖P‖_F` and
+    /// scales s.
     Gram,
-    /// `a = act(W_a [vech(Q), h, s] + b_a)` (and assembling its input).
+    /// `a = act([vech(R), h, s] [L W_P; W_h; W_s] + b_a)`, the same as `act(W_a [vech(Q), h, s] + b_a)` (the fold
+    /// `L(W_z) W_P`, assembling the input, the GEMM).
     Invariant,
     /// Messages `act(W_s a_u + W_r a_v + b)` and their aggregation.
     Messages,
@@ -59,7 +61,7 @@ impl Part {
         match self {
             Part::InputNets => "input networks",
             Part::ChannelMix => "channel mix Z W_z",
-            Part::Gram => "Gram matrix vech(Q)",
+            Part::Gram => "Gram vech(R) and norms",
             Part::Invariant => "invariant layer",
             Part::Messages => "messages",
             Part::ScalarUpdate => "scalar update (GRU)",
@@ -212,7 +214,22 @@ impl CoordigraphPolicy {
                 Some((rows, w, h)),
             );
         }
-        let x_width = q + h + SHAPE_DIM;
+        // The invariant layers (and the invariant torque heads) read vech(R) of Y = [Z, G] through the folded
+        // weight L(W_z) W_P (`nn::subequivariant::fold`): fw = d(d+1)/2 Gram inputs instead of q = k(k+1)/2.
+        let fw = self.fold_width();
+        let d = m + g;
+        let x_width = fw + h + SHAPE_DIM;
+        // The fold per weight of `out` columns: L (3 per entry) and L W_P forward; dW_P = Lᵀ dB', dL = dB' W_Pᵀ
+        // and L's adjoint (8 per entry) backward.
+        let fold = |out: usize| -> (f64, f64) {
+            if fw == 0 {
+                return (0.0, 0.0);
+            }
+            (
+                3.0 * f(fw * q) + mm(fw, q, out),
+                2.0 * mm(fw, q, out) + 8.0 * f(fw * q),
+            )
+        };
         for (l, layer) in self.layers.iter().enumerate() {
             if subeq {
                 let mixed = k - g;
@@ -223,22 +240,26 @@ impl CoordigraphPolicy {
                     mm(3 * r, m, mixed) + dx,
                     Some((3 * r, m, mixed)),
                 );
-                // Forward per packed entry: a 3-dot (5), its weighted square into the norm (3), the scale (1,
-                // none for the raw P). Backward: the recomputed forward, Σ dq·q (2 per entry), and per ordered
-                // pair (i, j) the coefficient s_ij (5) and three multiply-adds (6).
-                let fwd = f(r * q) * if raw { 8.0 } else { 9.0 } + 3.0 * f(r);
+                // Forward: S = Z'Z'ᵀ (6 entries of k multiply-adds), its norm and the scale (about 14), vech(R)
+                // (a 3-dot per entry, 5, and with `gram_norm: input` the scale, 1). Backward: that recomputed,
+                // dL/ds from vech(R) (`input`: 7 per entry), dZ from vech(R) (8 per Z channel and column of Y)
+                // and dZ' from s (a 3 × 3 by 3 × k product and its scaling, 21 per channel).
+                let per_entry = if raw { 5.0 } else { 6.0 };
+                let fwd = f(r * 12 * k) + 14.0 * f(r) + per_entry * f(r * fw);
+                let ds = if raw { 0.0 } else { 7.0 * f(r * fw) };
                 add(
                     Part::Gram,
                     fwd,
-                    fwd + 2.0 * f(r * q) + 11.0 * f(r * k * k),
+                    fwd + ds + 8.0 * f(r * m * d) + 21.0 * f(r * k),
                     None,
                 );
             }
-            // Forward: GEMM, bias, activation; backward: activation', dW, db, dx.
+            // Forward: the fold, GEMM, bias, activation; backward: activation', dW, db, dx, the fold's adjoint.
+            let (fold_fwd, fold_bwd) = fold(nh);
             add(
                 Part::Invariant,
-                mm(r, x_width, nh) + 2.0 * f(r * nh),
-                2.0 * f(r * nh) + 2.0 * mm(r, x_width, nh) + f(r * nh),
+                fold_fwd + mm(r, x_width, nh) + 2.0 * f(r * nh),
+                fold_bwd + 2.0 * f(r * nh) + 2.0 * mm(r, x_width, nh) + f(r * nh),
                 Some((r, x_width, nh)),
             );
             // Forward: the [W_s | W_r] projection, sender + receiver + bias per edge row (3), activation (1),
@@ -305,11 +326,17 @@ impl CoordigraphPolicy {
                     if rows == 0 {
                         continue;
                     }
-                    let mut widths = vec![q + h];
+                    let mut widths = vec![fw + h];
                     widths.extend(&c.network);
                     widths.push(1);
                     let (fwd, bwd, shape) = mlp_flops(rows, &widths);
-                    add(Part::TorqueHead, fwd, bwd, Some(shape));
+                    let (fold_fwd, fold_bwd) = fold(widths[1]);
+                    add(
+                        Part::TorqueHead,
+                        fwd + fold_fwd,
+                        bwd + fold_bwd,
+                        Some(shape),
+                    );
                 }
             }
             Torque::Axis { nets, .. } => {

@@ -19,7 +19,7 @@ use crate::policy::config::TorqueScale;
 pub(super) struct LayerCache<T> {
     /// `Z'` (`3·rows × k`; empty without `subequivariant`).
     pub(super) z_prime: Scratch<T>,
-    /// The fold matrix `L(W_z)` (`d(d+1)/2 × k(k+1)/2`) and the folded invariant weight `[L W_P; W_h; W_s]`
+    /// The fold matrix `L(W_z)ᵀ` (`k(k+1)/2 × d(d+1)/2`) and the folded invariant weight `[L W_P; W_h; W_s]`
     /// (`(d(d+1)/2 + H + 9) × node_hidden`) of the last forward pass (subequivariant only).
     pub(super) fold_matrix: Scratch<T>,
     pub(super) folded_weight: Scratch<T>,
@@ -152,7 +152,7 @@ impl<T: Scalar> CoordigraphWorkspace<T> {
             .iter()
             .map(|l| LayerCache {
                 z_prime: Scratch::new(k_rows, k),
-                fold_matrix: Scratch::new(fold_width, q),
+                fold_matrix: Scratch::new(q, fold_width),
                 folded_weight: Scratch::new(fold_width + h + SHAPE_DIM, nh),
                 invariants: Scratch::new(rows, nh),
                 messages: Scratch::new(edge_rows, h),
@@ -240,11 +240,11 @@ impl<T: Scalar> CoordigraphWorkspace<T> {
                 None => GramFoldWorkspace::new(&GramFold::new(m, 1, 0), 0),
             },
             dfolded_weight: Scratch::new(fold_width + h + SHAPE_DIM, nh),
-            dfold_matrix: Scratch::new(fold_width, q),
+            dfold_matrix: Scratch::new(q, fold_width),
             head_weights: head_scratch(&head_widths),
             dhead_weights: head_scratch(&head_widths),
             dhead_input: Scratch::new(head_rows, fold_width + h),
-            dhead_fold_matrix: Scratch::new(if head_rows > 0 { fold_width } else { 0 }, q),
+            dhead_fold_matrix: Scratch::new(if head_rows > 0 { q } else { 0 }, fold_width),
             gram_norm_means: vec![0.0; vector_stacks],
             dgram_scale: Scratch::new(if subeq { rows } else { 0 }, 1),
             message: MessageScratch::new(rows, edge_rows, h),
