@@ -12,7 +12,8 @@
 //! and the per-row products shrink from 528 entries to 45. It is the same function (the tests compare it with
 //! the literal `vech(P) W` in f64); the parameters stay `W_z` and `W`.
 
-use faer::{MatMut, MatRef};
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
 
 use super::gram::packed_index;
 use super::{col, col_mut, stack_rows, xyz};
@@ -236,6 +237,99 @@ impl GramFold {
         let dmt = ws.dm.view();
         faer::zip!(dwz.as_mut(), dmt.submatrix(0, 0, k - g, m).transpose())
             .for_each(|faer::unzip!(w, d)| *w += *d);
+    }
+
+    /// The two diagonal blocks of `Lᵀ` outside which it is zero whatever W_z: `(rows, columns)` of the block of Z
+    /// pairs (a, b < m), the leading ones in both packings (rows (i, j) with j < k − |G|, the mixed channels), and
+    /// of the pairs with a global (rows with j ≥ k − |G|, the rest).
+    fn blocks(&self) -> [(core::ops::Range<usize>, core::ops::Range<usize>); 2] {
+        let (m, mixed) = (self.channels, self.k - self.globals);
+        let (rows, cols) = (mixed * (mixed + 1) / 2, m * (m + 1) / 2);
+        [
+            (0..rows, 0..cols),
+            (rows..self.gram_width(), cols..self.width()),
+        ]
+    }
+
+    /// `out = L W_P` (`d(d+1)/2 × n`) from `lt` ([`GramFold::fold_matrix`]) and `wp` (`k(k+1)/2 × n`): one
+    /// product per diagonal block of `Lᵀ` (the Z pairs read only the mixed channels' entries of P, the pairs with
+    /// a global only the rest), 59% of the full product's operations at k = 32.
+    #[track_caller]
+    pub fn fold_weight<T: Scalar>(
+        &self,
+        lt: MatRef<'_, T>,
+        wp: MatRef<'_, T>,
+        mut out: MatMut<'_, T>,
+        par: Par,
+    ) {
+        assert_eq!(
+            lt.shape(),
+            (self.gram_width(), self.width()),
+            "GramFold: Lᵀ shape"
+        );
+        assert_eq!(wp.nrows(), self.gram_width(), "GramFold: W_P rows");
+        assert_eq!(
+            out.shape(),
+            (self.width(), wp.ncols()),
+            "GramFold: L W_P shape"
+        );
+        for (rows, cols) in self.blocks() {
+            matmul(
+                out.as_mut().subrows_mut(cols.start, cols.len()),
+                Accum::Replace,
+                lt.submatrix(rows.start, cols.start, rows.len(), cols.len())
+                    .transpose(),
+                wp.subrows(rows.start, rows.len()),
+                T::ONE,
+                par,
+            );
+        }
+    }
+
+    /// Backward pass of [`GramFold::fold_weight`] given `db = dL/d(L W_P)`: `dW_P += Lᵀ dB'` per block, and `dlt (=|+=) W_P dB'ᵀ` on the blocks (with `Accum::Replace` the rest of
+    /// `dlt` is zeroed; L does not depend on W_z there).
+    #[allow(clippy::too_many_arguments)]
+    #[track_caller]
+    pub fn fold_weight_backward<T: Scalar>(
+        &self,
+        lt: MatRef<'_, T>,
+        wp: MatRef<'_, T>,
+        db: MatRef<'_, T>,
+        mut dwp: MatMut<'_, T>,
+        mut dlt: MatMut<'_, T>,
+        accum: Accum,
+        par: Par,
+    ) {
+        assert_eq!(
+            db.shape(),
+            (self.width(), wp.ncols()),
+            "GramFold: dB' shape"
+        );
+        assert_eq!(dwp.shape(), wp.shape(), "GramFold: dW_P shape");
+        assert_eq!(dlt.shape(), lt.shape(), "GramFold: dLᵀ shape");
+        if accum == Accum::Replace {
+            dlt.fill(T::ZERO);
+        }
+        for (rows, cols) in self.blocks() {
+            let db = db.subrows(cols.start, cols.len());
+            matmul(
+                dwp.as_mut().subrows_mut(rows.start, rows.len()),
+                Accum::Add,
+                lt.submatrix(rows.start, cols.start, rows.len(), cols.len()),
+                db,
+                T::ONE,
+                par,
+            );
+            matmul(
+                dlt.as_mut()
+                    .submatrix_mut(rows.start, cols.start, rows.len(), cols.len()),
+                Accum::Add,
+                wp.subrows(rows.start, rows.len()),
+                db.transpose(),
+                T::ONE,
+                par,
+            );
+        }
     }
 
     /// `out[r] = s_r vech(R_r)` per row (`rows × d(d+1)/2`, contiguous columns), `R_r = Y_rᵀ Y_r` with

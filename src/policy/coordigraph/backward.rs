@@ -1,6 +1,5 @@
 //! The backward pass of [`CoordigraphPolicy`]: heads, then the layers in reverse, then the input networks.
 
-use faer::linalg::matmul::matmul;
 use faer::{Accum, MatMut, MatRef, Par};
 
 use super::profile::{self, Part, Pass, StepProfile};
@@ -177,20 +176,13 @@ impl CoordigraphPolicy {
                             let w = params.view(weight);
                             let mut dw = grads.view_mut(weight);
                             add_into(dw.as_mut().subrows_mut(q, h), dfw.subrows(fw, h));
-                            matmul(
-                                dw.subrows_mut(0, q),
-                                Accum::Add,
+                            fold_op.fold_weight_backward(
                                 lt,
+                                w.subrows(0, q),
                                 dfw.subrows(0, fw),
-                                T::ONE,
-                                par,
-                            );
-                            matmul(
+                                dw.subrows_mut(0, q),
                                 dhead_fold_matrix.view_mut(),
                                 if g == 0 { Accum::Replace } else { Accum::Add },
-                                w.subrows(0, q),
-                                dfw.subrows(0, fw).transpose(),
-                                T::ONE,
                                 par,
                             );
                         }
@@ -441,28 +433,19 @@ impl CoordigraphPolicy {
             );
             let dfw = dfolded_weight.view();
             let w = params.view(weight);
-            {
-                let mut dw = grads.view_mut(weight);
-                add_into(
-                    dw.as_mut().subrows_mut(q, h + SHAPE_DIM),
-                    dfw.subrows(fw, h + SHAPE_DIM),
-                );
-                matmul(
-                    dw.subrows_mut(0, q),
-                    Accum::Add,
-                    cache.fold_matrix.view(),
-                    dfw.subrows(0, fw),
-                    T::ONE,
-                    par,
-                );
-            }
+            let mut dw = grads.view_mut(weight);
+            add_into(
+                dw.as_mut().subrows_mut(q, h + SHAPE_DIM),
+                dfw.subrows(fw, h + SHAPE_DIM),
+            );
             dfold_matrix.resize(q, fw);
-            matmul(
+            fold_op.fold_weight_backward(
+                cache.fold_matrix.view(),
+                w.subrows(0, q),
+                dfw.subrows(0, fw),
+                dw.subrows_mut(0, q),
                 dfold_matrix.view_mut(),
                 Accum::Replace,
-                w.subrows(0, q),
-                dfw.subrows(0, fw).transpose(),
-                T::ONE,
                 par,
             );
             fold_op.fold_matrix_backward(

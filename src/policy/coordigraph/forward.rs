@@ -2,7 +2,6 @@
 
 use std::sync::Arc;
 
-use faer::linalg::matmul::matmul;
 use faer::{Accum, MatRef, Par};
 use rand::Rng;
 
@@ -271,12 +270,10 @@ impl CoordigraphPolicy {
                         .folded_weight
                         .resize(fw + h + SHAPE_DIM, self.config.node_hidden);
                     let mut fwt = cache.folded_weight.view_mut();
-                    matmul(
-                        fwt.as_mut().subrows_mut(0, fw),
-                        Accum::Replace,
-                        cache.fold_matrix.view().transpose(),
+                    fold_op.fold_weight(
+                        cache.fold_matrix.view(),
                         w.subrows(0, q),
-                        T::ONE,
+                        fwt.as_mut().subrows_mut(0, fw),
                         par,
                     );
                     fwt.subrows_mut(fw, h + SHAPE_DIM)
@@ -367,19 +364,17 @@ impl CoordigraphPolicy {
                     .copy_from(last);
                 let x = invariant_input.view().subcols(0, x_width);
                 match &self.fold {
-                    Some(_) => {
+                    Some(fold_op) => {
                         let lt = layers[tau - 1].fold_matrix.view();
                         for (net, folded) in heads.nets().nets().iter().zip(head_weights.iter_mut())
                         {
                             let w = params.view(net.layers()[0].weight());
                             folded.resize(x_width, w.ncols());
                             let mut f = folded.view_mut();
-                            matmul(
-                                f.as_mut().subrows_mut(0, fw),
-                                Accum::Replace,
-                                lt.transpose(),
+                            fold_op.fold_weight(
+                                lt,
                                 w.subrows(0, q),
-                                T::ONE,
+                                f.as_mut().subrows_mut(0, fw),
                                 par,
                             );
                             f.subrows_mut(fw, h).copy_from(w.subrows(q, h));

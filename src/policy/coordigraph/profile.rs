@@ -221,13 +221,19 @@ impl CoordigraphPolicy {
         let x_width = fw + h + SHAPE_DIM;
         // The fold per weight of `out` columns: L (3 per entry) and L W_P forward; dW_P = Lᵀ dB', dL = dB' W_Pᵀ
         // and L's adjoint (8 per entry) backward.
+        // L W_P is one product per diagonal block of Lᵀ: the Z pairs on the mixed channels' entries, the pairs with
+        // a global on the rest.
+        let mixed = k - g;
+        let (zz_rows, zz_cols) = (mixed * (mixed + 1) / 2, m * (m + 1) / 2);
+        let fold_product =
+            |out: usize| mm(zz_cols, zz_rows, out) + mm(fw - zz_cols, q - zz_rows, out);
         let fold = |out: usize| -> (f64, f64) {
             if fw == 0 {
                 return (0.0, 0.0);
             }
             (
-                3.0 * f(fw * q) + mm(fw, q, out),
-                2.0 * mm(fw, q, out) + 8.0 * f(fw * q),
+                3.0 * f(fw * q) + fold_product(out),
+                2.0 * fold_product(out) + 8.0 * f(fw * q),
             )
         };
         for (l, layer) in self.layers.iter().enumerate() {
