@@ -146,12 +146,25 @@ pub fn affine_forward<T: Scalar>(
     let mut accum = accum;
     if let Some(b) = b {
         assert_eq!(b.len(), w.ncols(), "Linear: bias width");
-        // Write (or add) the bias column by column, each one contiguous fill, then let the GEMM add x W.
+        // Write (or add) the bias column by column, each one contiguous fill (a slice loop when the column is
+        // contiguous: faer's generic fill and zip ran at a fraction of that), then let the GEMM add x W.
         for (j, &b) in b.iter().enumerate() {
             let mut col = y.as_mut().col_mut(j);
-            match accum {
-                Accum::Replace => col.fill(b),
-                Accum::Add => faer::zip!(col).for_each(|faer::unzip!(y)| *y += b),
+            match (accum, col.as_mut().try_as_col_major_mut()) {
+                (Accum::Replace, Some(c)) => c.as_slice_mut().fill(b),
+                (Accum::Add, Some(c)) => {
+                    let c = c.as_slice_mut();
+                    crate::nn::fastmath::vectorize(
+                        #[inline(always)]
+                        || {
+                            for y in c.iter_mut() {
+                                *y += b;
+                            }
+                        },
+                    );
+                }
+                (Accum::Replace, None) => col.fill(b),
+                (Accum::Add, None) => faer::zip!(col).for_each(|faer::unzip!(y)| *y += b),
             }
         }
         accum = Accum::Add;

@@ -289,7 +289,7 @@ impl Mlp {
         // writes dL/d(input of layer l) into `next`; then the two swap roles.
         let (mut cur, mut next) = (grad_a, grad_b);
         cur.resize(batch, self.output());
-        cur.view_mut().copy_from(dy);
+        super::scratch::copy_columns(cur.view_mut(), dy);
         let mut dx = Some(dx);
         for l in (0..n).rev() {
             let layer = &self.layers[l];

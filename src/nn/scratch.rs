@@ -71,3 +71,28 @@ impl<T: Scalar> Scratch<T> {
         &mut self.data[..n]
     }
 }
+
+/// `dst = src`, a column at a time as slice copies when both have contiguous columns (faer's generic
+/// `copy_from` ran at a fraction of `memcpy` on the workspaces' column blocks), else through faer.
+#[track_caller]
+pub fn copy_columns<T: Scalar>(mut dst: MatMut<'_, T>, src: MatRef<'_, T>) {
+    assert_eq!(dst.shape(), src.shape(), "copy_columns: shapes differ");
+    if dst.row_stride() != 1 || src.row_stride() != 1 {
+        dst.copy_from(src);
+        return;
+    }
+    for j in 0..dst.ncols() {
+        let d = dst
+            .as_mut()
+            .col_mut(j)
+            .try_as_col_major_mut()
+            .expect("unit row stride")
+            .as_slice_mut();
+        d.copy_from_slice(
+            src.col(j)
+                .try_as_col_major()
+                .expect("unit row stride")
+                .as_slice(),
+        );
+    }
+}

@@ -8,13 +8,39 @@ use super::{CoordigraphPolicy, Torque};
 use crate::graph::{JOINT_AXIS_CHANNEL, NUM_VECTOR_CHANNELS, SHAPE_DIM};
 use crate::nn::graph::block_rows;
 use crate::nn::linear::affine_backward;
+use crate::nn::scratch::copy_columns;
 use crate::nn::{fastmath, InputGrad, ParamBuf, Scalar};
 use crate::policy::config::GramNorm;
 use crate::policy::traits::OutputGrads;
 
-/// `dst += src`.
-fn add_into<T: Scalar>(dst: MatMut<'_, T>, src: MatRef<'_, T>) {
-    faer::zip!(dst, src).for_each(|faer::unzip!(d, s)| *d += *s);
+/// `dst += src` (column slices in one vectorised loop when both have contiguous columns).
+fn add_into<T: Scalar>(mut dst: MatMut<'_, T>, src: MatRef<'_, T>) {
+    assert_eq!(dst.shape(), src.shape(), "add_into: shapes differ");
+    if dst.row_stride() == 1 && src.row_stride() == 1 {
+        for j in 0..dst.ncols() {
+            let d = dst
+                .as_mut()
+                .col_mut(j)
+                .try_as_col_major_mut()
+                .expect("unit row stride")
+                .as_slice_mut();
+            let s = src
+                .col(j)
+                .try_as_col_major()
+                .expect("unit row stride")
+                .as_slice();
+            fastmath::vectorize(
+                #[inline(always)]
+                || {
+                    for (d, &s) in d.iter_mut().zip(s) {
+                        *d += s;
+                    }
+                },
+            );
+        }
+    } else {
+        faer::zip!(dst, src).for_each(|faer::unzip!(d, s)| *d += *s);
+    }
 }
 
 impl CoordigraphPolicy {
@@ -276,8 +302,8 @@ impl CoordigraphPolicy {
                 );
                 lap(profile, Part::Gram);
             }
-            x.as_mut().subcols_mut(fw, h).copy_from(states[l].view());
-            x.subcols_mut(fw + h, SHAPE_DIM).copy_from(shape.view());
+            copy_columns(x.as_mut().subcols_mut(fw, h), states[l].view());
+            copy_columns(x.subcols_mut(fw + h, SHAPE_DIM), shape.view());
             if subeq {
                 // The last layer keeps the torque scale's dL/ds (written above, same shape).
                 dgram_scale.resize(rows, 1);

@@ -11,6 +11,7 @@ use super::{CoordigraphPolicy, Torque, COORDIGRAPH_KIND};
 use crate::graph::{JOINT_AXIS_CHANNEL, NUM_VECTOR_CHANNELS, SHAPE_DIM};
 use crate::nn::graph::block_rows;
 use crate::nn::linear::affine_forward;
+use crate::nn::scratch::copy_columns;
 use crate::nn::{fastmath, Param, ParamBuf, ParamLayout, Scalar};
 use crate::policy::checkpoint::PolicySpec;
 use crate::policy::config::GramNorm;
@@ -250,10 +251,8 @@ impl CoordigraphPolicy {
                 );
                 lap(profile, Part::Gram);
             }
-            x.as_mut().subcols_mut(fw, h).copy_from(state);
-            x.as_mut()
-                .subcols_mut(fw + h, SHAPE_DIM)
-                .copy_from(shape.view());
+            copy_columns(x.as_mut().subcols_mut(fw, h), state);
+            copy_columns(x.as_mut().subcols_mut(fw + h, SHAPE_DIM), shape.view());
 
             cache.invariants.resize(rows, self.config.node_hidden);
             match (&layer.mix, &self.fold) {
@@ -313,7 +312,7 @@ impl CoordigraphPolicy {
                 layer
                     .gru
                     .forward(params, &mut cache.gru, cache.aggregated.view(), state, par);
-            next[0].view_mut().copy_from(new_state);
+            copy_columns(next[0].view_mut(), new_state);
             if let (Some(norm), Some(nws)) = (&layer.norm, cache.norm.as_mut()) {
                 // h ← LayerNorm(h + s (GRU(m, h) − h)), s = 1/(‖P‖_F + 1) per row.
                 let scales = gram.scales();
@@ -358,10 +357,7 @@ impl CoordigraphPolicy {
                 // layer's [vech(R), h] is still in the invariant input, and each network's first weight is
                 // folded as the invariant layers' are.
                 let x_width = fw + h;
-                invariant_input
-                    .view_mut()
-                    .subcols_mut(fw, h)
-                    .copy_from(last);
+                copy_columns(invariant_input.view_mut().subcols_mut(fw, h), last);
                 let x = invariant_input.view().subcols(0, x_width);
                 match &self.fold {
                     Some(fold_op) => {
