@@ -72,27 +72,34 @@ impl<T: Scalar> Scratch<T> {
     }
 }
 
-/// `dst = src`, a column at a time as slice copies when both have contiguous columns (faer's generic
-/// `copy_from` ran at a fraction of `memcpy` on the workspaces' column blocks), else through faer.
+/// `f(dst column, src column)` for every column as slices, or `None` (nothing done) unless both have contiguous
+/// columns: the fast path of the element loops over workspace column blocks (faer's generic `copy_from` and
+/// `zip!` ran at a fraction of a slice loop on them).
 #[track_caller]
-pub fn copy_columns<T: Scalar>(mut dst: MatMut<'_, T>, src: MatRef<'_, T>) {
-    assert_eq!(dst.shape(), src.shape(), "copy_columns: shapes differ");
+pub fn for_each_column_pair<T: Scalar>(
+    mut dst: MatMut<'_, T>,
+    src: MatRef<'_, T>,
+    mut f: impl FnMut(&mut [T], &[T]),
+) -> Option<()> {
+    assert_eq!(dst.shape(), src.shape(), "column pairs: shapes differ");
     if dst.row_stride() != 1 || src.row_stride() != 1 {
-        dst.copy_from(src);
-        return;
+        return None;
     }
     for j in 0..dst.ncols() {
         let d = dst
             .as_mut()
             .col_mut(j)
-            .try_as_col_major_mut()
-            .expect("unit row stride")
+            .try_as_col_major_mut()?
             .as_slice_mut();
-        d.copy_from_slice(
-            src.col(j)
-                .try_as_col_major()
-                .expect("unit row stride")
-                .as_slice(),
-        );
+        f(d, src.col(j).try_as_col_major()?.as_slice());
+    }
+    Some(())
+}
+
+/// `dst = src`, a column at a time as slice copies when both have contiguous columns, else through faer.
+#[track_caller]
+pub fn copy_columns<T: Scalar>(mut dst: MatMut<'_, T>, src: MatRef<'_, T>) {
+    if for_each_column_pair(dst.as_mut(), src, |d, s| d.copy_from_slice(s)).is_none() {
+        dst.copy_from(src);
     }
 }

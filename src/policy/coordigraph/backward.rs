@@ -8,37 +8,24 @@ use super::{CoordigraphPolicy, Torque};
 use crate::graph::{JOINT_AXIS_CHANNEL, NUM_VECTOR_CHANNELS, SHAPE_DIM};
 use crate::nn::graph::block_rows;
 use crate::nn::linear::affine_backward;
-use crate::nn::scratch::copy_columns;
+use crate::nn::scratch::{copy_columns, for_each_column_pair};
 use crate::nn::{fastmath, InputGrad, ParamBuf, Scalar};
 use crate::policy::config::GramNorm;
 use crate::policy::traits::OutputGrads;
 
 /// `dst += src` (column slices in one vectorised loop when both have contiguous columns).
 fn add_into<T: Scalar>(mut dst: MatMut<'_, T>, src: MatRef<'_, T>) {
-    assert_eq!(dst.shape(), src.shape(), "add_into: shapes differ");
-    if dst.row_stride() == 1 && src.row_stride() == 1 {
-        for j in 0..dst.ncols() {
-            let d = dst
-                .as_mut()
-                .col_mut(j)
-                .try_as_col_major_mut()
-                .expect("unit row stride")
-                .as_slice_mut();
-            let s = src
-                .col(j)
-                .try_as_col_major()
-                .expect("unit row stride")
-                .as_slice();
-            fastmath::vectorize(
-                #[inline(always)]
-                || {
-                    for (d, &s) in d.iter_mut().zip(s) {
-                        *d += s;
-                    }
-                },
-            );
-        }
-    } else {
+    let add = |d: &mut [T], s: &[T]| {
+        fastmath::vectorize(
+            #[inline(always)]
+            || {
+                for (d, &s) in d.iter_mut().zip(s) {
+                    *d += s;
+                }
+            },
+        )
+    };
+    if for_each_column_pair(dst.as_mut(), src, add).is_none() {
         faer::zip!(dst, src).for_each(|faer::unzip!(d, s)| *d += *s);
     }
 }
@@ -291,13 +278,13 @@ impl CoordigraphPolicy {
             // restores the layer's norms and scales in `gram` and its Y in `fold`.
             let mut x = invariant_input.view_mut();
             if let Some(fold_op) = &self.fold {
-                let z_prime = cache.z_prime.view();
-                self.gram.norms(z_prime, gram);
-                fold_op.features(
+                self.gram_inputs(
+                    fold_op,
+                    cache.z_prime.view(),
                     vectors[l].view(),
                     globals.view(),
-                    (!raw_gram).then(|| gram.scales()),
                     x.as_mut().subcols_mut(0, fw),
+                    gram,
                     fold,
                 );
                 lap(profile, Part::Gram);

@@ -2,7 +2,7 @@
 
 use std::sync::Arc;
 
-use faer::{Accum, MatRef, Par};
+use faer::{Accum, MatMut, MatRef, Par};
 use rand::Rng;
 
 use super::profile::{self, Part, Pass, StepProfile};
@@ -12,6 +12,7 @@ use crate::graph::{JOINT_AXIS_CHANNEL, NUM_VECTOR_CHANNELS, SHAPE_DIM};
 use crate::nn::graph::block_rows;
 use crate::nn::linear::affine_forward;
 use crate::nn::scratch::copy_columns;
+use crate::nn::subequivariant::{GramFold, GramFoldWorkspace, GramWorkspace};
 use crate::nn::{fastmath, Param, ParamBuf, ParamLayout, Scalar};
 use crate::policy::checkpoint::PolicySpec;
 use crate::policy::config::GramNorm;
@@ -240,15 +241,16 @@ impl CoordigraphPolicy {
                     par,
                 );
                 lap(profile, Part::ChannelMix);
-                self.gram.norms(cache.z_prime.view(), gram);
-                gram_norm_means[l] = gram.mean_norm();
-                fold_op.features(
+                self.gram_inputs(
+                    fold_op,
+                    cache.z_prime.view(),
                     vectors[l].view(),
                     globals.view(),
-                    (!raw_gram).then(|| gram.scales()),
                     x.as_mut().subcols_mut(0, fw),
+                    gram,
                     fold,
                 );
+                gram_norm_means[l] = gram.mean_norm();
                 lap(profile, Part::Gram);
             }
             copy_columns(x.as_mut().subcols_mut(fw, h), state);
@@ -440,6 +442,24 @@ impl CoordigraphPolicy {
             net.expand(params, log_std.view_mut());
         }
         lap(profile, Part::Other);
+    }
+
+    /// A layer's norms and scales into `gram` (from `Z'`) and its Gram inputs `vech(R)` of `Y = [Z, G]` into
+    /// `out` (scaled by s with `gram_norm: input`), keeping Y in `fold` for the backward pass.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn gram_inputs<T: Scalar>(
+        &self,
+        fold_op: &GramFold,
+        z_prime: MatRef<'_, T>,
+        z: MatRef<'_, T>,
+        globals: MatRef<'_, T>,
+        out: MatMut<'_, T>,
+        gram: &mut GramWorkspace<T>,
+        fold: &mut GramFoldWorkspace<T>,
+    ) {
+        self.gram.norms(z_prime, gram);
+        let raw_gram = self.config.gram_norm == GramNorm::Output;
+        fold_op.features(z, globals, (!raw_gram).then(|| gram.scales()), out, fold);
     }
 
     /// The value head on the last node states of this trunk's last forward pass.
