@@ -6,7 +6,7 @@
 //! the ablation studies' sweep files resolve to Table 2's run configs with only their flag changed;
 //! `table2.sh` trains every model and seed at the benchmark size, archives them and prints the statistics;
 //! `direction.sh` trains with random directions, evaluates those runs and Table 2's at four headings, completes
-//! their records and prints `table --headings`.
+//! their records and prints `table --headings`; `scripts/bench/speedup.sh` refuses bad input, naming it.
 
 use crate::common;
 
@@ -769,4 +769,40 @@ fn tuning_job_lines_resolve_to_their_records_configs() {
         }
     }
     assert!(checked >= 20, "only {checked} tuning records checked");
+}
+
+/// `scripts/bench/speedup.sh` (issue 23's before/after training rate) refuses bad input before it builds or
+/// times anything, with exit status 2 and a message naming the problem.
+#[test]
+fn speedup_refuses_bad_input_and_names_it() {
+    let cases: [(&[&str], &str); 5] = [
+        (
+            &["--rounds", "0", "configs/coordigraph/hopper.json"],
+            "take a positive integer, got '0'",
+        ),
+        (
+            &[
+                "--base",
+                "no-such-commit",
+                "configs/coordigraph/hopper.json",
+            ],
+            "'no-such-commit' is not a commit of this repository",
+        ),
+        (
+            &["--base", "HEAD", "configs/coordigraph/no_such_agent.json"],
+            "configs/coordigraph/no_such_agent.json is not a file of HEAD",
+        ),
+        (&["--frobnicate"], "unknown option --frobnicate"),
+        (&[], "name at least one config"),
+    ];
+    for (args, message) in cases {
+        let out = Command::new("bash")
+            .arg(repo_path("scripts/bench/speedup.sh"))
+            .args(args)
+            .output()
+            .expect("run bash");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(message), "{args:?}: {stderr}");
+    }
 }
