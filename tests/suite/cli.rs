@@ -516,3 +516,84 @@ fn error_messages_do_not_repeat_their_cause() {
         run.stderr
     );
 }
+
+/// `bench flops` accounts every part of a tiny CoordiGraph step (the invariant layer's product reads the folded
+/// Gram inputs: 45 + H + 9 columns at k = 16, not k(k+1)/2 + H + 9 = 161) and refuses a config of another policy,
+/// naming its kind.
+#[test]
+fn bench_flops_accounts_every_part_and_refuses_other_policies() {
+    let run = |config: &str, extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_coordigraph"))
+            .args([
+                "bench",
+                "flops",
+                "--config",
+                config,
+                "--warmup",
+                "1",
+                "--iterations",
+                "2",
+            ])
+            .args(extra)
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .expect("run coordigraph")
+    };
+    let tiny = [
+        "--set",
+        "policy.hidden=16",
+        "--set",
+        "policy.node_hidden=8",
+        "--set",
+        "policy.network=[16]",
+        "--set",
+        "policy.matrix_embedding=16",
+        "--set",
+        "policy.propagation_steps=2",
+    ];
+    let out = run("configs/coordigraph/hopper.json", &tiny);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for part in [
+        "input networks",
+        "channel mix Z W_z",
+        "Gram vech(R) and norms",
+        "invariant layer",
+        "messages",
+        "scalar update (GRU)",
+        "mixing-matrix head W_c h",
+        "vector update Z'C",
+        "torque heads",
+        "value head",
+    ] {
+        assert!(
+            stdout.lines().any(|l| l.starts_with(part)),
+            "no row for {part}:\n{stdout}"
+        );
+    }
+    let invariant = stdout
+        .lines()
+        .find(|l| l.starts_with("invariant layer"))
+        .unwrap();
+    assert!(invariant.contains("128×70×8"), "{invariant}");
+    assert!(
+        stdout
+            .lines()
+            .last()
+            .is_some_and(|l| l.contains("of the sgemm ceiling")),
+        "{stdout}"
+    );
+    let out = run("configs/nervenet/hopper.json", &[]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains(
+            "bench flops accounts a CoordiGraph policy; the config's policy.kind is `nervenet`"
+        ),
+        "{stderr}"
+    );
+}
