@@ -8,8 +8,8 @@ use std::sync::Arc;
 
 use coordigraph::nn::gradcheck::{check_input, check_params, weighted_sum, GradCheck};
 use coordigraph::nn::subequivariant::{
-    packed_index, AxisTorque, ChannelMix, EquivariantUpdate, EquivariantUpdateWorkspace,
-    GramWorkspace, NormalizedGram,
+    packed_index, AxisTorque, ChannelMix, EquivariantUpdate, EquivariantUpdateWorkspace, GramFold,
+    GramFoldWorkspace, GramWorkspace, NormalizedGram,
 };
 use coordigraph::nn::{init, InputGrad, ParamBuf, ParamLayout};
 use faer::{Mat, MatRef, Par};
@@ -124,7 +124,7 @@ fn channel_mix_is_equivariant() {
     assert!(max_abs_diff(moved.as_ref(), transform(&m, plain.as_ref()).as_ref()) < 1e-12);
 }
 
-/// `Q_r` by the definition, one row at a time: the full k × k matrix, entry (i, j) at `i + j·k`.
+/// `P_r = Z'_rᵀ Z'_r` by the definition, one row at a time: the full k × k matrix, entry (i, j) at `i + j·k`.
 fn naive_gram(zp: MatRef<'_, f64>, r: usize) -> Vec<f64> {
     let (rows, k) = (zp.nrows() / 3, zp.ncols());
     let mut p = vec![0.0; k * k];
@@ -135,16 +135,17 @@ fn naive_gram(zp: MatRef<'_, f64>, r: usize) -> Vec<f64> {
                 .sum();
         }
     }
-    let norm = p.iter().map(|v| v * v).sum::<f64>().sqrt();
-    p.iter().map(|v| v / (norm + 1.0)).collect()
+    p
 }
 
+/// `norms` is ‖P_r‖_F of `P_r = Z'_rᵀ Z'_r` (computed through the 3 × 3 `Z'_r Z'_rᵀ`) with its scale
+/// `1/(‖P_r‖_F + 1)`, unchanged by an orthogonal map; `norms_backward` is the gradient of a loss on the scales;
+/// a zero stack has norm 0 and a zero gradient.
 #[test]
-fn gram_matches_definition_is_invariant_and_checks_gradients() {
+fn gram_norms_match_the_definition_are_invariant_and_check_gradients() {
     let (rows, k) = (5, 4);
     let gram = NormalizedGram::new(k);
-    let packed = k * (k + 1) / 2;
-    assert_eq!(gram.output(), packed);
+    assert_eq!(gram.output(), k * (k + 1) / 2);
     let order: Vec<(usize, usize)> = (0..k).flat_map(|j| (0..=j).map(move |i| (i, j))).collect();
     assert!(order
         .iter()
@@ -153,86 +154,167 @@ fn gram_matches_definition_is_invariant_and_checks_gradients() {
     let mut g = init::rng(6);
     let zp = init::gaussian::<f64>(3 * rows, k, 1.0, &mut g);
     let mut ws = GramWorkspace::new(2);
-    let mut q = Mat::<f64>::zeros(rows, packed);
-    gram.forward(zp.as_ref(), q.as_mut(), &mut ws);
+    gram.norms(zp.as_ref(), &mut ws);
+    let mut norm_sum = 0.0;
     for r in 0..rows {
-        let full = naive_gram(zp.as_ref(), r);
-        for &(i, j) in &order {
-            let v = q[(r, packed_index(i, j))];
-            assert!(
-                (v - full[i + j * k]).abs() < 1e-13,
-                "row {r} entry ({i}, {j})"
-            );
-            assert!((v - full[j + i * k]).abs() < 1e-13, "symmetric");
-        }
+        let norm = naive_gram(zp.as_ref(), r)
+            .iter()
+            .map(|v| v * v)
+            .sum::<f64>()
+            .sqrt();
+        norm_sum += norm;
+        assert!(
+            (ws.norms()[r] - norm).abs() < 1e-12 * norm.max(1.0),
+            "row {r}"
+        );
+        assert!(
+            (ws.scales()[r] - 1.0 / (norm + 1.0)).abs() < 1e-13,
+            "row {r}"
+        );
     }
+    assert!((ws.mean_norm() - norm_sum / rows as f64).abs() < 1e-11);
+    let norms = ws.norms().to_vec();
+    gram.norms(transform(&orthogonal_map(7), zp.as_ref()).as_ref(), &mut ws);
+    assert!(ws
+        .norms()
+        .iter()
+        .zip(&norms)
+        .all(|(a, b)| (a - b).abs() < 1e-12));
 
-    let m = orthogonal_map(7);
-    let mut moved = Mat::<f64>::zeros(rows, packed);
-    gram.forward(transform(&m, zp.as_ref()).as_ref(), moved.as_mut(), &mut ws);
-    assert!(max_abs_diff(moved.as_ref(), q.as_ref()) < 1e-13);
-
-    let c = init::gaussian::<f64>(rows, packed, 1.0, &mut g);
-    gram.forward(zp.as_ref(), q.as_mut(), &mut ws);
-    let mut dz = init::gaussian::<f64>(3 * rows, k, 1.0, &mut g);
-    let before = dz.clone();
-    gram.backward(
-        zp.as_ref(),
-        q.as_ref(),
-        c.as_ref(),
-        &mut ws,
-        InputGrad::Add(dz.as_mut()),
-    );
-    let mut write = Mat::<f64>::zeros(3 * rows, k);
-    gram.backward(
-        zp.as_ref(),
-        q.as_ref(),
-        c.as_ref(),
-        &mut ws,
-        InputGrad::Write(write.as_mut()),
-    );
-    let added = Mat::<f64>::from_fn(3 * rows, k, |i, j| dz[(i, j)] - before[(i, j)]);
-    assert!(
-        max_abs_diff(added.as_ref(), write.as_ref()) < 1e-12,
-        "Add and Write agree"
-    );
-    let mut ws_check = GramWorkspace::new(rows);
+    let e: Vec<f64> = (0..rows).map(|r| 3.0 * (r as f64 - 1.5)).collect();
+    gram.norms(zp.as_ref(), &mut ws);
+    let mut dz = Mat::<f64>::zeros(3 * rows, k);
+    gram.norms_backward(zp.as_ref(), &e, &mut ws, dz.as_mut());
     check_input(
         &mut zp.clone(),
-        write.as_ref(),
+        dz.as_ref(),
         "z_prime",
         GradCheck::default(),
         |z| {
-            let mut out = Mat::<f64>::zeros(rows, packed);
-            gram.forward(z, out.as_mut(), &mut ws_check);
-            weighted_sum(c.as_ref(), out.as_ref())
+            let mut ws = GramWorkspace::new(rows);
+            gram.norms(z, &mut ws);
+            ws.scales().iter().zip(&e).map(|(s, e)| s * e).sum()
         },
     )
-    .assert_ok("NormalizedGram input");
+    .assert_ok("NormalizedGram norms");
+
+    let zero = Mat::<f64>::zeros(3 * rows, k);
+    gram.norms(zero.as_ref(), &mut ws);
+    assert!(ws.norms().iter().all(|&n| n == 0.0));
+    assert!(ws.scales().iter().all(|&s| s == 1.0));
+    let mut dz = Mat::<f64>::zeros(3 * rows, k);
+    gram.norms_backward(zero.as_ref(), &e, &mut ws, dz.as_mut());
+    assert!(dz.as_ref().col_iter().all(|c| c.iter().all(|&v| v == 0.0)));
 }
 
+/// `features` times `fold_weight` is `s_r vech(P_r) W_P` with `P_r` the Gram matrix of `Z'_r = [Z_r W_z, G]`,
+/// scaled or not, and the backward passes (`features_backward`, `fold_weight_backward`, `fold_matrix_backward`)
+/// are its gradient in Z, the scales, W_z and W_P.
 #[test]
-fn gram_of_a_zero_stack_is_zero_with_finite_gradients() {
-    let (rows, k) = (3, 3);
-    let gram = NormalizedGram::new(k);
-    let zp = Mat::<f64>::zeros(3 * rows, k);
-    let mut ws = GramWorkspace::new(rows);
-    let mut q = Mat::<f64>::from_fn(rows, gram.output(), |_, _| 7.0);
-    gram.forward(zp.as_ref(), q.as_mut(), &mut ws);
-    assert!(q.as_ref().col_iter().all(|c| c.iter().all(|&v| v == 0.0)));
-    let dq = Mat::<f64>::from_fn(rows, gram.output(), |i, j| (i + j) as f64);
-    let mut dz = Mat::<f64>::zeros(3 * rows, k);
-    gram.backward(
-        zp.as_ref(),
-        q.as_ref(),
-        dq.as_ref(),
-        &mut ws,
+fn gram_fold_is_the_gram_matrix_read_by_the_layer_and_checks_gradients() {
+    let (batch, nodes, m, globals_n, k, n) = (2, 3, 3, 2, 6, 4);
+    let rows = batch * nodes;
+    let fold = GramFold::new(m, k, globals_n);
+    let (q, fw) = (fold.gram_width(), fold.width());
+    assert_eq!((q, fw), (k * (k + 1) / 2, 15));
+    let mut g = init::rng(21);
+    let z = init::gaussian::<f64>(3 * rows, m, 1.0, &mut g);
+    let globals = init::gaussian::<f64>(3 * batch, globals_n, 1.0, &mut g);
+    let wz = init::gaussian::<f64>(m, k - globals_n, 1.0, &mut g);
+    let wp = init::gaussian::<f64>(q, n, 1.0, &mut g);
+    let scales = Mat::<f64>::from_fn(rows, 1, |r, _| 0.3 + 0.1 * r as f64);
+    let s_of = |s: MatRef<'_, f64>| (0..rows).map(|r| s[(r, 0)]).collect::<Vec<_>>();
+
+    // The definition: Z' = [Z W_z, G], then vech(P) W_P row by row.
+    let literal =
+        |z: MatRef<'_, f64>, wz: MatRef<'_, f64>, wp: MatRef<'_, f64>, s: Option<&[f64]>| {
+            let zp = Mat::<f64>::from_fn(3 * rows, k, |i, c| {
+                let (a, r) = (i / rows, i % rows);
+                if c < k - globals_n {
+                    (0..m).map(|ch| z[(i, ch)] * wz[(ch, c)]).sum()
+                } else {
+                    globals[(a * batch + r % batch, c - (k - globals_n))]
+                }
+            });
+            Mat::<f64>::from_fn(rows, n, |r, o| {
+                let p = naive_gram(zp.as_ref(), r);
+                let u: f64 = (0..k)
+                    .flat_map(|j| (0..=j).map(move |i| (i, j)))
+                    .map(|(i, j)| p[i + j * k] * wp[(packed_index(i, j), o)])
+                    .sum();
+                s.map_or(1.0, |s| s[r]) * u
+            })
+        };
+    let mut ws = GramFoldWorkspace::new(&fold, rows);
+    let mut folded =
+        |z: MatRef<'_, f64>, wz: MatRef<'_, f64>, wp: MatRef<'_, f64>, s: Option<&[f64]>| {
+            let mut f = Mat::<f64>::zeros(rows, fw);
+            fold.features(z, globals.as_ref(), s, f.as_mut(), &mut ws);
+            let mut lt = Mat::<f64>::zeros(q, fw);
+            fold.fold_matrix(wz, lt.as_mut(), &mut ws);
+            let mut b = Mat::<f64>::zeros(fw, n);
+            fold.fold_weight(lt.as_ref(), wp, b.as_mut(), SEQ);
+            (&f * &b, f, lt, b)
+        };
+    let s = s_of(scales.as_ref());
+    for scaled in [None, Some(s.as_slice())] {
+        let (u, ..) = folded(z.as_ref(), wz.as_ref(), wp.as_ref(), scaled);
+        let want = literal(z.as_ref(), wz.as_ref(), wp.as_ref(), scaled);
+        assert!(
+            max_abs_diff(u.as_ref(), want.as_ref()) < 1e-12,
+            "scaled {}",
+            scaled.is_some()
+        );
+    }
+
+    let c = init::gaussian::<f64>(rows, n, 1.0, &mut g);
+    let (_, f, lt, b) = folded(z.as_ref(), wz.as_ref(), wp.as_ref(), Some(&s));
+    let (db, df) = (f.transpose() * &c, &c * b.transpose());
+    let mut dz = Mat::<f64>::zeros(3 * rows, m);
+    let mut dscale = vec![0.0; rows];
+    fold.features_backward(
+        Some(&s),
+        df.as_ref(),
         InputGrad::Write(dz.as_mut()),
+        Some(&mut dscale),
+        &ws,
     );
-    assert!(dz
-        .as_ref()
-        .col_iter()
-        .all(|c| c.iter().all(|v| v.is_finite())));
+    let (mut dwp, mut dlt, mut dwz) = (
+        Mat::<f64>::zeros(q, n),
+        Mat::<f64>::zeros(q, fw),
+        Mat::<f64>::zeros(m, k - globals_n),
+    );
+    fold.fold_weight_backward(
+        lt.as_ref(),
+        wp.as_ref(),
+        db.as_ref(),
+        dwp.as_mut(),
+        dlt.as_mut(),
+        faer::Accum::Replace,
+        SEQ,
+    );
+    fold.fold_matrix_backward(wz.as_ref(), dlt.as_ref(), dwz.as_mut(), &mut ws);
+    let loss = |z: MatRef<'_, f64>, wz: MatRef<'_, f64>, wp: MatRef<'_, f64>, s: &[f64]| {
+        weighted_sum(c.as_ref(), literal(z, wz, wp, Some(s)).as_ref())
+    };
+    let opts = GradCheck::default();
+    check_input(&mut z.clone(), dz.as_ref(), "z", opts, |z| {
+        loss(z, wz.as_ref(), wp.as_ref(), &s)
+    })
+    .assert_ok("GramFold z");
+    check_input(&mut wz.clone(), dwz.as_ref(), "W_z", opts, |wz| {
+        loss(z.as_ref(), wz, wp.as_ref(), &s)
+    })
+    .assert_ok("GramFold W_z");
+    check_input(&mut wp.clone(), dwp.as_ref(), "W_P", opts, |wp| {
+        loss(z.as_ref(), wz.as_ref(), wp, &s)
+    })
+    .assert_ok("GramFold W_P");
+    let ds = Mat::<f64>::from_fn(rows, 1, |r, _| dscale[r]);
+    check_input(&mut scales.clone(), ds.as_ref(), "scales", opts, |sc| {
+        loss(z.as_ref(), wz.as_ref(), wp.as_ref(), &s_of(sc))
+    })
+    .assert_ok("GramFold scales");
 }
 
 fn update_setup(seed: u64) -> (EquivariantUpdate, ParamBuf<f64>) {
@@ -434,78 +516,6 @@ fn axis_torque_is_the_dot_product_with_the_axis_and_checks_gradients() {
         loss(zp.as_ref(), w)
     })
     .assert_ok("AxisTorque w");
-}
-
-/// `forward_raw` is `P = Z'ᵀZ'` itself, with the scales `1/(‖P‖_F + 1)` kept; `backward_raw` is checked on a loss
-/// that reads both, `L = Σ c ⊙ vech(P) + Σ_r e_r s_r`, as `gram_norm: output` does.
-#[test]
-fn raw_gram_matches_definition_and_checks_gradients_through_its_scale() {
-    let (rows, k) = (5, 4);
-    let gram = NormalizedGram::new(k);
-    let packed = gram.output();
-    let mut g = init::rng(16);
-    let zp = init::gaussian::<f64>(3 * rows, k, 1.0, &mut g);
-    let mut ws = GramWorkspace::new(rows);
-    let mut p = Mat::<f64>::zeros(rows, packed);
-    gram.forward_raw(zp.as_ref(), p.as_mut(), &mut ws);
-    let mut norm_sum = 0.0;
-    for r in 0..rows {
-        let q = naive_gram(zp.as_ref(), r);
-        // naive_gram is P/(‖P‖ + 1); recover ‖P‖ from it and check P entry by entry.
-        let qn = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-        let norm = qn / (1.0 - qn);
-        norm_sum += norm;
-        assert!((ws.norms()[r] - norm).abs() < 1e-11 * norm.max(1.0));
-        assert!((ws.scales()[r] - 1.0 / (norm + 1.0)).abs() < 1e-13);
-        for j in 0..k {
-            for i in 0..=j {
-                let want = q[i + j * k] * (norm + 1.0);
-                assert!((p[(r, packed_index(i, j))] - want).abs() < 1e-11 * want.abs().max(1.0));
-            }
-        }
-    }
-    assert!((ws.mean_norm() - norm_sum / rows as f64).abs() < 1e-11);
-    let mut moved = Mat::<f64>::zeros(rows, packed);
-    gram.forward_raw(
-        transform(&orthogonal_map(17), zp.as_ref()).as_ref(),
-        moved.as_mut(),
-        &mut ws,
-    );
-    assert!(max_abs_diff(moved.as_ref(), p.as_ref()) < 1e-12);
-
-    let c = init::gaussian::<f64>(rows, packed, 1.0, &mut g);
-    let e: Vec<f64> = (0..rows).map(|r| 3.0 * (r as f64 - 1.5)).collect();
-    let loss = |z: MatRef<'_, f64>, with_scale: bool| {
-        let mut ws = GramWorkspace::new(rows);
-        let mut out = Mat::<f64>::zeros(rows, packed);
-        gram.forward_raw(z, out.as_mut(), &mut ws);
-        let scale_term: f64 = if with_scale {
-            ws.scales().iter().zip(&e).map(|(s, e)| s * e).sum()
-        } else {
-            0.0
-        };
-        weighted_sum(c.as_ref(), out.as_ref()) + scale_term
-    };
-    for with_scale in [false, true] {
-        gram.forward_raw(zp.as_ref(), p.as_mut(), &mut ws);
-        let mut dz = Mat::<f64>::zeros(3 * rows, k);
-        gram.backward_raw(
-            zp.as_ref(),
-            p.as_ref(),
-            c.as_ref(),
-            with_scale.then_some(e.as_slice()),
-            &mut ws,
-            InputGrad::Write(dz.as_mut()),
-        );
-        check_input(
-            &mut zp.clone(),
-            dz.as_ref(),
-            "z_prime",
-            GradCheck::default(),
-            |z| loss(z, with_scale),
-        )
-        .assert_ok(&format!("raw Gram input (scale term {with_scale})"));
-    }
 }
 
 /// `forward_scaled` multiplies row r's coefficients by `s_r`; `backward_scaled` returns dL/ds besides the rest.

@@ -14,7 +14,6 @@
 //! global vectors (gravity, task direction) has `batch` rows and is broadcast to every node by [`ChannelMix`].
 
 pub mod axis_torque;
-mod blocked;
 pub mod fold;
 pub mod gram;
 pub mod mix;
